@@ -1,0 +1,128 @@
+//! Episode specifications, outcomes and metrics.
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use crate::{AssistanceLevel, Hint, Pose, Vec3};
+
+/// The object an episode sends the UAV to.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct TargetObject {
+    /// Instance id in the scene (the id its pixels carry in the instance channel).
+    pub instance_id: u32,
+    pub category: String,
+    /// Centre of the object, world frame.
+    pub position: Vec3,
+}
+
+/// Which evaluation split an episode belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Split {
+    Train,
+    TestSeen,
+    TestUnseenMap,
+    TestUnseenObject,
+}
+
+/// One navigation task: where the UAV starts, what it is told, what it must reach and the expert's
+/// reference path (the first point is the start position, the last the end of the expert flight).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct EpisodeSpec {
+    pub id: String,
+    pub scene: u32,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split: Option<Split>,
+    pub start: Pose,
+    pub instruction: String,
+    pub target: TargetObject,
+    pub reference_path: Vec<Vec3>,
+}
+
+/// Why an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum EndReason {
+    /// The policy chose STOP.
+    Stop,
+    /// The UAV touched something other than its take-off pad.
+    Collision,
+    /// The UAV left the scene's volume.
+    OutOfBounds,
+    /// No progress over several decision steps.
+    Stuck,
+    /// The decision-step limit was reached.
+    StepLimit,
+}
+
+/// TravelUAV's split of episodes by reference path length (Easy under 250 m).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Difficulty {
+    Easy,
+    Hard,
+}
+
+/// Per-episode metrics with TravelUAV's definitions (see the `openvln-measures` crate).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct EpisodeMetrics {
+    pub success: bool,
+    pub oracle_success: bool,
+    /// Distance from the final position to the end of the reference path, metres.
+    pub navigation_error_m: f64,
+    /// Success weighted by path length, in [0, 1].
+    pub spl: f64,
+    /// Length of the flown path, metres.
+    pub path_length_m: f64,
+    /// Length of the reference path, metres.
+    pub reference_length_m: f64,
+    pub difficulty: Difficulty,
+}
+
+/// Extra facts about one decision step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct StepInfo {
+    /// Euclidean distance from the UAV to the target object's centre, metres.
+    pub distance_to_target_m: f64,
+    /// Metres flown during this step.
+    pub flown_m: f64,
+    /// Physics steps simulated during this step.
+    pub physics_steps: u32,
+    /// What the long-horizon planner did with the commanded waypoint.
+    pub plan: PlanOutcome,
+    /// Instance id the UAV hit, when it collided.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub collided_with: Option<u32>,
+}
+
+/// How the long-horizon planner handled a commanded waypoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanOutcome {
+    /// Flown as commanded.
+    Direct,
+    /// Re-planned around an obstacle (climb, shortened or side-stepped).
+    Replanned,
+    /// No collision-free trajectory was found; the UAV held its position.
+    Blocked,
+    /// Nothing to fly (STOP, or the episode had already ended).
+    None,
+}
+
+/// The outcome of one episode, as written one JSON line per episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct EpisodeResult {
+    pub episode_id: String,
+    pub scene: u32,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split: Option<Split>,
+    pub level: AssistanceLevel,
+    pub steps: u32,
+    pub end_reason: EndReason,
+    pub metrics: EpisodeMetrics,
+    /// UAV position after reset and after every decision step.
+    pub trajectory: Vec<Vec3>,
+    /// Hints given, one per decision step (None where the level gave none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub hints: Vec<Option<Hint>>,
+}

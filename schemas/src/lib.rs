@@ -1,0 +1,24 @@
+//! The openvln wire contract: plain serde data types that every service shares.
+//!
+//! # World frame
+//! One frame everywhere: **ENU**, metres. `x` points east, `y` north, `z` up; the ground plane of a
+//! scene is `z = 0` and a scene spans `x, y` in `[0, size]`. Angles are radians. Orientation is
+//! roll (about body `x`), pitch (about body `y`), yaw (about world `z`, counter-clockwise from
+//! east), composed as `R = Rz(yaw) * Ry(pitch) * Rx(roll)` (nalgebra's `from_euler_angles`).
+//!
+//! # Body frame
+//! FLU: `x` forward, `y` left, `z` up. Actions are expressed in the *heading* frame (the body frame
+//! with roll and pitch removed), so a waypoint does not tilt with the airframe.
+//!
+//! Every type derives `schemars::JsonSchema`; [`json_schemas`] lists them and the checked-in files
+//! under `schemas/json/` are kept fresh by a test.
+
+mod episode;
+mod observation;
+mod pose;
+mod schema_export;
+
+pub use episode::*;
+pub use observation::*;
+pub use pose::*;
+pub use schema_export::json_schemas;

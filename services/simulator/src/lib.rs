@@ -1,0 +1,5 @@
+//! The openvln simulator: procedural cities, rapier flight, ray-cast RGB-D cameras and episodes.
+
+pub mod scene;
+pub mod trajectory;
+pub mod city;
