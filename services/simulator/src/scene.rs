@@ -163,6 +163,6 @@ impl Scene {
         for i in &self.instances {
             h.update(serde_json::to_vec(i).expect("instance serialises"));
         }
-        format!("{:x}", h.finalize())
+        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
     }
 }

@@ -1,0 +1,282 @@
+//! The UAV's five RGB-D cameras, rendered by ray casting through rapier's query pipeline.
+//!
+//! Each pixel casts one ray (`cast_ray`, solid, up to the camera range) and shades the hit from
+//! the primitive it belongs to: albedo, a window pattern on building walls, one directional sun
+//! plus ambient light, and exponential distance fog; misses show a sky gradient. Depth is the
+//! distance along the ray in metres (AirSim's DepthPerspective), clipped at the range.
+//! Rows of all five views are rendered in parallel with rayon.
+
+use nalgebra::{UnitQuaternion, Vector3};
+use openvln_schemas::{CameraFrame, CameraView, Pose};
+use rapier3d::glamx::Vec3;
+use rapier3d::prelude::*;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::scene::SKY_INSTANCE;
+use crate::world::{Surface, World, glam_vec, surface_normal};
+
+/// Camera settings. Defaults follow TravelUAV's cameras at a lower resolution.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraConfig {
+    /// Image width in pixels (default 64; 256 is supported).
+    pub width: u32,
+    /// Image height in pixels (default 64).
+    pub height: u32,
+    /// Horizontal field of view in degrees (default 90); the vertical one follows the aspect.
+    pub hfov_deg: f64,
+    /// Depth range in metres (default 100): farther hits read as this value and as sky.
+    pub max_range_m: f64,
+    /// Distance at which fog hides 63% of a surface's colour (default 250 m).
+    pub fog_distance_m: f64,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        Self { width: 64, height: 64, hfov_deg: 90.0, max_range_m: 100.0, fog_distance_m: 250.0 }
+    }
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum CameraError {
+    #[error("camera resolution {0}x{1} is invalid: width and height must be between 1 and 2048")]
+    Resolution(u32, u32),
+    #[error("camera field of view {0} degrees is invalid: it must be in (0, 170)")]
+    Fov(f64),
+    #[error("camera range {0} m is invalid: it must be positive and finite")]
+    Range(f64),
+}
+
+impl CameraConfig {
+    pub fn validate(&self) -> Result<(), CameraError> {
+        if !(1..=2048).contains(&self.width) || !(1..=2048).contains(&self.height) {
+            return Err(CameraError::Resolution(self.width, self.height));
+        }
+        if !(self.hfov_deg > 0.0 && self.hfov_deg < 170.0) {
+            return Err(CameraError::Fov(self.hfov_deg));
+        }
+        if !(self.max_range_m.is_finite() && self.max_range_m > 0.0) {
+            return Err(CameraError::Range(self.max_range_m));
+        }
+        if !(self.fog_distance_m.is_finite() && self.fog_distance_m > 0.0) {
+            return Err(CameraError::Range(self.fog_distance_m));
+        }
+        Ok(())
+    }
+}
+
+/// Orientation of each camera relative to the UAV's heading frame (FLU).
+pub fn view_rotation(view: CameraView) -> UnitQuaternion<f64> {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    match view {
+        CameraView::Front => UnitQuaternion::identity(),
+        CameraView::Left => UnitQuaternion::from_euler_angles(0.0, 0.0, FRAC_PI_2),
+        CameraView::Right => UnitQuaternion::from_euler_angles(0.0, 0.0, -FRAC_PI_2),
+        CameraView::Rear => UnitQuaternion::from_euler_angles(0.0, 0.0, PI),
+        // Pitched nose-down; the top of the image points forward.
+        CameraView::Down => UnitQuaternion::from_euler_angles(0.0, FRAC_PI_2, 0.0),
+    }
+}
+
+/// Precomputed per-pixel ray directions in the camera frame.
+pub struct Camera {
+    config: CameraConfig,
+    rays: Vec<Vector3<f64>>,
+}
+
+const SUN: [f32; 3] = [0.42, 0.28, 0.86];
+const SKY_HORIZON: [f32; 3] = [205.0, 218.0, 232.0];
+const SKY_ZENITH: [f32; 3] = [105.0, 150.0, 215.0];
+
+impl Camera {
+    pub fn new(config: CameraConfig) -> Result<Self, CameraError> {
+        config.validate()?;
+        let (w, h) = (config.width as usize, config.height as usize);
+        let tan_h = (config.hfov_deg.to_radians() / 2.0).tan();
+        let tan_v = tan_h * h as f64 / w as f64;
+        let mut rays = Vec::with_capacity(w * h);
+        for v in 0..h {
+            for u in 0..w {
+                let left = -((2.0 * (u as f64 + 0.5) / w as f64) - 1.0) * tan_h;
+                let up = -((2.0 * (v as f64 + 0.5) / h as f64) - 1.0) * tan_v;
+                rays.push(Vector3::new(1.0, left, up).normalize());
+            }
+        }
+        Ok(Self { config, rays })
+    }
+
+    pub fn config(&self) -> &CameraConfig {
+        &self.config
+    }
+
+    /// World-frame rays of one view from the UAV at `pose` (cameras follow yaw only).
+    pub fn world_rays(&self, pose: &Pose, view: CameraView) -> impl Iterator<Item = Ray> + '_ {
+        let rot = UnitQuaternion::from_euler_angles(0.0, 0.0, pose.yaw) * view_rotation(view);
+        let origin = glam_vec(&pose.position_vector());
+        self.rays.iter().map(move |d| Ray::new(origin, glam_vec(&(rot * d))))
+    }
+
+    /// Renders all five views from `pose`, ignoring the colliders of `exclude` (the UAV itself).
+    pub fn render(&self, world: &World, pose: &Pose, exclude: Option<RigidBodyHandle>) -> Vec<CameraFrame> {
+        CameraView::ALL.iter().map(|&v| self.render_view(world, pose, v, exclude)).collect()
+    }
+
+    pub fn render_view(
+        &self,
+        world: &World,
+        pose: &Pose,
+        view: CameraView,
+        exclude: Option<RigidBodyHandle>,
+    ) -> CameraFrame {
+        let (w, h) = (self.config.width as usize, self.config.height as usize);
+        let mut rgb = vec![0u8; w * h * 3];
+        let mut depth = vec![0f32; w * h];
+        let mut instance = vec![0u32; w * h];
+        let rays: Vec<Ray> = self.world_rays(pose, view).collect();
+        let range = self.config.max_range_m as f32;
+        let fog = 1.0 / self.config.fog_distance_m as f32;
+        rgb.par_chunks_mut(w * 3)
+            .zip(depth.par_chunks_mut(w))
+            .zip(instance.par_chunks_mut(w))
+            .zip(rays.par_chunks(w))
+            .for_each(|(((rgb, depth), inst), rays)| {
+                // QueryPipeline is not Sync, so each task builds its own (cheap).
+                let query = query_pipeline(world, exclude);
+                for (k, ray) in rays.iter().enumerate() {
+                    let hit = query.cast_ray(ray, range, true);
+                    let (colour, d, id) = match hit.and_then(|(c, toi)| world.surface(c).map(|s| (s, toi))) {
+                        Some((surface, toi)) => (shade(surface, ray, toi, fog), toi, surface.instance),
+                        None => (sky(ray.dir), range, SKY_INSTANCE),
+                    };
+                    rgb[3 * k..3 * k + 3].copy_from_slice(&colour);
+                    depth[k] = d;
+                    inst[k] = id;
+                }
+            });
+        CameraFrame { view, width: w as u32, height: h as u32, rgb, depth, instance }
+    }
+}
+
+/// The query pipeline cameras use: everything but the UAV's own body.
+pub fn query_pipeline(world: &World, exclude: Option<RigidBodyHandle>) -> QueryPipeline<'_> {
+    let filter = match exclude {
+        Some(b) => QueryFilter::default().exclude_rigid_body(b),
+        None => QueryFilter::default(),
+    };
+    world.physics.query_pipeline_with_filter(filter)
+}
+
+fn sky(dir: Vec3) -> [u8; 3] {
+    let t = dir.z.clamp(0.0, 1.0).sqrt();
+    std::array::from_fn(|i| (SKY_HORIZON[i] + (SKY_ZENITH[i] - SKY_HORIZON[i]) * t) as u8)
+}
+
+fn shade(surface: &Surface, ray: &Ray, toi: f32, fog: f32) -> [u8; 3] {
+    let hit = ray.origin + ray.dir * toi;
+    let n = surface_normal(surface, hit);
+    let sun = Vec3::from_array(SUN).normalize();
+    let mut light = 0.5 + 0.5 * n.dot(sun).max(0.0);
+    let mut albedo = surface.color.map(|c| c as f32);
+    if surface.windows && n.z.abs() < 0.5 {
+        // Floors every 3.5 m and window bays every 3 m along the wall.
+        let along = if n.x.abs() > n.y.abs() { hit.y } else { hit.x };
+        let floor = (hit.z / 3.5).fract();
+        let bay = (along / 3.0).rem_euclid(1.0);
+        if (0.3..0.8).contains(&floor) && (0.2..0.8).contains(&bay) && hit.z > 1.0 {
+            albedo = [albedo[0] * 0.35 + 30.0, albedo[1] * 0.4 + 40.0, albedo[2] * 0.45 + 60.0];
+            light = light.max(0.7);
+        }
+    }
+    let f = 1.0 - (-toi * fog).exp();
+    std::array::from_fn(|i| {
+        let lit = (albedo[i] * light).min(255.0);
+        (lit + (SKY_HORIZON[i] - lit) * f) as u8
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::tests::box_scene;
+
+    /// Independent slab test of a ray against axis-aligned boxes (and the ground below z = 0).
+    fn brute_force_depth(o: Vec3, d: Vec3, boxes: &[([f32; 3], [f32; 3])], range: f32) -> f32 {
+        let mut best = range;
+        let mut all = boxes.to_vec();
+        all.push(([500.0, 500.0, -0.5], [600.0, 600.0, 0.5]));
+        for (c, h) in all {
+            let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
+            for a in 0..3 {
+                let (lo, hi) = (c[a] - h[a], c[a] + h[a]);
+                if d[a].abs() < 1e-9 {
+                    if o[a] < lo || o[a] > hi {
+                        t0 = f32::INFINITY;
+                    }
+                } else {
+                    let (ta, tb) = ((lo - o[a]) / d[a], (hi - o[a]) / d[a]);
+                    t0 = t0.max(ta.min(tb));
+                    t1 = t1.min(ta.max(tb));
+                }
+            }
+            if t0 <= t1 && t0 < best {
+                best = t0;
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn depth_matches_brute_force_ray_box_intersection() {
+        let boxes = [
+            ([130.0, 100.0, 20.0], [5.0, 8.0, 20.0]),
+            ([100.0, 140.0, 10.0], [10.0, 3.0, 10.0]),
+            ([60.0, 90.0, 40.0], [6.0, 6.0, 40.0]),
+            ([100.0, 100.0, 2.0], [2.0, 2.0, 2.0]),
+        ];
+        let world = World::new(box_scene(&boxes));
+        let cam = Camera::new(CameraConfig { width: 48, height: 48, ..Default::default() }).unwrap();
+        let pose = Pose::level([100.0, 100.0, 15.0], 0.3);
+        let (mut checked, mut hits) = (0, 0);
+        for view in CameraView::ALL {
+            let frame = cam.render_view(&world, &pose, view, None);
+            for (k, ray) in cam.world_rays(&pose, view).enumerate() {
+                let expect = brute_force_depth(ray.origin, ray.dir, &boxes, 100.0);
+                assert!(
+                    (frame.depth[k] - expect).abs() < 0.02,
+                    "{view:?} pixel {k}: depth {} vs brute force {expect}",
+                    frame.depth[k]
+                );
+                checked += 1;
+                hits += (expect < 100.0) as usize;
+                assert_eq!(frame.depth[k] >= 100.0, frame.instance[k] == SKY_INSTANCE);
+            }
+        }
+        assert_eq!(checked, 5 * 48 * 48);
+        assert!(hits > checked / 3, "the scene should fill much of the views ({hits} hits)");
+    }
+
+    #[test]
+    fn views_look_where_they_should() {
+        // A tall box 30 m east: seen by the front camera at yaw 0, by the left camera at yaw -90 deg.
+        let world = World::new(box_scene(&[([130.0, 100.0, 50.0], [5.0, 20.0, 50.0])]));
+        let cam = Camera::new(CameraConfig::default()).unwrap();
+        let centre = (32 * 64 + 32) as usize;
+        let east = cam.render_view(&world, &Pose::level([100.0, 100.0, 20.0], 0.0), CameraView::Front, None);
+        assert!((east.depth[centre] - 25.0).abs() < 0.05, "{}", east.depth[centre]);
+        let left = cam.render_view(&world, &Pose::level([100.0, 100.0, 20.0], -std::f64::consts::FRAC_PI_2), CameraView::Left, None);
+        assert!((left.depth[centre] - 25.0).abs() < 0.05);
+        let down = cam.render_view(&world, &Pose::level([100.0, 100.0, 20.0], 0.0), CameraView::Down, None);
+        assert!((down.depth[centre] - 20.0).abs() < 0.05);
+        assert_eq!(down.instance[centre], crate::scene::GROUND_INSTANCE);
+        // Sky above the horizon in the rear view.
+        let rear = cam.render_view(&world, &Pose::level([100.0, 100.0, 20.0], 0.0), CameraView::Rear, None);
+        assert_eq!(rear.instance[64 + 32], SKY_INSTANCE);
+    }
+
+    #[test]
+    fn bad_camera_config_is_rejected() {
+        assert_eq!(Camera::new(CameraConfig { width: 0, ..Default::default() }).err(), Some(CameraError::Resolution(0, 64)));
+        assert!(Camera::new(CameraConfig { hfov_deg: f64::NAN, ..Default::default() }).is_err());
+    }
+}
