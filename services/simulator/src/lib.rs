@@ -3,3 +3,8 @@
 pub mod scene;
 pub mod trajectory;
 pub mod city;
+pub mod world;
+pub mod camera;
+pub mod flight;
+pub mod planner;
+pub mod assistance;

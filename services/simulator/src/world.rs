@@ -11,9 +11,10 @@ use rapier3d::prelude::*;
 
 use crate::scene::{InstanceKind, Primitive, Scene, Shape};
 
-/// `user_data` of colliders that are not scene primitives (the UAV and its take-off pad).
+/// `user_data` of the UAV's collider (every other collider indexes a [`Surface`]).
 pub const UAV_USER_DATA: u128 = u128::MAX;
-pub const PAD_USER_DATA: u128 = u128::MAX - 1;
+/// Instance id the take-off pad's pixels carry.
+pub const PAD_INSTANCE: u32 = u32::MAX;
 
 /// What a camera needs to shade a hit on one primitive.
 #[derive(Debug, Clone, Copy)]
@@ -31,8 +32,14 @@ pub struct Surface {
 pub struct World {
     scene: Scene,
     pub physics: PhysicsWorld,
+    /// One per scene primitive, then the take-off pad's.
     surfaces: Vec<Surface>,
+    pad: Option<ColliderHandle>,
 }
+
+/// The take-off pad: half extents and colour.
+const PAD_HALF_EXTENTS: [f32; 3] = [1.0, 1.0, 0.1];
+const PAD_COLOR: [u8; 3] = [235, 200, 40];
 
 /// Rapier's cylinders and cones stand along local `y`; ours along `z`.
 fn y_to_z() -> Quat {
@@ -81,9 +88,43 @@ impl World {
                 windows: building(p),
             });
         }
+        surfaces.push(Surface {
+            shape: Shape::Cuboid { half_extents: PAD_HALF_EXTENTS },
+            center: Vec3::ZERO,
+            rotation: Quat::IDENTITY,
+            color: PAD_COLOR,
+            instance: PAD_INSTANCE,
+            windows: false,
+        });
         // Static colliders reach the broad-phase BVH (and so scene queries) only after a step.
         physics.step();
-        Self { scene, physics, surfaces }
+        Self { scene, physics, surfaces, pad: None }
+    }
+
+    /// Places the take-off pad with its top face centred at `top` (replacing any earlier pad).
+    /// Call [`PhysicsWorld::detect_collisions`] (or step) before querying it.
+    pub fn place_pad(&mut self, top: Vector3<f64>) -> ColliderHandle {
+        self.remove_pad();
+        let center = glam_vec(&top) - Vec3::new(0.0, 0.0, PAD_HALF_EXTENTS[2]);
+        let [x, y, z] = PAD_HALF_EXTENTS;
+        let index = self.surfaces.len() - 1;
+        self.surfaces[index].center = center;
+        let handle = self.physics.insert_collider(
+            ColliderBuilder::cuboid(x, y, z).translation(center).user_data(index as u128),
+            None,
+        );
+        self.pad = Some(handle);
+        handle
+    }
+
+    pub fn remove_pad(&mut self) {
+        if let Some(h) = self.pad.take() {
+            self.physics.remove_collider(h);
+        }
+    }
+
+    pub fn pad(&self) -> Option<ColliderHandle> {
+        self.pad
     }
 
     pub fn scene(&self) -> &Scene {

@@ -1,0 +1,367 @@
+//! VLN episodes: `reset(episode spec) -> observation`, `step(action) -> outcome`.
+//!
+//! One decision step flies one policy waypoint: the action is validated, turned into a waypoint in
+//! the world frame, planned by the long-horizon planner, and tracked by the flight controller at
+//! the physics rate until the UAV settles. An episode ends on STOP, collision (contact with
+//! anything but the take-off pad), leaving the flight volume, being stuck (less than
+//! `stuck_min_progress_m` of motion over `stuck_window_steps` decision steps) or the step limit.
+//! Bad input is rejected with an error and leaves the environment as it was.
+
+use std::sync::mpsc::{Receiver, channel};
+
+use nalgebra::Vector3;
+use openvln_measures::{MeasureError, measure_episode};
+use openvln_schemas::{
+    Action, AssistanceLevel, CameraFrame, EndReason, EpisodeResult, EpisodeSpec, Hint, Observation,
+    PlanOutcome, StepInfo, UavState, Vec3,
+};
+use rapier3d::prelude::*;
+
+use crate::assistance::hint_for_level;
+use crate::camera::{Camera, CameraError};
+use crate::city::{CityError, generate_scene};
+use crate::config::SimConfig;
+use crate::flight::{Airframe, Controller, Reference};
+use crate::planner::{Obstacles, PlanError, plan};
+use crate::scene::{InstanceKind, Scene};
+use crate::trajectory::{BoundaryState, yaw_at};
+use crate::world::World;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Camera(#[from] CameraError),
+    #[error(transparent)]
+    Scene(#[from] CityError),
+    #[error("episode {episode}: scene {scene} has no object with instance id {id}")]
+    UnknownObject { episode: String, scene: u32, id: u32 },
+    #[error("episode {episode} is invalid: {reason}")]
+    InvalidEpisode { episode: String, reason: String },
+    #[error("invalid action: {0}")]
+    InvalidAction(String),
+    #[error("no episode is running: call reset first")]
+    NoEpisode,
+    #[error("episode {0} has ended ({1:?}); call reset to start another")]
+    EpisodeOver(String, EndReason),
+    #[error(transparent)]
+    Measure(#[from] MeasureError),
+}
+
+/// What one decision step returns.
+#[derive(Debug, Clone)]
+pub struct StepOutcome {
+    pub observation: Observation,
+    pub state: UavState,
+    pub collided: bool,
+    pub done: bool,
+    pub end_reason: Option<EndReason>,
+    pub info: StepInfo,
+}
+
+struct Episode {
+    spec: EpisodeSpec,
+    level: AssistanceLevel,
+    step: u32,
+    trajectory: Vec<Vec3>,
+    hints: Vec<Option<Hint>>,
+    end: Option<EndReason>,
+    collided_with: Option<u32>,
+}
+
+/// One simulated UAV in one scene at a time (scenes are generated on demand from their id).
+pub struct Env {
+    config: SimConfig,
+    camera: Camera,
+    controller: Controller,
+    world: Option<World>,
+    uav: Option<Airframe>,
+    episode: Option<Episode>,
+    events: Receiver<CollisionEvent>,
+    collector: ChannelEventCollector,
+}
+
+impl Env {
+    pub fn new(config: SimConfig) -> Result<Self, SimError> {
+        let camera = Camera::new(config.camera.clone())?;
+        let controller = Controller::new(config.airframe.clone(), config.controller.clone());
+        let (collision_tx, events) = channel();
+        let (force_tx, _) = channel();
+        let (tear_tx, _) = channel();
+        let collector = ChannelEventCollector::new(collision_tx, force_tx, tear_tx);
+        Ok(Self { config, camera, controller, world: None, uav: None, episode: None, events, collector })
+    }
+
+    /// Uses an already generated scene (instead of generating it from its id at reset).
+    pub fn with_scene(config: SimConfig, scene: Scene) -> Result<Self, SimError> {
+        let mut env = Self::new(config)?;
+        env.world = Some(World::new(scene));
+        Ok(env)
+    }
+
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    pub fn world(&self) -> Option<&World> {
+        self.world.as_ref()
+    }
+
+    fn load_scene(&mut self, id: u32) -> Result<(), SimError> {
+        if self.world.as_ref().is_some_and(|w| w.scene().id == id) {
+            return Ok(());
+        }
+        self.uav = None;
+        self.world = Some(World::new(generate_scene(id, &self.config.city)?));
+        Ok(())
+    }
+
+    /// Starts an episode and returns the first observation.
+    pub fn reset(&mut self, spec: EpisodeSpec, level: AssistanceLevel) -> Result<Observation, SimError> {
+        let invalid = |reason: String| SimError::InvalidEpisode { episode: spec.id.clone(), reason };
+        if !spec.start.is_finite() {
+            return Err(invalid(format!("start pose {:?} is not finite", spec.start)));
+        }
+        if spec.reference_path.is_empty() {
+            return Err(invalid("reference path is empty".into()));
+        }
+        if let Some(k) = spec.reference_path.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+            return Err(invalid(format!("reference path point {k} is not finite")));
+        }
+        self.load_scene(spec.scene)?;
+        let world = self.world.as_mut().expect("scene loaded");
+        let scene = world.scene();
+        match scene.instance(spec.target.instance_id) {
+            Some(i) if i.kind == InstanceKind::Object => {}
+            _ => {
+                return Err(SimError::UnknownObject { episode: spec.id.clone(), scene: scene.id, id: spec.target.instance_id });
+            }
+        }
+        let mut start = spec.start.position_vector();
+        let margin = self.config.episode.bounds_margin_m;
+        if !world.in_bounds(&start, margin) || start.z < 0.0 || start.z > self.config.episode.max_altitude_m {
+            return Err(invalid(format!("start position {:?} is outside the flight volume", spec.start.position)));
+        }
+        if let Some(old) = self.uav.take() {
+            old.remove(world);
+        }
+        world.remove_pad();
+        let radius = self.config.airframe.radius_m;
+        let below = world.clearance_below(&start, 1e3, None);
+        let mut pad = None;
+        if below - radius < self.config.episode.ground_start_m {
+            let surface = start.z - below;
+            pad = Some(world.place_pad(Vector3::new(start.x, start.y, surface + 0.2)));
+            start.z = surface + 0.2 + radius + 0.01;
+        }
+        let obstacles = Obstacles { world, uav: None, pad, radius };
+        if !obstacles.point_is_free(&start, 0.0) {
+            world.remove_pad();
+            return Err(invalid(format!("start position {:?} is inside an obstacle", spec.start.position)));
+        }
+        let pose = openvln_schemas::Pose::level(start.into(), spec.start.yaw);
+        let uav = Airframe::spawn(world, &self.config.airframe, &pose);
+        world.physics.detect_collisions(&(), &self.collector);
+        while self.events.try_recv().is_ok() {}
+        self.uav = Some(uav);
+        self.episode = Some(Episode {
+            spec,
+            level,
+            step: 0,
+            trajectory: vec![start.into()],
+            hints: Vec::new(),
+            end: None,
+            collided_with: None,
+        });
+        let state = uav.state(self.world.as_ref().expect("scene loaded"), false);
+        Ok(self.observe(&state))
+    }
+
+    fn validate(&self, action: &Action) -> Result<(), SimError> {
+        let e = &self.config.episode;
+        let fields = [("forward", action.forward), ("left", action.left), ("up", action.up), ("yaw_change", action.yaw_change)];
+        if let Some((name, v)) = fields.iter().find(|(_, v)| !v.is_finite()) {
+            return Err(SimError::InvalidAction(format!("{name} is {v}, not a finite number")));
+        }
+        let horizontal = action.forward.hypot(action.left);
+        if horizontal > e.max_horizontal_m + 1e-9 {
+            return Err(SimError::InvalidAction(format!(
+                "horizontal offset {horizontal:.3} m exceeds the {} m limit",
+                e.max_horizontal_m
+            )));
+        }
+        if action.up.abs() > e.max_vertical_m + 1e-9 {
+            return Err(SimError::InvalidAction(format!("vertical offset {} m exceeds the {} m limit", action.up, e.max_vertical_m)));
+        }
+        if action.yaw_change.abs() > e.max_yaw_change_deg.to_radians() + 1e-9 {
+            return Err(SimError::InvalidAction(format!(
+                "yaw change {:.1} degrees exceeds the {} degree limit",
+                action.yaw_change.to_degrees(),
+                e.max_yaw_change_deg
+            )));
+        }
+        Ok(())
+    }
+
+    /// Flies one decision step.
+    pub fn step(&mut self, action: Action) -> Result<StepOutcome, SimError> {
+        let episode = self.episode.as_ref().ok_or(SimError::NoEpisode)?;
+        if let Some(end) = episode.end {
+            return Err(SimError::EpisodeOver(episode.spec.id.clone(), end));
+        }
+        self.validate(&action)?;
+        let uav = self.uav.expect("an episode has a UAV");
+        let world = self.world.as_mut().expect("an episode has a world");
+        let before = uav.state(world, false);
+        let mut info = StepInfo {
+            distance_to_target_m: 0.0,
+            flown_m: 0.0,
+            physics_steps: 0,
+            plan: PlanOutcome::None,
+            collided_with: None,
+        };
+        let mut end = None;
+        if action.stop {
+            end = Some(EndReason::Stop);
+        } else {
+            let waypoint = action.target_from(&before.pose);
+            let obstacles = Obstacles { world, uav: Some(uav.body), pad: world.pad(), radius: self.config.airframe.radius_m };
+            let p0 = before.pose.position_vector();
+            let moving = BoundaryState { position: p0, velocity: Vector3::from(before.linear_velocity), acceleration: Vector3::zeros() };
+            let goal = Vector3::from(waypoint.position);
+            let planned = match plan(&obstacles, &moving, goal, &[], &self.config.planner) {
+                Err(PlanError::Trajectory(_)) => plan(&obstacles, &BoundaryState::at_rest(p0), goal, &[], &self.config.planner),
+                other => other,
+            };
+            let (trajectory, outcome) = match planned {
+                Ok(p) => (Some(p.trajectory), p.outcome),
+                Err(_) => (None, PlanOutcome::Blocked),
+            };
+            info.plan = outcome;
+            if let Some(traj) = trajectory {
+                let dt = self.config.airframe.physics_dt;
+                let settle = (self.config.episode.settle_time_s / dt).ceil() as u32;
+                let flight = (traj.duration() / dt).ceil() as u32;
+                let goal = traj.position(traj.duration());
+                let mut last = p0;
+                for k in 1..=flight + settle {
+                    let t = k as f64 * dt;
+                    let reference = Reference {
+                        position: traj.position(t),
+                        velocity: traj.velocity(t),
+                        acceleration: traj.acceleration(t),
+                        yaw: yaw_at(before.pose.yaw, waypoint.yaw, t, traj.duration()),
+                    };
+                    let kin = uav.kinematics(world);
+                    uav.apply(world, &self.controller.wrench(&reference, &kin));
+                    world.physics.step_with_events(&(), &self.collector);
+                    info.physics_steps += 1;
+                    let now = uav.kinematics(world);
+                    info.flown_m += (now.position - last).norm();
+                    last = now.position;
+                    if let Some(hit) = self.collision(world, &uav) {
+                        info.collided_with = Some(hit);
+                        end = Some(EndReason::Collision);
+                        break;
+                    }
+                    if k > flight
+                        && (now.position - goal).norm() < self.config.episode.settle_tolerance_m
+                        && now.velocity.norm() < 0.3
+                    {
+                        break;
+                    }
+                }
+            }
+        }
+        let world = self.world.as_ref().expect("an episode has a world");
+        let episode = self.episode.as_mut().expect("checked above");
+        let state = uav.state(world, end == Some(EndReason::Collision));
+        let p = state.pose.position_vector();
+        episode.step += 1;
+        episode.trajectory.push(p.into());
+        info.distance_to_target_m = (p - Vector3::from(episode.spec.target.position)).norm();
+        let e = &self.config.episode;
+        if end.is_none() && (!world.in_bounds(&p, e.bounds_margin_m) || p.z > e.max_altitude_m || p.z < -1.0) {
+            end = Some(EndReason::OutOfBounds);
+        }
+        let window = e.stuck_window_steps as usize;
+        if end.is_none() && window > 0 && episode.trajectory.len() > window {
+            let then = Vector3::from(episode.trajectory[episode.trajectory.len() - 1 - window]);
+            if (p - then).norm() < e.stuck_min_progress_m {
+                end = Some(EndReason::Stuck);
+            }
+        }
+        if end.is_none() && episode.step >= e.max_steps {
+            end = Some(EndReason::StepLimit);
+        }
+        episode.end = end;
+        episode.collided_with = info.collided_with;
+        let observation = self.observe(&state);
+        Ok(StepOutcome { collided: state.collided, done: end.is_some(), end_reason: end, state, observation, info })
+    }
+
+    /// The first contact of the UAV with anything but its pad since the last call, as an instance id.
+    fn collision(&self, world: &World, uav: &Airframe) -> Option<u32> {
+        let mut hit = None;
+        while let Ok(event) = self.events.try_recv() {
+            if let CollisionEvent::Started(a, b, _) = event {
+                let other = if a == uav.collider { b } else if b == uav.collider { a } else { continue };
+                if Some(other) != world.pad() && hit.is_none() {
+                    hit = Some(world.instance_of(other).unwrap_or(u32::MAX));
+                }
+            }
+        }
+        hit
+    }
+
+    fn observe(&mut self, state: &UavState) -> Observation {
+        let world = self.world.as_ref().expect("an episode has a world");
+        let uav = self.uav.expect("an episode has a UAV");
+        let frames: Vec<CameraFrame> = self.camera.render(world, &state.pose, Some(uav.body));
+        let episode = self.episode.as_mut().expect("an episode is running");
+        let altitude = world.clearance_below(&state.pose.position_vector(), 1e3, Some(uav.body)) - self.config.airframe.radius_m;
+        let hint = hint_for_level(
+            episode.level,
+            &self.config.assistance,
+            &frames,
+            state,
+            altitude,
+            &episode.spec.reference_path,
+            episode.spec.target.instance_id,
+        );
+        episode.hints.push(hint);
+        Observation { step: episode.step, state: *state, frames, instruction: episode.spec.instruction.clone(), hint }
+    }
+
+    /// The running or finished episode's result with its metrics.
+    pub fn result(&self) -> Result<EpisodeResult, SimError> {
+        let ep = self.episode.as_ref().ok_or(SimError::NoEpisode)?;
+        let end = ep.end.unwrap_or(EndReason::StepLimit);
+        let metrics = measure_episode(
+            &self.config.measures,
+            &ep.trajectory,
+            end == EndReason::Stop,
+            ep.spec.target.position,
+            &ep.spec.reference_path,
+        )?;
+        Ok(EpisodeResult {
+            episode_id: ep.spec.id.clone(),
+            scene: ep.spec.scene,
+            split: ep.spec.split,
+            level: ep.level,
+            steps: ep.step,
+            end_reason: end,
+            metrics,
+            trajectory: ep.trajectory.clone(),
+            hints: ep.hints.clone(),
+        })
+    }
+
+    /// Whether the current episode has ended, and why.
+    pub fn end_reason(&self) -> Option<EndReason> {
+        self.episode.as_ref().and_then(|e| e.end)
+    }
+}
