@@ -1,1 +1,35 @@
-fn main(){}
+//! `openvln`: the command-line tool of the openvln platform.
+
+mod bench;
+mod sim;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "openvln", version, about = "Aerial vision-language navigation: simulate, benchmark, train")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The simulator: scenes, camera renders, scripted flights.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
+    /// Speed benchmarks that print a table.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    match Cli::parse().command {
+        Command::Sim(c) => sim::run(c),
+        Command::Bench(c) => bench::run(c),
+    }
+}

@@ -262,7 +262,7 @@ impl Env {
                     let now = uav.kinematics(world);
                     info.flown_m += (now.position - last).norm();
                     last = now.position;
-                    if let Some(hit) = self.collision(world, &uav) {
+                    if let Some(hit) = first_collision(&self.events, world, &uav) {
                         info.collided_with = Some(hit);
                         end = Some(EndReason::Collision);
                         break;
@@ -301,20 +301,6 @@ impl Env {
         episode.collided_with = info.collided_with;
         let observation = self.observe(&state);
         Ok(StepOutcome { collided: state.collided, done: end.is_some(), end_reason: end, state, observation, info })
-    }
-
-    /// The first contact of the UAV with anything but its pad since the last call, as an instance id.
-    fn collision(&self, world: &World, uav: &Airframe) -> Option<u32> {
-        let mut hit = None;
-        while let Ok(event) = self.events.try_recv() {
-            if let CollisionEvent::Started(a, b, _) = event {
-                let other = if a == uav.collider { b } else if b == uav.collider { a } else { continue };
-                if Some(other) != world.pad() && hit.is_none() {
-                    hit = Some(world.instance_of(other).unwrap_or(u32::MAX));
-                }
-            }
-        }
-        hit
     }
 
     fn observe(&mut self, state: &UavState) -> Observation {
@@ -364,4 +350,19 @@ impl Env {
     pub fn end_reason(&self) -> Option<EndReason> {
         self.episode.as_ref().and_then(|e| e.end)
     }
+}
+
+/// The first contact of the UAV with anything but its pad among the pending events, as an
+/// instance id.
+fn first_collision(events: &Receiver<CollisionEvent>, world: &World, uav: &Airframe) -> Option<u32> {
+    let mut hit = None;
+    while let Ok(event) = events.try_recv() {
+        if let CollisionEvent::Started(a, b, _) = event {
+            let other = if a == uav.collider { b } else if b == uav.collider { a } else { continue };
+            if Some(other) != world.pad() && hit.is_none() {
+                hit = Some(world.instance_of(other).unwrap_or(u32::MAX));
+            }
+        }
+    }
+    hit
 }

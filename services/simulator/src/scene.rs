@@ -136,7 +136,11 @@ impl Scene {
     pub fn max_height(&self) -> f32 {
         self.primitives
             .iter()
-            .map(|p| p.center[2] + p.shape.local_half_extents().iter().cloned().fold(0.0, f32::max))
+            .map(|p| {
+                let h = p.shape.local_half_extents();
+                let up = if p.roll == 0.0 && p.pitch == 0.0 { h[2] } else { h.into_iter().fold(0.0, f32::max) };
+                p.center[2] + up
+            })
             .fold(0.0, f32::max)
     }
 

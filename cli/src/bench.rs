@@ -1,0 +1,40 @@
+//! `openvln bench ...`
+
+use anyhow::Result;
+use clap::Subcommand;
+use openvln_simulator::bench::{BenchOptions, markdown, run as run_bench};
+
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// Ray casts, rendering, physics and decision steps per second (1 thread and all cores).
+    Sim {
+        #[arg(long, default_value_t = 0)]
+        scene: u32,
+        /// Camera poses per rendering measurement.
+        #[arg(long, default_value_t = 200)]
+        poses: usize,
+        /// Scripted episodes per thread for the decision-step measurement.
+        #[arg(long, default_value_t = 4)]
+        episodes: usize,
+        /// Also write the rows as JSON here.
+        #[arg(long)]
+        json: Option<std::path::PathBuf>,
+    },
+}
+
+pub fn run(command: BenchCommand) -> Result<()> {
+    match command {
+        BenchCommand::Sim { scene, poses, episodes, json } => {
+            let options = BenchOptions { scene, poses, episodes, ..Default::default() };
+            let bar = indicatif::ProgressBar::new_spinner();
+            bar.enable_steady_tick(std::time::Duration::from_millis(200));
+            let rows = run_bench(&options, |what| bar.set_message(what.to_string()))?;
+            bar.finish_and_clear();
+            println!("{}", markdown(&rows));
+            if let Some(path) = json {
+                std::fs::write(&path, serde_json::to_string_pretty(&rows)?)?;
+            }
+            Ok(())
+        }
+    }
+}

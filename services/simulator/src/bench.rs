@@ -1,0 +1,196 @@
+//! `openvln bench sim`: ray casts, rendering, physics and decision steps per second, measured on
+//! one thread and on all cores in one run.
+
+use std::time::Instant;
+
+use nalgebra::Vector3;
+use openvln_schemas::{AssistanceLevel, EpisodeSpec, Pose};
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+
+use crate::camera::{Camera, CameraConfig, query_pipeline};
+use crate::config::SimConfig;
+use crate::env::Env;
+use crate::flight::{Airframe, Controller, Reference};
+use crate::planner::Obstacles;
+use crate::route::scripted_episode;
+use crate::world::World;
+
+/// One measured figure.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct BenchRow {
+    pub what: String,
+    pub threads: usize,
+    pub value: f64,
+    pub unit: &'static str,
+}
+
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    pub scene: u32,
+    /// Camera poses per rendering measurement.
+    pub poses: usize,
+    /// Scripted episodes per decision-step measurement (per thread count).
+    pub episodes: usize,
+    pub physics_steps: usize,
+}
+
+impl Default for BenchOptions {
+    fn default() -> Self {
+        Self { scene: 0, poses: 200, episodes: 4, physics_steps: 20_000 }
+    }
+}
+
+fn pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool")
+}
+
+/// Free camera poses spread over the scene, 10 to 60 m up.
+fn sample_poses(world: &World, n: usize) -> Vec<Pose> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let [w, h] = world.scene().size;
+    let obstacles = Obstacles { world, uav: None, pad: None, radius: 0.3 };
+    let mut poses = Vec::with_capacity(n);
+    while poses.len() < n {
+        let p = Vector3::new(rng.random_range(0.0..w as f64), rng.random_range(0.0..h as f64), rng.random_range(10.0..60.0));
+        if obstacles.point_is_free(&p, 1.0) {
+            poses.push(Pose::level(p.into(), rng.random_range(-3.14..3.14)));
+        }
+    }
+    poses
+}
+
+/// Bare rapier queries: the renderer's rays (same kind, range and row-parallel layout), nothing else.
+fn bare_ray_casts(world: &World, camera: &Camera, poses: &[Pose]) -> (f64, usize) {
+    let w = camera.config().width as usize;
+    let range = camera.config().max_range_m as f32;
+    let rays: Vec<Vec<_>> = poses
+        .iter()
+        .flat_map(|p| openvln_schemas::CameraView::ALL.map(|v| camera.world_rays(p, v).collect::<Vec<_>>()))
+        .collect();
+    let start = Instant::now();
+    let mut total = 0usize;
+    for view in &rays {
+        let sum: f32 = view
+            .par_chunks(w)
+            .map(|row| {
+                let q = query_pipeline(world, None);
+                row.iter().map(|r| q.cast_ray(r, range, true).map_or(range, |h| h.1)).sum::<f32>()
+            })
+            .sum();
+        std::hint::black_box(sum);
+        total += view.len();
+    }
+    (start.elapsed().as_secs_f64(), total)
+}
+
+fn render_all(world: &World, camera: &Camera, poses: &[Pose]) -> f64 {
+    let start = Instant::now();
+    for p in poses {
+        std::hint::black_box(camera.render(world, p, None));
+    }
+    start.elapsed().as_secs_f64()
+}
+
+fn scripted_episodes(world: &World, n: usize) -> Vec<EpisodeSpec> {
+    let objects: Vec<_> = world.scene().objects().collect();
+    (0..)
+        .map(|k: usize| scripted_episode(world, objects[(k * 37) % objects.len()], 120.0, k as u64))
+        .take(n * 8)
+        .flatten()
+        .take(n)
+        .collect()
+}
+
+/// Flies scripted episodes to the end; returns (decision steps, seconds).
+fn fly(config: &SimConfig, world_scene: &crate::scene::Scene, episodes: &[EpisodeSpec]) -> (usize, f64) {
+    let mut env = Env::with_scene(config.clone(), world_scene.clone()).expect("valid config");
+    let start = Instant::now();
+    let mut steps = 0;
+    for spec in episodes {
+        let path = spec.reference_path.clone();
+        let mut obs = env.reset(spec.clone(), AssistanceLevel::L1).expect("scripted episode is valid");
+        loop {
+            let action = crate::scripted::follow_reference(&obs.state, &path, &config.episode);
+            let out = env.step(action).expect("scripted action is valid");
+            steps += 1;
+            obs = out.observation;
+            if out.done {
+                break;
+            }
+        }
+    }
+    (steps, start.elapsed().as_secs_f64())
+}
+
+/// Runs every measurement; `progress` is told what is being measured.
+pub fn run(options: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, crate::env::SimError> {
+    let config = SimConfig::default();
+    let scene = crate::city::generate_scene(options.scene, &config.city)?;
+    let world = World::new(scene.clone());
+    let poses = sample_poses(&world, options.poses);
+    let all = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut threads = vec![1];
+    if all > 1 {
+        threads.push(all);
+    }
+    let mut rows = Vec::new();
+    for &size in &[64u32, 128] {
+        let camera = Camera::new(CameraConfig { width: size, height: size, ..config.camera.clone() })?;
+        for &t in &threads {
+            progress(&format!("rendering {size}x{size} on {t} thread(s)"));
+            let (bare, rays) = pool(t).install(|| bare_ray_casts(&world, &camera, &poses));
+            let render = pool(t).install(|| render_all(&world, &camera, &poses));
+            let label = format!("{size}x{size}");
+            rows.push(BenchRow { what: format!("raw rapier ray casts ({label} rays)"), threads: t, value: rays as f64 / bare, unit: "rays/s" });
+            rows.push(BenchRow { what: format!("observations, 5 views RGB-D {label}"), threads: t, value: poses.len() as f64 / render, unit: "obs/s" });
+            rows.push(BenchRow { what: format!("rendering / bare queries ({label})"), threads: t, value: render / bare, unit: "ratio" });
+        }
+    }
+
+    progress("physics steps");
+    let mut phys_world = World::new(scene.clone());
+    let uav = Airframe::spawn(&mut phys_world, &config.airframe, &poses[0]);
+    let controller = Controller::new(config.airframe.clone(), config.controller.clone());
+    let hold = Reference::hold(poses[0].position_vector(), 0.0);
+    let start = Instant::now();
+    for _ in 0..options.physics_steps {
+        let k = uav.kinematics(&phys_world);
+        uav.apply(&mut phys_world, &controller.wrench(&hold, &k));
+        phys_world.physics.step();
+    }
+    rows.push(BenchRow {
+        what: "physics steps (UAV + controller, 1/60 s)".into(),
+        threads: 1,
+        value: options.physics_steps as f64 / start.elapsed().as_secs_f64(),
+        unit: "steps/s",
+    });
+
+    let episodes = scripted_episodes(&world, options.episodes * all.max(1));
+    for &t in &threads {
+        progress(&format!("scripted flight on {t} thread(s)"));
+        let (steps, secs) = if t == 1 {
+            pool(1).install(|| fly(&config, &scene, &episodes[..options.episodes.min(episodes.len())]))
+        } else {
+            // One environment per core, each rendering on its own thread.
+            let chunks: Vec<_> = episodes.chunks(episodes.len().div_ceil(t).max(1)).collect();
+            let start = Instant::now();
+            let steps: usize = pool(t).install(|| {
+                chunks.par_iter().map(|c| pool(1).install(|| fly(&config, &scene, c).0)).sum()
+            });
+            (steps, start.elapsed().as_secs_f64())
+        };
+        rows.push(BenchRow { what: "decision steps, scripted flight, 5x64x64 RGB-D".into(), threads: t, value: steps as f64 / secs, unit: "steps/s" });
+    }
+    Ok(rows)
+}
+
+/// The rows as a Markdown table.
+pub fn markdown(rows: &[BenchRow]) -> String {
+    let mut s = String::from("| measurement | threads | value | unit |\n|---|---:|---:|---|\n");
+    for r in rows {
+        let v = if r.unit == "ratio" { format!("{:.3}", r.value) } else { format!("{:.0}", r.value) };
+        s.push_str(&format!("| {} | {} | {} | {} |\n", r.what, r.threads, v, r.unit));
+    }
+    s
+}
