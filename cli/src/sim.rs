@@ -17,6 +17,11 @@ use openvln_simulator::world::World;
 
 #[derive(Subcommand)]
 pub enum SimCommand {
+    /// Print the full configuration (defaults, or a file with its environment overrides) as TOML.
+    Config {
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
     /// List the scene set: style, size, primitive and object counts, content hash.
     Scenes {
         #[arg(long)]
@@ -70,6 +75,10 @@ fn parse_pose(s: &str) -> Result<Pose, String> {
 
 pub fn run(command: SimCommand) -> Result<()> {
     match command {
+        SimCommand::Config { config } => {
+            print!("{}", toml::to_string_pretty(&SimConfig::load(config.as_deref())?)?);
+            Ok(())
+        }
         SimCommand::Scenes { config } => {
             let config = SimConfig::load(config.as_deref())?;
             println!("| scene | style | size (m) | primitives | objects | categories | tallest (m) | hash |");

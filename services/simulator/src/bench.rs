@@ -66,12 +66,12 @@ fn bare_ray_casts(world: &World, camera: &Camera, poses: &[Pose]) -> (f64, usize
     let range = camera.config().max_range_m as f32;
     let rays: Vec<Vec<_>> = poses
         .iter()
-        .flat_map(|p| openvln_schemas::CameraView::ALL.map(|v| camera.world_rays(p, v).collect::<Vec<_>>()))
+        .map(|p| openvln_schemas::CameraView::ALL.iter().flat_map(|&v| camera.world_rays(p, v)).collect::<Vec<_>>())
         .collect();
     let start = Instant::now();
     let mut total = 0usize;
-    for view in &rays {
-        let sum: f32 = view
+    for pose_rays in &rays {
+        let sum: f32 = pose_rays
             .par_chunks(w)
             .map(|row| {
                 let q = query_pipeline(world, None);
@@ -79,7 +79,7 @@ fn bare_ray_casts(world: &World, camera: &Camera, poses: &[Pose]) -> (f64, usize
             })
             .sum();
         std::hint::black_box(sum);
-        total += view.len();
+        total += pose_rays.len();
     }
     (start.elapsed().as_secs_f64(), total)
 }

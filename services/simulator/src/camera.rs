@@ -8,12 +8,13 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 use openvln_schemas::{CameraFrame, CameraView, Pose};
-use rapier3d::glamx::Vec3;
+use rapier3d::glamx::{Mat3, Vec3};
 use rapier3d::prelude::*;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::scene::SKY_INSTANCE;
+use crate::flight::glam_quat;
 use crate::world::{Surface, World, glam_vec, surface_normal};
 
 /// Camera settings. Defaults follow TravelUAV's cameras at a lower resolution.
@@ -28,7 +29,8 @@ pub struct CameraConfig {
     pub hfov_deg: f64,
     /// Depth range in metres (default 100): farther hits read as this value and as sky.
     pub max_range_m: f64,
-    /// Distance at which fog hides 63% of a surface's colour (default 250 m).
+    /// Distance at which fog hides half of a surface's colour (default 250 m); fog grows as
+    /// `d / (d + fog_distance)`, which is cheaper than an exponential and looks the same here.
     pub fog_distance_m: f64,
 }
 
@@ -82,10 +84,11 @@ pub fn view_rotation(view: CameraView) -> UnitQuaternion<f64> {
 /// Precomputed per-pixel ray directions in the camera frame.
 pub struct Camera {
     config: CameraConfig,
-    rays: Vec<Vector3<f64>>,
+    rays: Vec<Vec3>,
 }
 
-const SUN: [f32; 3] = [0.42, 0.28, 0.86];
+/// Unit vector towards the sun.
+const SUN: [f32; 3] = [0.4212, 0.2808, 0.8625];
 const SKY_HORIZON: [f32; 3] = [205.0, 218.0, 232.0];
 const SKY_ZENITH: [f32; 3] = [105.0, 150.0, 215.0];
 
@@ -100,7 +103,7 @@ impl Camera {
             for u in 0..w {
                 let left = -((2.0 * (u as f64 + 0.5) / w as f64) - 1.0) * tan_h;
                 let up = -((2.0 * (v as f64 + 0.5) / h as f64) - 1.0) * tan_v;
-                rays.push(Vector3::new(1.0, left, up).normalize());
+                rays.push(glam_vec(&Vector3::new(1.0, left, up).normalize()));
             }
         }
         Ok(Self { config, rays })
@@ -110,43 +113,58 @@ impl Camera {
         &self.config
     }
 
-    /// World-frame rays of one view from the UAV at `pose` (cameras follow yaw only).
+    /// Camera-to-world rotation of one view from the UAV at `pose` (cameras follow yaw only).
+    fn view_matrix(&self, pose: &Pose, view: CameraView) -> Mat3 {
+        Mat3::from_quat(glam_quat(&(UnitQuaternion::from_euler_angles(0.0, 0.0, pose.yaw) * view_rotation(view))))
+    }
+
+    /// World-frame rays of one view from the UAV at `pose`, row-major.
     pub fn world_rays(&self, pose: &Pose, view: CameraView) -> impl Iterator<Item = Ray> + '_ {
-        let rot = UnitQuaternion::from_euler_angles(0.0, 0.0, pose.yaw) * view_rotation(view);
+        let rot = self.view_matrix(pose, view);
         let origin = glam_vec(&pose.position_vector());
-        self.rays.iter().map(move |d| Ray::new(origin, glam_vec(&(rot * d))))
+        self.rays.iter().map(move |d| Ray::new(origin, rot * *d))
     }
 
     /// Renders all five views from `pose`, ignoring the colliders of `exclude` (the UAV itself).
+    /// The rows of all views form one parallel job, so short views do not leave cores idle.
     pub fn render(&self, world: &World, pose: &Pose, exclude: Option<RigidBodyHandle>) -> Vec<CameraFrame> {
-        CameraView::ALL.iter().map(|&v| self.render_view(world, pose, v, exclude)).collect()
+        self.render_views(world, pose, &CameraView::ALL, exclude)
     }
 
-    pub fn render_view(
+    pub fn render_view(&self, world: &World, pose: &Pose, view: CameraView, exclude: Option<RigidBodyHandle>) -> CameraFrame {
+        self.render_views(world, pose, &[view], exclude).pop().expect("one view requested")
+    }
+
+    pub fn render_views(
         &self,
         world: &World,
         pose: &Pose,
-        view: CameraView,
+        views: &[CameraView],
         exclude: Option<RigidBodyHandle>,
-    ) -> CameraFrame {
+    ) -> Vec<CameraFrame> {
         let (w, h) = (self.config.width as usize, self.config.height as usize);
-        let mut rgb = vec![0u8; w * h * 3];
-        let mut depth = vec![0f32; w * h];
-        let mut instance = vec![0u32; w * h];
-        let rays: Vec<Ray> = self.world_rays(pose, view).collect();
+        let n = views.len() * w * h;
+        let mut rgb = vec![0u8; n * 3];
+        let mut depth = vec![0f32; n];
+        let mut instance = vec![0u32; n];
         let range = self.config.max_range_m as f32;
-        let fog = 1.0 / self.config.fog_distance_m as f32;
+        let fog = self.config.fog_distance_m as f32;
+        let origin = glam_vec(&pose.position_vector());
+        let rotations: Vec<Mat3> = views.iter().map(|&v| self.view_matrix(pose, v)).collect();
         rgb.par_chunks_mut(w * 3)
             .zip(depth.par_chunks_mut(w))
             .zip(instance.par_chunks_mut(w))
-            .zip(rays.par_chunks(w))
-            .for_each(|(((rgb, depth), inst), rays)| {
+            .enumerate()
+            .for_each(|(row, ((rgb, depth), inst))| {
+                let rot = rotations[row / h];
+                let dirs = &self.rays[(row % h) * w..(row % h + 1) * w];
                 // QueryPipeline is not Sync, so each task builds its own (cheap).
                 let query = query_pipeline(world, exclude);
-                for (k, ray) in rays.iter().enumerate() {
-                    let hit = query.cast_ray(ray, range, true);
+                for (k, dir) in dirs.iter().enumerate() {
+                    let ray = Ray::new(origin, rot * *dir);
+                    let hit = query.cast_ray(&ray, range, true);
                     let (colour, d, id) = match hit.and_then(|(c, toi)| world.surface(c).map(|s| (s, toi))) {
-                        Some((surface, toi)) => (shade(surface, ray, toi, fog), toi, surface.instance),
+                        Some((surface, toi)) => (shade(surface, &ray, toi, fog), toi, surface.instance),
                         None => (sky(ray.dir), range, SKY_INSTANCE),
                     };
                     rgb[3 * k..3 * k + 3].copy_from_slice(&colour);
@@ -154,7 +172,21 @@ impl Camera {
                     inst[k] = id;
                 }
             });
-        CameraFrame { view, width: w as u32, height: h as u32, rgb, depth, instance }
+        views
+            .iter()
+            .enumerate()
+            .map(|(i, &view)| {
+                let px = i * w * h..(i + 1) * w * h;
+                CameraFrame {
+                    view,
+                    width: w as u32,
+                    height: h as u32,
+                    rgb: rgb[px.start * 3..px.end * 3].to_vec(),
+                    depth: depth[px.clone()].to_vec(),
+                    instance: instance[px].to_vec(),
+                }
+            })
+            .collect()
     }
 }
 
@@ -168,14 +200,15 @@ pub fn query_pipeline(world: &World, exclude: Option<RigidBodyHandle>) -> QueryP
 }
 
 fn sky(dir: Vec3) -> [u8; 3] {
-    let t = dir.z.clamp(0.0, 1.0).sqrt();
+    let z = dir.z.clamp(0.0, 1.0);
+    let t = z * (2.0 - z);
     std::array::from_fn(|i| (SKY_HORIZON[i] + (SKY_ZENITH[i] - SKY_HORIZON[i]) * t) as u8)
 }
 
 fn shade(surface: &Surface, ray: &Ray, toi: f32, fog: f32) -> [u8; 3] {
     let hit = ray.origin + ray.dir * toi;
     let n = surface_normal(surface, hit);
-    let sun = Vec3::from_array(SUN).normalize();
+    let sun = Vec3::from_array(SUN);
     let mut light = 0.5 + 0.5 * n.dot(sun).max(0.0);
     let mut albedo = surface.color.map(|c| c as f32);
     if surface.windows && n.z.abs() < 0.5 {
@@ -188,7 +221,7 @@ fn shade(surface: &Surface, ray: &Ray, toi: f32, fog: f32) -> [u8; 3] {
             light = light.max(0.7);
         }
     }
-    let f = 1.0 - (-toi * fog).exp();
+    let f = toi / (toi + fog);
     std::array::from_fn(|i| {
         let lit = (albedo[i] * light).min(255.0);
         (lit + (SKY_HORIZON[i] - lit) * f) as u8

@@ -157,6 +157,9 @@ impl Env {
             pad = Some(world.place_pad(Vector3::new(start.x, start.y, surface + 0.2)));
             start.z = surface + 0.2 + radius + 0.01;
         }
+        // Puts the pad into the query BVH; done before the UAV exists so no touching pair forms
+        // outside a physics step.
+        world.physics.detect_collisions(&(), &());
         let obstacles = Obstacles { world, uav: None, pad, radius };
         if !obstacles.point_is_free(&start, 0.0) {
             world.remove_pad();
@@ -164,7 +167,6 @@ impl Env {
         }
         let pose = openvln_schemas::Pose::level(start.into(), spec.start.yaw);
         let uav = Airframe::spawn(world, &self.config.airframe, &pose);
-        world.physics.detect_collisions(&(), &self.collector);
         while self.events.try_recv().is_ok() {}
         self.uav = Some(uav);
         self.episode = Some(Episode {
@@ -365,4 +367,189 @@ fn first_collision(events: &Receiver<CollisionEvent>, world: &World, uav: &Airfr
         }
     }
     hit
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Instance;
+    use crate::world::tests::box_scene;
+    use openvln_schemas::{Pose, TargetObject};
+
+    const TARGET: u32 = 100;
+
+    /// Open ground, a wall at x = 130, and a target object at (100, 160).
+    fn scene() -> Scene {
+        let mut s = box_scene(&[([130.0, 100.0, 30.0], [1.0, 30.0, 30.0])]);
+        s.primitives.push(crate::scene::Primitive::upright(
+            crate::scene::Shape::Cuboid { half_extents: [2.0, 2.0, 2.0] },
+            [100.0, 160.0, 2.0],
+            0.0,
+            [220, 30, 30],
+            TARGET,
+        ));
+        s.instances.push(Instance {
+            id: TARGET,
+            kind: InstanceKind::Object,
+            category: "container".into(),
+            colour: "red".into(),
+            size: [4.0, 4.0, 4.0],
+            position: [100.0, 160.0, 2.0],
+            placement: None,
+        });
+        s
+    }
+
+    fn spec(start: [f64; 3], yaw: f64) -> EpisodeSpec {
+        EpisodeSpec {
+            id: "test".into(),
+            scene: 0,
+            split: None,
+            start: Pose::level(start, yaw),
+            instruction: "fly to the red container".into(),
+            target: TargetObject { instance_id: TARGET, category: "container".into(), position: [100.0, 160.0, 2.0] },
+            reference_path: crate::route::densify(
+                &[Vector3::new(start[0], start[1], start[2]), Vector3::new(100.0, 100.0, 10.0), Vector3::new(100.0, 150.0, 10.0)],
+                2.0,
+            ),
+        }
+    }
+
+    fn env(config: SimConfig) -> Env {
+        Env::with_scene(config, scene()).unwrap()
+    }
+
+    #[test]
+    fn takes_off_from_the_pad_without_a_collision() {
+        let mut e = env(SimConfig::default());
+        let obs = e.reset(spec([100.0, 100.0, 0.5], 0.0), AssistanceLevel::L1).unwrap();
+        assert_eq!(obs.hint, Some(Hint::TakeOff));
+        assert_eq!(obs.frames.len(), 5);
+        let out = e.step(Action::fly(0.0, 0.0, 5.0, 0.0)).unwrap();
+        assert!(!out.collided && !out.done, "{:?}", out.end_reason);
+        assert!((out.state.pose.position[2] - 5.7).abs() < 0.4, "{:?}", out.state.pose.position);
+        assert!(out.info.physics_steps > 30);
+    }
+
+    #[test]
+    fn flying_into_a_wall_ends_the_episode_as_a_collision() {
+        let mut config = SimConfig::default();
+        config.planner.avoid_obstacles = false;
+        let mut e = env(config);
+        e.reset(spec([125.0, 100.0, 10.0], 0.0), AssistanceLevel::L3).unwrap();
+        let out = e.step(Action::fly(8.0, 0.0, 0.0, 0.0)).unwrap();
+        assert!(out.collided && out.done);
+        assert_eq!(out.end_reason, Some(EndReason::Collision));
+        assert_eq!(out.info.collided_with, Some(2), "the wall's instance");
+        assert!(matches!(e.step(Action::fly(1.0, 0.0, 0.0, 0.0)), Err(SimError::EpisodeOver(..))));
+        assert_eq!(e.result().unwrap().end_reason, EndReason::Collision);
+    }
+
+    #[test]
+    fn planner_keeps_the_uav_off_the_wall() {
+        let mut e = env(SimConfig::default());
+        e.reset(spec([125.0, 100.0, 10.0], 0.0), AssistanceLevel::L3).unwrap();
+        let out = e.step(Action::fly(8.0, 0.0, 0.0, 0.0)).unwrap();
+        assert!(!out.collided, "{:?}", out.info);
+        assert_eq!(out.info.plan, PlanOutcome::Replanned);
+    }
+
+    #[test]
+    fn bad_actions_are_rejected_and_the_world_stays_usable() {
+        let mut e = env(SimConfig::default());
+        e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L1).unwrap();
+        for bad in [Action::fly(f64::NAN, 0.0, 0.0, 0.0), Action::fly(9.0, 9.0, 0.0, 0.0), Action::fly(0.0, 0.0, 6.0, 0.0), Action::fly(0.0, 0.0, 0.0, 4.0)] {
+            let err = e.step(bad).unwrap_err();
+            assert!(matches!(err, SimError::InvalidAction(_)), "{err}");
+        }
+        let msg = e.step(Action::fly(f64::NAN, 0.0, 0.0, 0.0)).unwrap_err().to_string();
+        assert!(msg.contains("forward is NaN"), "{msg}");
+        let out = e.step(Action::fly(5.0, 0.0, 0.0, 0.0)).unwrap();
+        assert_eq!(out.observation.step, 1, "rejected actions do not count as steps");
+        assert!((out.state.pose.position[0] - 105.0).abs() < 0.4);
+    }
+
+    #[test]
+    fn bad_episodes_are_rejected_with_the_reason() {
+        let mut e = env(SimConfig::default());
+        let mut s = spec([100.0, 100.0, 10.0], 0.0);
+        s.target.instance_id = 999;
+        assert!(matches!(e.reset(s, AssistanceLevel::L1), Err(SimError::UnknownObject { id: 999, .. })));
+        let inside = spec([130.0, 100.0, 10.0], 0.0);
+        assert!(e.reset(inside, AssistanceLevel::L1).unwrap_err().to_string().contains("inside an obstacle"));
+        let mut s = spec([100.0, 100.0, 10.0], 0.0);
+        s.reference_path.clear();
+        assert!(e.reset(s, AssistanceLevel::L1).unwrap_err().to_string().contains("reference path is empty"));
+        let mut s = spec([100.0, 100.0, 10.0], 0.0);
+        s.scene = 99;
+        let msg = e.reset(s, AssistanceLevel::L1).unwrap_err().to_string();
+        assert!(msg.contains("99"), "{msg}");
+        assert!(matches!(Env::new(SimConfig::default()).unwrap().step(Action::STOP), Err(SimError::NoEpisode)));
+    }
+
+    #[test]
+    fn stopping_near_the_target_succeeds() {
+        let mut e = env(SimConfig::default());
+        e.reset(spec([100.0, 150.0, 10.0], 0.0), AssistanceLevel::L1).unwrap();
+        let out = e.step(Action::STOP).unwrap();
+        assert_eq!(out.end_reason, Some(EndReason::Stop));
+        let r = e.result().unwrap();
+        assert!(r.metrics.success && r.metrics.oracle_success);
+        assert!(r.metrics.navigation_error_m < 0.5);
+    }
+
+    #[test]
+    fn hovering_in_place_is_stuck_and_leaving_the_map_ends_the_episode() {
+        let mut e = env(SimConfig::default());
+        e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L3).unwrap();
+        let mut last = None;
+        for _ in 0..20 {
+            let out = e.step(Action::fly(0.0, 0.0, 0.0, 0.3)).unwrap();
+            if out.done {
+                last = out.end_reason;
+                break;
+            }
+        }
+        assert_eq!(last, Some(EndReason::Stuck));
+
+        let mut config = SimConfig::default();
+        config.episode.bounds_margin_m = 5.0;
+        let mut e = env(config);
+        e.reset(spec([4.0, 100.0, 10.0], std::f64::consts::PI), AssistanceLevel::L3).unwrap();
+        let out = e.step(Action::fly(10.0, 0.0, 0.0, 0.0)).unwrap();
+        assert_eq!(out.end_reason, Some(EndReason::OutOfBounds));
+    }
+
+    #[test]
+    fn the_step_limit_ends_the_episode() {
+        let mut config = SimConfig::default();
+        config.episode.max_steps = 3;
+        let mut e = env(config);
+        e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L2).unwrap();
+        let ends: Vec<_> = (0..3).map(|_| e.step(Action::fly(5.0, 0.0, 0.0, 0.0)).unwrap().end_reason).collect();
+        assert_eq!(ends, vec![None, None, Some(EndReason::StepLimit)]);
+    }
+
+    #[test]
+    fn scripted_episodes_are_deterministic_and_reach_the_target() {
+        let run = || {
+            let mut e = env(SimConfig::default());
+            let s = spec([100.0, 100.0, 0.5], 0.0);
+            let path = s.reference_path.clone();
+            let mut obs = e.reset(s, AssistanceLevel::L1).unwrap();
+            loop {
+                let out = e.step(crate::scripted::follow_reference(&obs.state, &path, &e.config().episode)).unwrap();
+                obs = out.observation;
+                if out.done {
+                    break;
+                }
+            }
+            e.result().unwrap()
+        };
+        let (a, b) = (run(), run());
+        assert_eq!(a, b, "same episode, same result, bit for bit");
+        assert_eq!(a.end_reason, EndReason::Stop);
+        assert!(a.metrics.success, "{:?}", a.metrics);
+        assert!(a.hints.iter().all(Option::is_some), "L1 hints every step");
+    }
 }

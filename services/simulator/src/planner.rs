@@ -32,6 +32,9 @@ pub struct PlannerConfig {
     pub side_step_m: Vec<f64>,
     /// Longest straight piece between swept-shape checks (default 1 m).
     pub check_step_m: f64,
+    /// Check trajectories against the world and re-plan (default true). With false the commanded
+    /// waypoint is flown blindly, for ablations and collision tests.
+    pub avoid_obstacles: bool,
 }
 
 impl Default for PlannerConfig {
@@ -43,6 +46,7 @@ impl Default for PlannerConfig {
             shorten: vec![0.6, 0.3],
             side_step_m: vec![3.0, 6.0],
             check_step_m: 1.0,
+            avoid_obstacles: true,
         }
     }
 }
@@ -129,6 +133,9 @@ pub fn plan(
     let p0 = start.position;
     let attempt = |via: &[Vector3<f64>], end: Vector3<f64>| -> Result<Option<Trajectory>, PlanError> {
         let traj = Trajectory::plan(start, via, &BoundaryState::at_rest(end), &cfg.limits)?;
+        if !cfg.avoid_obstacles {
+            return Ok(Some(traj));
+        }
         Ok(obstacles.trajectory_is_free(&traj, cfg.clearance_m, cfg.check_step_m).then_some(traj))
     };
     let mut direct: Vec<Vector3<f64>> = vec![goal];

@@ -22,6 +22,8 @@ pub struct Surface {
     pub shape: Shape,
     pub center: Vec3,
     pub rotation: Quat,
+    /// Most primitives are upright and unrotated; their normals skip the quaternion algebra.
+    pub axis_aligned: bool,
     pub color: [u8; 3],
     pub instance: u32,
     /// Buildings get a window pattern on their walls.
@@ -83,6 +85,7 @@ impl World {
                 shape: p.shape,
                 center,
                 rotation,
+                axis_aligned: rotation == Quat::IDENTITY,
                 color: p.color,
                 instance: p.instance,
                 windows: building(p),
@@ -92,6 +95,7 @@ impl World {
             shape: Shape::Cuboid { half_extents: PAD_HALF_EXTENTS },
             center: Vec3::ZERO,
             rotation: Quat::IDENTITY,
+            axis_aligned: true,
             color: PAD_COLOR,
             instance: PAD_INSTANCE,
             windows: false,
@@ -165,7 +169,8 @@ impl World {
 /// Outward unit normal of `surface` at a world point on (or very near) it. Computed from the
 /// primitive's analytic shape because asking rapier for normals roughly doubles the cost of a ray.
 pub fn surface_normal(surface: &Surface, hit: Vec3) -> Vec3 {
-    let local = surface.rotation.inverse() * (hit - surface.center);
+    let offset = hit - surface.center;
+    let local = if surface.axis_aligned { offset } else { surface.rotation.inverse() * offset };
     let n = match surface.shape {
         Shape::Cuboid { half_extents: [hx, hy, hz] } => {
             let r = Vec3::new(local.x / hx, local.y / hy, local.z / hz);
@@ -197,7 +202,7 @@ pub fn surface_normal(surface: &Surface, hit: Vec3) -> Vec3 {
         }
         Shape::Ball { .. } => local.normalize_or_zero(),
     };
-    surface.rotation * n
+    if surface.axis_aligned { n } else { surface.rotation * n }
 }
 
 #[cfg(test)]
@@ -244,6 +249,7 @@ pub(crate) mod tests {
             shape: Shape::Cuboid { half_extents: [2.0, 1.0, 3.0] },
             center: Vec3::new(10.0, 0.0, 0.0),
             rotation: Quat::from_rotation_z(std::f32::consts::FRAC_PI_2),
+            axis_aligned: false,
             color: [0; 3],
             instance: 2,
             windows: false,
@@ -261,6 +267,7 @@ pub(crate) mod tests {
             shape: Shape::Cylinder { radius: 2.0, half_height: 5.0 },
             center: Vec3::ZERO,
             rotation: Quat::IDENTITY,
+            axis_aligned: true,
             color: [0; 3],
             instance: 2,
             windows: false,
