@@ -24,11 +24,22 @@ pub fn follow_reference(state: &UavState, path: &[Vec3], bounds: &EpisodeConfig)
     let (h_max, v_max) = (bounds.max_horizontal_m * 0.95, bounds.max_vertical_m * 0.95);
     let reachable = |q: &Vector3<f64>| (q - p).xy().norm() <= h_max && (q.z - p.z).abs() <= v_max;
     let mut goal = None;
+    let mut prev: Option<Vector3<f64>> = None;
     for q in path[nearest..].iter().map(|q| Vector3::from(*q)) {
         if !reachable(&q) {
+            // The reachable set is convex, so bisect the segment for its farthest reachable point.
+            if let Some(a) = prev {
+                let (mut lo, mut hi) = (0.0, 1.0);
+                for _ in 0..20 {
+                    let mid = 0.5 * (lo + hi);
+                    if reachable(&(a + (q - a) * mid)) { lo = mid } else { hi = mid }
+                }
+                goal = Some(a + (q - a) * lo);
+            }
             break;
         }
         goal = Some(q);
+        prev = Some(q);
     }
     // Off the path by more than one hop: head straight for the nearest point, within bounds.
     let goal = goal.unwrap_or_else(|| {

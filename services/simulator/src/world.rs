@@ -40,7 +40,7 @@ pub struct World {
 }
 
 /// The take-off pad: half extents and colour.
-const PAD_HALF_EXTENTS: [f32; 3] = [1.0, 1.0, 0.1];
+const PAD_HALF_EXTENTS: [f32; 3] = [0.75, 0.75, 0.1];
 const PAD_COLOR: [u8; 3] = [235, 200, 40];
 
 /// Rapier's cylinders and cones stand along local `y`; ours along `z`.

@@ -241,30 +241,3 @@ proptest! {
         check_scene(&s, &cfg);
     }
 }
-
-/// Timing and counts for the report: `cargo test --release -p openvln-simulator city::tests::report -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn report() {
-    let cfg = CityConfig::default();
-    let start = std::time::Instant::now();
-    let scenes: Vec<Scene> = (0..SCENE_COUNT).map(|id| generate_scene(id, &cfg).unwrap()).collect();
-    let elapsed = start.elapsed();
-    for s in &scenes {
-        let objects = s.objects().count();
-        let cats: HashSet<&str> = s.objects().map(|o| o.category.as_str()).collect();
-        let buildings = of_kind(s, InstanceKind::Building).len();
-        println!(
-            "map {:2} {:?}: {} primitives, {} instances ({} buildings, {} objects in {} categories), max height {:.1}",
-            s.id,
-            s.style,
-            s.primitives.len(),
-            s.instances.len(),
-            buildings,
-            objects,
-            cats.len(),
-            s.max_height()
-        );
-    }
-    println!("generated {} scenes in {:?}", scenes.len(), elapsed);
-}
