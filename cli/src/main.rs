@@ -1,6 +1,7 @@
 //! `openvln`: the command-line tool of the openvln platform.
 
 mod bench;
+mod eval;
 mod sim;
 
 use anyhow::Result;
@@ -21,6 +22,10 @@ enum Command {
     /// Speed benchmarks that print a table.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Evaluate a policy on benchmark splits and assistance levels; prints the summary table.
+    Eval(eval::EvalArgs),
+    /// Recompute the summary table from per-episode result lines.
+    Metrics(eval::MetricsArgs),
 }
 
 fn main() -> Result<()> {
@@ -31,5 +36,7 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Sim(c) => sim::run(c),
         Command::Bench(c) => bench::run(c),
+        Command::Eval(a) => eval::run_eval(a),
+        Command::Metrics(a) => eval::run_metrics(a),
     }
 }

@@ -14,6 +14,7 @@
 //! under `schemas/json/` are kept fresh by a test.
 
 mod episode;
+pub mod jsonl;
 mod observation;
 mod pose;
 mod schema_export;

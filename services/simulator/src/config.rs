@@ -127,7 +127,9 @@ impl SimConfig {
         let config: SimConfig = toml::Value::Table(table)
             .try_into()
             .map_err(|e: toml::de::Error| ConfigError::Invalid { origin: origin.clone(), message: e.to_string() })?;
-        config.camera.validate().map_err(|e| ConfigError::Invalid { origin, message: e.to_string() })?;
+        config.camera.validate().map_err(|e| ConfigError::Invalid { origin: origin.clone(), message: e.to_string() })?;
+        config.airframe.validate().map_err(|message| ConfigError::Invalid { origin: origin.clone(), message })?;
+        config.city.validate().map_err(|e| ConfigError::Invalid { origin, message: e.to_string() })?;
         Ok(config)
     }
 }
@@ -171,6 +173,8 @@ mod tests {
         assert!(e.contains("widht") && e.contains("OPENVLN_SIM__CAMERA__WIDHT"), "{e}");
         let env = [("OPENVLN_SIM__CAMERA__WIDTH".to_string(), "0".to_string())];
         assert!(SimConfig::load_with_env(None, env).unwrap_err().to_string().contains("resolution"));
+        let env = [("OPENVLN_SIM__AIRFRAME__PHYSICS_DT".to_string(), "0.1".to_string())];
+        assert!(SimConfig::load_with_env(None, env).unwrap_err().to_string().contains("coarser than 1/60"));
         let e = SimConfig::load_with_env(Some(Path::new("/nonexistent/sim.toml")), []).unwrap_err();
         assert!(e.to_string().contains("/nonexistent/sim.toml"));
     }

@@ -1,49 +1,19 @@
 //! Episode files: JSON Lines, one [`EpisodeSpec`] per line.
 
-use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
 
 use openvln_schemas::EpisodeSpec;
+use openvln_schemas::jsonl::{self, JsonlError};
 
-#[derive(Debug, thiserror::Error)]
-pub enum EpisodeFileError {
-    #[error("cannot open episode file {path}: {source}")]
-    Open { path: String, source: std::io::Error },
-    #[error("{path}:{line}: cannot read line: {source}")]
-    Read { path: String, line: usize, source: std::io::Error },
-    #[error("{path}:{line}: malformed episode: {message}")]
-    Malformed { path: String, line: usize, message: String },
-    #[error("episode file {0} contains no episodes")]
-    Empty(String),
-}
+pub type EpisodeFileError = JsonlError;
 
 /// Reads every episode; blank lines are skipped, anything else must be a complete episode.
-pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeSpec>, EpisodeFileError> {
-    let name = path.display().to_string();
-    let file = std::fs::File::open(path).map_err(|source| EpisodeFileError::Open { path: name.clone(), source })?;
-    let mut episodes = Vec::new();
-    for (k, line) in BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(|source| EpisodeFileError::Read { path: name.clone(), line: k + 1, source })?;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let spec = serde_json::from_str(&line)
-            .map_err(|e| EpisodeFileError::Malformed { path: name.clone(), line: k + 1, message: e.to_string() })?;
-        episodes.push(spec);
-    }
-    if episodes.is_empty() {
-        return Err(EpisodeFileError::Empty(name));
-    }
-    Ok(episodes)
+pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeSpec>, JsonlError> {
+    jsonl::read(path, "episode")
 }
 
-pub fn write_episodes(path: &Path, episodes: &[EpisodeSpec]) -> std::io::Result<()> {
-    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
-    for e in episodes {
-        serde_json::to_writer(&mut out, e)?;
-        out.write_all(b"\n")?;
-    }
-    out.flush()
+pub fn write_episodes(path: &Path, episodes: &[EpisodeSpec]) -> Result<(), JsonlError> {
+    jsonl::write(path, episodes)
 }
 
 #[cfg(test)]
@@ -79,7 +49,7 @@ mod tests {
         assert!(e.contains("bad.jsonl:2") && e.contains("malformed"), "{e}");
 
         std::fs::write(&bad, "\n\n").unwrap();
-        assert!(matches!(read_episodes(&bad), Err(EpisodeFileError::Empty(_))));
+        assert!(matches!(read_episodes(&bad), Err(EpisodeFileError::Empty { .. })));
         assert!(read_episodes(&dir.join("missing.jsonl")).unwrap_err().to_string().contains("missing.jsonl"));
     }
 }

@@ -49,6 +49,33 @@ impl Default for AirframeConfig {
     }
 }
 
+impl AirframeConfig {
+    /// Every quantity must be positive and finite, and the physics step no coarser than 1/60 s.
+    pub fn validate(&self) -> Result<(), String> {
+        let fields = [
+            ("mass_kg", self.mass_kg),
+            ("radius_m", self.radius_m),
+            ("gravity", self.gravity),
+            ("max_thrust_to_weight", self.max_thrust_to_weight),
+            ("max_tilt_deg", self.max_tilt_deg),
+            ("physics_dt", self.physics_dt),
+        ];
+        if let Some((name, v)) = fields.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+            return Err(format!("airframe.{name} = {v} must be positive and finite"));
+        }
+        if !(self.drag_coefficient.is_finite() && self.drag_coefficient >= 0.0) {
+            return Err(format!("airframe.drag_coefficient = {} must be non-negative", self.drag_coefficient));
+        }
+        if self.physics_dt > 1.0 / 60.0 + 1e-12 {
+            return Err(format!("airframe.physics_dt = {} s is coarser than 1/60 s", self.physics_dt));
+        }
+        if self.max_thrust_to_weight <= 1.0 {
+            return Err(format!("airframe.max_thrust_to_weight = {} cannot lift the UAV", self.max_thrust_to_weight));
+        }
+        Ok(())
+    }
+}
+
 /// Controller gains (defaults documented per field).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
