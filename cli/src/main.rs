@@ -1,6 +1,7 @@
 //! `openvln`: the command-line tool of the openvln platform.
 
 mod bench;
+mod dataset;
 mod eval;
 mod sim;
 
@@ -22,6 +23,9 @@ enum Command {
     /// Speed benchmarks that print a table.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// The benchmark's episodes: generate, partition.
+    #[command(subcommand)]
+    Dataset(dataset::DatasetCommand),
     /// Evaluate a policy on benchmark splits and assistance levels; prints the summary table.
     Eval(eval::EvalArgs),
     /// Recompute the summary table from per-episode result lines.
@@ -36,6 +40,7 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Sim(c) => sim::run(c),
         Command::Bench(c) => bench::run(c),
+        Command::Dataset(c) => dataset::run(c),
         Command::Eval(a) => eval::run_eval(a),
         Command::Metrics(a) => eval::run_metrics(a),
     }

@@ -1,0 +1,11 @@
+//! The OpenVLN-City benchmark: expert reference paths, natural-language instructions, episode
+//! generation and splits, and the evaluation harness.
+
+pub mod dataset;
+pub mod eval;
+pub mod expert;
+pub mod instruction;
+pub mod policy;
+pub mod report;
+pub mod partition;
+pub mod splits;
