@@ -7,7 +7,7 @@ use clap::Subcommand;
 use openvln_benchmark::dataset::{DatasetConfig, generate};
 use openvln_benchmark::partition::partition;
 use openvln_benchmark::splits::{Scale, file_stem};
-use openvln_schemas::{EpisodeSpec, jsonl};
+use openvln_schemas::{EpisodeSpec, Split, jsonl};
 use openvln_simulator::config::SimConfig;
 
 #[derive(Subcommand)]
@@ -29,6 +29,17 @@ pub enum DatasetCommand {
         config: Option<PathBuf>,
         #[arg(long)]
         sim_config: Option<PathBuf>,
+    },
+    /// Encode every instruction of a dataset once with the frozen MiniLM encoder and cache the
+    /// embeddings under DATA/embeddings (later runs read them back instead of encoding).
+    Embed {
+        #[arg(long, default_value = "data/openvln-city")]
+        data: PathBuf,
+        /// Model directory (default: $OPENVLN_MINILM_DIR, else the installed wheel).
+        #[arg(long)]
+        model_dir: Option<PathBuf>,
+        #[arg(long, default_value_t = 32)]
+        batch: usize,
     },
     /// Write a fraction of an episode file, per scene, with a fixed seed.
     Partition {
@@ -68,7 +79,7 @@ pub fn run(command: DatasetCommand) -> Result<()> {
                 jsonl::write(&out.join(format!("{}.jsonl", file_stem(*split))), episodes)?;
             }
             if let Some(f) = fraction {
-                let train = &dataset.splits.iter().find(|(s, _)| *s == openvln_schemas::Split::Train).expect("train split").1;
+                let train = &dataset.splits.iter().find(|(s, _)| *s == Split::Train).expect("train split").1;
                 let part = partition(train, f, seed).map_err(anyhow::Error::msg)?;
                 jsonl::write(&out.join(partition_file_name(f)), &part)?;
                 println!("partition {}: {} of {} training episodes", partition_file_name(f), part.len(), train.len());
@@ -84,6 +95,40 @@ pub fn run(command: DatasetCommand) -> Result<()> {
                 println!("  {name}: {:?}", s.length_histogram);
             }
             println!("generated in {:.1} s; episodes and summary.json in {}", dataset.summary.seconds, out.display());
+            Ok(())
+        }
+        DatasetCommand::Embed { data, model_dir, batch } => {
+            let dir = openvln_text_encoder::resolve_model_dir(model_dir.as_deref())?;
+            let encoder = openvln_text_encoder::TextEncoder::load(&dir)?;
+            let mut texts: Vec<String> = Vec::new();
+            for split in [Split::Train, Split::TestSeen, Split::TestUnseenMap, Split::TestUnseenObject] {
+                let path = data.join(format!("{}.jsonl", file_stem(split)));
+                if path.exists() {
+                    let episodes: Vec<EpisodeSpec> = jsonl::read(&path, "episode")?;
+                    texts.extend(episodes.into_iter().map(|e| e.instruction));
+                }
+            }
+            anyhow::ensure!(!texts.is_empty(), "no episode files under {} (run `openvln dataset generate` first)", data.display());
+            texts.sort();
+            texts.dedup();
+            let mut cache = openvln_text_encoder::EmbeddingCache::open(data.join("embeddings"))?;
+            let bar = indicatif::ProgressBar::new(texts.len() as u64);
+            bar.set_style(indicatif::ProgressStyle::with_template("embedding [{bar:30}] {pos}/{len} instructions, eta {eta}")?);
+            let start = std::time::Instant::now();
+            for chunk in texts.chunks(batch.max(1)) {
+                let refs: Vec<&str> = chunk.iter().map(String::as_str).collect();
+                cache.get_or_compute(&encoder, &refs)?;
+                bar.inc(chunk.len() as u64);
+            }
+            bar.finish_and_clear();
+            println!(
+                "{} distinct instructions: {} encoded now, {} read from the cache, in {:.1} s; cache in {}",
+                texts.len(),
+                cache.computed(),
+                texts.len() - cache.computed(),
+                start.elapsed().as_secs_f64(),
+                cache.dir().display()
+            );
             Ok(())
         }
         DatasetCommand::Partition { episodes, fraction, seed, out } => {

@@ -39,7 +39,7 @@ pub type Cell = [usize; 3];
 
 /// A voxel occupancy bitset over a scene, with its free-space components. Immutable once built,
 /// so it can be shared across threads.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct OccupancyGrid {
     resolution: f64,
     clearance: f64,
@@ -51,8 +51,20 @@ pub struct OccupancyGrid {
     components: Components,
 }
 
+impl std::fmt::Debug for OccupancyGrid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OccupancyGrid")
+            .field("resolution", &self.resolution)
+            .field("clearance", &self.clearance)
+            .field("dims", &self.dims)
+            .field("occupied", &self.occupied_count())
+            .field("components", &self.components.count)
+            .finish()
+    }
+}
+
 /// Runs of free voxels along `x` per row, each with its component label.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 struct Components {
     /// Index of each row's first run in `runs` (one extra entry at the end).
     row_start: Vec<u32>,
@@ -361,8 +373,8 @@ impl Components {
                         let [a0, a1] = runs[a].map(i64::from);
                         // Runs of the other row touching [a0 - 1, a1 + 1] (26-connectivity).
                         let from = other.start + runs[other.clone()].partition_point(|b| i64::from(b[1]) < a0 - 1);
-                        for b in from..other.end {
-                            if i64::from(runs[b][0]) > a1 + 1 {
+                        for (b, run) in runs.iter().enumerate().take(other.end).skip(from) {
+                            if i64::from(run[0]) > a1 + 1 {
                                 break;
                             }
                             let (ra, rb) = (find(&mut parent, a as u32), find(&mut parent, b as u32));
@@ -374,15 +386,8 @@ impl Components {
                 }
             }
         }
-        let mut label = vec![0u32; runs.len()];
-        let mut count = 0;
-        for i in 0..runs.len() {
-            let root = find(&mut parent, i as u32);
-            if root == i as u32 {
-                count += 1;
-            }
-            label[i] = root;
-        }
+        let label: Vec<u32> = (0..runs.len() as u32).map(|i| find(&mut parent, i)).collect();
+        let count = label.iter().enumerate().filter(|&(i, &root)| root == i as u32).count();
         Self { row_start, runs, label, count }
     }
 

@@ -188,10 +188,10 @@ impl ExpertConfig {
         if self.max_expansions == 0 {
             return bad("max_expansions", "must be positive".into());
         }
-        if let Some(a) = self.min_cruise_altitude_m {
-            if !(a.is_finite() && a >= 0.0) {
-                return bad("min_cruise_altitude_m", format!("must be non-negative and finite, got {a}"));
-            }
+        if let Some(a) = self.min_cruise_altitude_m
+            && !(a.is_finite() && a >= 0.0)
+        {
+            return bad("min_cruise_altitude_m", format!("must be non-negative and finite, got {a}"));
         }
         let [lo, hi] = self.viewpoint_elevation_deg;
         if !(lo.is_finite() && hi.is_finite() && (-90.0..=90.0).contains(&lo) && lo <= hi && hi <= 90.0) {
@@ -273,7 +273,7 @@ pub struct PlannedPath {
     pub planning_s: f64,
 }
 
-/// A verified expert path: the plan and the report of flying it.
+/// A verified expert path: the plan (fields as in [`PlannedPath`]) and the report of flying it.
 #[derive(Debug, Clone)]
 pub struct ExpertPath {
     pub path: Vec<Vec3>,
@@ -299,7 +299,8 @@ pub struct ExpertPlanner<'a> {
 
 impl<'a> ExpertPlanner<'a> {
     /// A planner over `world` with the default airframe and controller (see
-    /// [`ExpertPlanner::with_flight`]). `grid` should be built from the same world.
+    /// [`ExpertPlanner::with_flight`]). `grid` should be built from the same world, which should
+    /// hold no UAV or take-off pad (the exact checks see every collider).
     pub fn new(world: &'a World, grid: &'a OccupancyGrid, cfg: ExpertConfig) -> Self {
         Self {
             world,

@@ -139,8 +139,15 @@ pub fn run(options: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<Vec
         let camera = Camera::new(CameraConfig { width: size, height: size, ..config.camera.clone() })?;
         for &t in &threads {
             progress(&format!("rendering {size}x{size} on {t} thread(s)"));
-            let (bare, rays) = pool(t).install(|| bare_ray_casts(&world, &camera, &poses));
-            let render = pool(t).install(|| render_all(&world, &camera, &poses));
+            // Interleaved and best of three, so a burst of load elsewhere does not skew the ratio.
+            let (mut bare, mut render, mut rays) = (f64::INFINITY, f64::INFINITY, 0);
+            let workers = pool(t);
+            for _ in 0..3 {
+                let (b, n) = workers.install(|| bare_ray_casts(&world, &camera, &poses));
+                bare = bare.min(b);
+                rays = n;
+                render = render.min(workers.install(|| render_all(&world, &camera, &poses)));
+            }
             let label = format!("{size}x{size}");
             rows.push(BenchRow { what: format!("raw rapier ray casts ({label} rays)"), threads: t, value: rays as f64 / bare, unit: "rays/s" });
             rows.push(BenchRow { what: format!("observations, 5 views RGB-D {label}"), threads: t, value: poses.len() as f64 / render, unit: "obs/s" });

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::scene::SKY_INSTANCE;
 use crate::flight::glam_quat;
-use crate::world::{Surface, World, glam_vec, surface_normal};
+use crate::world::{SurfaceTag, World, glam_vec, surface_normal};
 
 /// Camera settings. Defaults follow TravelUAV's cameras at a lower resolution.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -85,6 +85,31 @@ pub fn view_rotation(view: CameraView) -> UnitQuaternion<f64> {
 pub struct Camera {
     config: CameraConfig,
     rays: Vec<Vec3>,
+    fog: FogTable,
+}
+
+/// Fog fraction `d / (d + fog_distance)` tabulated over the depth range (a division per pixel
+/// was a measurable share of the shading cost).
+struct FogTable {
+    scale: f32,
+    values: [f32; FOG_STEPS + 1],
+}
+
+const FOG_STEPS: usize = 256;
+
+impl FogTable {
+    fn new(range: f32, fog_distance: f32) -> Self {
+        let values = std::array::from_fn(|i| {
+            let d = range * i as f32 / FOG_STEPS as f32;
+            d / (d + fog_distance)
+        });
+        Self { scale: FOG_STEPS as f32 / range, values }
+    }
+
+    #[inline]
+    fn at(&self, d: f32) -> f32 {
+        self.values[((d * self.scale) as usize).min(FOG_STEPS)]
+    }
 }
 
 /// Unit vector towards the sun.
@@ -106,7 +131,8 @@ impl Camera {
                 rays.push(glam_vec(&Vector3::new(1.0, left, up).normalize()));
             }
         }
-        Ok(Self { config, rays })
+        let fog = FogTable::new(config.max_range_m as f32, config.fog_distance_m as f32);
+        Ok(Self { config, rays, fog })
     }
 
     pub fn config(&self) -> &CameraConfig {
@@ -143,50 +169,47 @@ impl Camera {
         exclude: Option<RigidBodyHandle>,
     ) -> Vec<CameraFrame> {
         let (w, h) = (self.config.width as usize, self.config.height as usize);
-        let n = views.len() * w * h;
-        let mut rgb = vec![0u8; n * 3];
-        let mut depth = vec![0f32; n];
-        let mut instance = vec![0u32; n];
         let range = self.config.max_range_m as f32;
-        let fog = self.config.fog_distance_m as f32;
+        let fog = &self.fog;
         let origin = glam_vec(&pose.position_vector());
-        let rotations: Vec<Mat3> = views.iter().map(|&v| self.view_matrix(pose, v)).collect();
-        rgb.par_chunks_mut(w * 3)
-            .zip(depth.par_chunks_mut(w))
-            .zip(instance.par_chunks_mut(w))
-            .enumerate()
-            .for_each(|(row, ((rgb, depth), inst))| {
-                let rot = rotations[row / h];
-                let dirs = &self.rays[(row % h) * w..(row % h + 1) * w];
-                // QueryPipeline is not Sync, so each task builds its own (cheap).
-                let query = query_pipeline(world, exclude);
-                for (k, dir) in dirs.iter().enumerate() {
-                    let ray = Ray::new(origin, rot * *dir);
-                    let hit = query.cast_ray(&ray, range, true);
-                    let (colour, d, id) = match hit.and_then(|(c, toi)| world.surface(c).map(|s| (s, toi))) {
-                        Some((surface, toi)) => (shade(surface, &ray, toi, fog), toi, surface.instance),
-                        None => (sky(ray.dir), range, SKY_INSTANCE),
-                    };
-                    rgb[3 * k..3 * k + 3].copy_from_slice(&colour);
-                    depth[k] = d;
-                    inst[k] = id;
-                }
-            });
-        views
+        let mut frames: Vec<CameraFrame> = views
             .iter()
-            .enumerate()
-            .map(|(i, &view)| {
-                let px = i * w * h..(i + 1) * w * h;
-                CameraFrame {
-                    view,
-                    width: w as u32,
-                    height: h as u32,
-                    rgb: rgb[px.start * 3..px.end * 3].to_vec(),
-                    depth: depth[px.clone()].to_vec(),
-                    instance: instance[px].to_vec(),
-                }
+            .map(|&view| CameraFrame {
+                view,
+                width: w as u32,
+                height: h as u32,
+                rgb: vec![0; w * h * 3],
+                depth: vec![0.0; w * h],
+                instance: vec![0; w * h],
             })
-            .collect()
+            .collect();
+        // Every row of every view, written in place.
+        let rows: Vec<_> = frames
+            .iter_mut()
+            .flat_map(|f| {
+                let rot = self.view_matrix(pose, f.view);
+                f.rgb.chunks_mut(w * 3).zip(f.depth.chunks_mut(w)).zip(f.instance.chunks_mut(w)).enumerate().map(
+                    move |(y, ((rgb, depth), inst))| (rot, y, rgb, depth, inst),
+                )
+            })
+            .collect();
+        rows.into_par_iter().for_each(|(rot, y, rgb, depth, inst)| {
+            let dirs = &self.rays[y * w..(y + 1) * w];
+            // QueryPipeline is not Sync, so each task builds its own (cheap).
+            let query = query_pipeline(world, exclude);
+            for (k, dir) in dirs.iter().enumerate() {
+                let ray = Ray::new(origin, rot * *dir);
+                let hit = query.cast_ray(&ray, range, true);
+                let (colour, d, id) = match hit.and_then(|(c, toi)| world.surface(c).map(|s| (s, toi))) {
+                    Some(((collider, tag), toi)) => (shade(collider, tag, &ray, toi, fog), toi, tag.instance),
+                    None => (sky(ray.dir), range, SKY_INSTANCE),
+                };
+                rgb[3 * k..3 * k + 3].copy_from_slice(&colour);
+                depth[k] = d;
+                inst[k] = id;
+            }
+        });
+        frames
     }
 }
 
@@ -205,23 +228,28 @@ fn sky(dir: Vec3) -> [u8; 3] {
     std::array::from_fn(|i| (SKY_HORIZON[i] + (SKY_ZENITH[i] - SKY_HORIZON[i]) * t) as u8)
 }
 
-fn shade(surface: &Surface, ray: &Ray, toi: f32, fog: f32) -> [u8; 3] {
+fn shade(collider: &Collider, surface: SurfaceTag, ray: &Ray, toi: f32, fog: &FogTable) -> [u8; 3] {
     let hit = ray.origin + ray.dir * toi;
-    let n = surface_normal(surface, hit);
+    let n = surface_normal(collider, hit);
     let sun = Vec3::from_array(SUN);
     let mut light = 0.5 + 0.5 * n.dot(sun).max(0.0);
     let mut albedo = surface.color.map(|c| c as f32);
     if surface.windows && n.z.abs() < 0.5 {
         // Floors every 3.5 m and window bays every 3 m along the wall.
         let along = if n.x.abs() > n.y.abs() { hit.y } else { hit.x };
-        let floor = (hit.z / 3.5).fract();
-        let bay = (along / 3.0).rem_euclid(1.0);
+        // Fractional part without libm: `floor` and `rem_euclid` are calls on baseline x86-64.
+        let frac = |x: f32| {
+            let f = x - (x as i32) as f32;
+            if f < 0.0 { f + 1.0 } else { f }
+        };
+        let floor = frac(hit.z * (1.0 / 3.5));
+        let bay = frac(along * (1.0 / 3.0));
         if (0.3..0.8).contains(&floor) && (0.2..0.8).contains(&bay) && hit.z > 1.0 {
             albedo = [albedo[0] * 0.35 + 30.0, albedo[1] * 0.4 + 40.0, albedo[2] * 0.45 + 60.0];
             light = light.max(0.7);
         }
     }
-    let f = toi / (toi + fog);
+    let f = fog.at(toi);
     std::array::from_fn(|i| {
         let lit = (albedo[i] * light).min(255.0);
         (lit + (SKY_HORIZON[i] - lit) * f) as u8

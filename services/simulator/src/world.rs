@@ -1,41 +1,62 @@
-//! A scene turned into a rapier world: fixed colliders for every primitive, plus the surface data
-//! the cameras need (colour, instance, local frame for normals) indexed by each collider's
-//! `user_data`.
+//! A scene turned into a rapier world: one fixed collider per primitive. What the cameras need to
+//! shade a hit (instance id, colour, window pattern) is packed into the collider's `user_data`,
+//! and normals come from the collider's own shape and pose, so shading touches only data the ray
+//! cast has just brought into cache.
 //!
 //! rapier's public math is glam (`f32`); our own pose math is nalgebra (`f64`). The conversions
 //! live here, at the boundary.
 
 use nalgebra::Vector3;
 use rapier3d::glamx::{EulerRot, Quat, Vec3};
+use rapier3d::parry::shape::TypedShape;
 use rapier3d::prelude::*;
 
-use crate::scene::{InstanceKind, Primitive, Scene, Shape};
+use crate::scene::{InstanceKind, Scene, Shape};
 
-/// `user_data` of the UAV's collider (every other collider indexes a [`Surface`]).
+/// `user_data` of the UAV's collider: it is not a scene surface.
 pub const UAV_USER_DATA: u128 = u128::MAX;
 /// Instance id the take-off pad's pixels carry.
 pub const PAD_INSTANCE: u32 = u32::MAX;
 
-/// What a camera needs to shade a hit on one primitive.
-#[derive(Debug, Clone, Copy)]
-pub struct Surface {
-    pub shape: Shape,
-    pub center: Vec3,
-    pub rotation: Quat,
-    /// Most primitives are upright and unrotated; their normals skip the quaternion algebra.
-    pub axis_aligned: bool,
-    pub color: [u8; 3],
+const NOT_A_SURFACE_BIT: u128 = 1 << 127;
+const WINDOWS_BIT: u128 = 1 << 56;
+
+/// What a collider's `user_data` says about the surface it is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SurfaceTag {
     pub instance: u32,
+    pub color: [u8; 3],
     /// Buildings get a window pattern on their walls.
     pub windows: bool,
+}
+
+impl SurfaceTag {
+    pub fn pack(self) -> u128 {
+        let [r, g, b] = self.color;
+        u128::from(self.instance)
+            | u128::from(r) << 32
+            | u128::from(g) << 40
+            | u128::from(b) << 48
+            | if self.windows { WINDOWS_BIT } else { 0 }
+    }
+
+    #[inline]
+    pub fn unpack(data: u128) -> Option<Self> {
+        if data & NOT_A_SURFACE_BIT != 0 {
+            return None;
+        }
+        Some(Self {
+            instance: data as u32,
+            color: [(data >> 32) as u8, (data >> 40) as u8, (data >> 48) as u8],
+            windows: data & WINDOWS_BIT != 0,
+        })
+    }
 }
 
 /// A scene's rapier world.
 pub struct World {
     scene: Scene,
     pub physics: PhysicsWorld,
-    /// One per scene primitive, then the take-off pad's.
-    surfaces: Vec<Surface>,
     pad: Option<ColliderHandle>,
 }
 
@@ -60,11 +81,7 @@ impl World {
     pub fn new(scene: Scene) -> Self {
         let mut physics = PhysicsWorld::new();
         physics.gravity = Vec3::new(0.0, 0.0, -9.81);
-        let building = |p: &Primitive| {
-            scene.instance(p.instance).is_some_and(|i| i.kind == InstanceKind::Building)
-        };
-        let mut surfaces = Vec::with_capacity(scene.primitives.len());
-        for (k, p) in scene.primitives.iter().enumerate() {
+        for p in &scene.primitives {
             let rotation = Quat::from_euler(EulerRot::ZYX, p.yaw, p.pitch, p.roll);
             let center = Vec3::from_array(p.center);
             let (builder, collider_rotation) = match p.shape {
@@ -77,32 +94,16 @@ impl World {
                 }
                 Shape::Ball { radius } => (ColliderBuilder::ball(radius), rotation),
             };
+            let windows = scene.instance(p.instance).is_some_and(|i| i.kind == InstanceKind::Building);
+            let tag = SurfaceTag { instance: p.instance, color: p.color, windows };
             physics.insert_collider(
-                builder.position(Pose::from_parts(center, collider_rotation)).user_data(k as u128),
+                builder.position(Pose::from_parts(center, collider_rotation)).user_data(tag.pack()),
                 None,
             );
-            surfaces.push(Surface {
-                shape: p.shape,
-                center,
-                rotation,
-                axis_aligned: rotation == Quat::IDENTITY,
-                color: p.color,
-                instance: p.instance,
-                windows: building(p),
-            });
         }
-        surfaces.push(Surface {
-            shape: Shape::Cuboid { half_extents: PAD_HALF_EXTENTS },
-            center: Vec3::ZERO,
-            rotation: Quat::IDENTITY,
-            axis_aligned: true,
-            color: PAD_COLOR,
-            instance: PAD_INSTANCE,
-            windows: false,
-        });
         // Static colliders reach the broad-phase BVH (and so scene queries) only after a step.
         physics.step();
-        Self { scene, physics, surfaces, pad: None }
+        Self { scene, physics, pad: None }
     }
 
     /// Places the take-off pad with its top face centred at `top` (replacing any earlier pad).
@@ -111,12 +112,9 @@ impl World {
         self.remove_pad();
         let center = glam_vec(&top) - Vec3::new(0.0, 0.0, PAD_HALF_EXTENTS[2]);
         let [x, y, z] = PAD_HALF_EXTENTS;
-        let index = self.surfaces.len() - 1;
-        self.surfaces[index].center = center;
-        let handle = self.physics.insert_collider(
-            ColliderBuilder::cuboid(x, y, z).translation(center).user_data(index as u128),
-            None,
-        );
+        let tag = SurfaceTag { instance: PAD_INSTANCE, color: PAD_COLOR, windows: false };
+        let handle =
+            self.physics.insert_collider(ColliderBuilder::cuboid(x, y, z).translation(center).user_data(tag.pack()), None);
         self.pad = Some(handle);
         handle
     }
@@ -135,15 +133,16 @@ impl World {
         &self.scene
     }
 
-    /// The scene primitive behind a collider, if it is one.
-    pub fn surface(&self, collider: ColliderHandle) -> Option<&Surface> {
-        let data = self.physics.colliders.get(collider)?.user_data;
-        self.surfaces.get(usize::try_from(data).ok()?)
+    /// The surface a live collider is, with the collider itself (the UAV is none).
+    #[inline]
+    pub fn surface(&self, collider: ColliderHandle) -> Option<(&Collider, SurfaceTag)> {
+        let co = self.physics.colliders.get(collider)?;
+        SurfaceTag::unpack(co.user_data).map(|t| (co, t))
     }
 
-    /// The instance id a collider belongs to (scene instances only).
+    /// The instance id a collider belongs to (scene instances and the pad).
     pub fn instance_of(&self, collider: ColliderHandle) -> Option<u32> {
-        self.surface(collider).map(|s| s.instance)
+        self.surface(collider).map(|(_, t)| t.instance)
     }
 
     /// Whether the point lies within the scene's horizontal bounds extended by `margin`.
@@ -166,14 +165,18 @@ impl World {
     }
 }
 
-/// Outward unit normal of `surface` at a world point on (or very near) it. Computed from the
-/// primitive's analytic shape because asking rapier for normals roughly doubles the cost of a ray.
-pub fn surface_normal(surface: &Surface, hit: Vec3) -> Vec3 {
-    let offset = hit - surface.center;
-    let local = if surface.axis_aligned { offset } else { surface.rotation.inverse() * offset };
-    let n = match surface.shape {
-        Shape::Cuboid { half_extents: [hx, hy, hz] } => {
-            let r = Vec3::new(local.x / hx, local.y / hy, local.z / hz);
+/// Outward unit normal of a collider at a world point on (or very near) its surface. Computed
+/// from the analytic shape because asking rapier for normals roughly doubles the cost of a ray.
+/// Shapes are in rapier's local frames (cylinders and cones along `y`, cone apex at `+y`).
+#[inline]
+pub fn surface_normal(collider: &Collider, hit: Vec3) -> Vec3 {
+    let pose = collider.position();
+    let rotated = pose.rotation != Quat::IDENTITY;
+    let offset = hit - pose.translation;
+    let local = if rotated { pose.rotation.inverse() * offset } else { offset };
+    let n = match collider.shape().as_typed_shape() {
+        TypedShape::Cuboid(c) => {
+            let r = local / c.half_extents;
             let a = r.abs();
             if a.x >= a.y && a.x >= a.z {
                 Vec3::new(r.x.signum(), 0.0, 0.0)
@@ -183,32 +186,32 @@ pub fn surface_normal(surface: &Surface, hit: Vec3) -> Vec3 {
                 Vec3::new(0.0, 0.0, r.z.signum())
             }
         }
-        Shape::Cylinder { radius, half_height } => {
-            let radial = Vec3::new(local.x, local.y, 0.0);
-            let to_side = radius - radial.length();
-            let to_cap = half_height - local.z.abs();
-            if to_cap < to_side { Vec3::new(0.0, 0.0, local.z.signum()) } else { radial.normalize_or_zero() }
+        TypedShape::Cylinder(c) => {
+            let radial = Vec3::new(local.x, 0.0, local.z);
+            let to_side = c.radius - radial.length();
+            let to_cap = c.half_height - local.y.abs();
+            if to_cap < to_side { Vec3::new(0.0, local.y.signum(), 0.0) } else { radial.normalize_or_zero() }
         }
-        Shape::Cone { radius, half_height } => {
-            let radial = Vec3::new(local.x, local.y, 0.0);
-            let rho = radial.length();
+        TypedShape::Cone(c) => {
+            let (radius, half_height) = (c.radius, c.half_height);
+            let rho = Vec3::new(local.x, 0.0, local.z).length().max(1e-6);
             let h = 2.0 * half_height;
             // Radius of the cone at this height, and the slant's unit normal.
-            let r_here = radius * (half_height - local.z) / h;
-            let slant = Vec3::new(h * local.x / rho.max(1e-6), h * local.y / rho.max(1e-6), radius).normalize();
-            let to_side = (r_here - rho) * slant.z.max(1e-3).min(1.0);
-            let to_base = local.z + half_height;
-            if to_base < to_side.abs() { Vec3::new(0.0, 0.0, -1.0) } else { slant }
+            let r_here = radius * (half_height - local.y) / h;
+            let slant = Vec3::new(h * local.x / rho, radius, h * local.z / rho).normalize();
+            let to_side = (r_here - rho) * slant.y.clamp(1e-3, 1.0);
+            let to_base = local.y + half_height;
+            if to_base < to_side.abs() { Vec3::new(0.0, -1.0, 0.0) } else { slant }
         }
-        Shape::Ball { .. } => local.normalize_or_zero(),
+        _ => local.normalize_or_zero(),
     };
-    if surface.axis_aligned { n } else { surface.rotation * n }
+    if rotated { pose.rotation * n } else { n }
 }
 
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::scene::{Instance, Style};
+    use crate::scene::{Instance, Primitive, Style};
 
     pub(crate) fn box_scene(boxes: &[([f32; 3], [f32; 3])]) -> Scene {
         let mut primitives = vec![Primitive::upright(
@@ -243,41 +246,46 @@ pub(crate) mod tests {
         Scene { id: 0, seed: 0, style: Style::Downtown, size: [1000.0, 1000.0], primitives, instances }
     }
 
+    /// The collider of the single primitive added to an empty box scene.
+    fn world_with(shape: Shape, center: [f32; 3], yaw: f32) -> World {
+        let mut scene = box_scene(&[]);
+        scene.primitives.push(Primitive::upright(shape, center, yaw, [9, 9, 9], 1));
+        World::new(scene)
+    }
+
+    fn normal_at(world: &World, hit: Vec3) -> Vec3 {
+        let (co, _) = world.physics.colliders.iter().last().map(|(h, _)| world.surface(h).unwrap()).unwrap();
+        surface_normal(co, hit)
+    }
+
     #[test]
     fn cuboid_normals_point_out_of_each_face() {
-        let s = Surface {
-            shape: Shape::Cuboid { half_extents: [2.0, 1.0, 3.0] },
-            center: Vec3::new(10.0, 0.0, 0.0),
-            rotation: Quat::from_rotation_z(std::f32::consts::FRAC_PI_2),
-            axis_aligned: false,
-            color: [0; 3],
-            instance: 2,
-            windows: false,
-        };
         // Rotated 90 degrees: local +x faces world +y.
-        let n = surface_normal(&s, Vec3::new(10.0, 2.0, 0.0));
+        let w = world_with(Shape::Cuboid { half_extents: [2.0, 1.0, 3.0] }, [10.0, 0.0, 0.0], std::f32::consts::FRAC_PI_2);
+        let n = normal_at(&w, Vec3::new(10.0, 2.0, 0.0));
         assert!((n - Vec3::Y).length() < 1e-5, "{n:?}");
-        let n = surface_normal(&s, Vec3::new(10.0, 0.0, 3.0));
+        let n = normal_at(&w, Vec3::new(10.0, 0.0, 3.0));
         assert!((n - Vec3::Z).length() < 1e-5, "{n:?}");
     }
 
     #[test]
     fn cylinder_and_cone_normals() {
-        let cyl = Surface {
-            shape: Shape::Cylinder { radius: 2.0, half_height: 5.0 },
-            center: Vec3::ZERO,
-            rotation: Quat::IDENTITY,
-            axis_aligned: true,
-            color: [0; 3],
-            instance: 2,
-            windows: false,
-        };
-        assert!((surface_normal(&cyl, Vec3::new(2.0, 0.0, 1.0)) - Vec3::X).length() < 1e-5);
-        assert!((surface_normal(&cyl, Vec3::new(0.5, 0.0, 5.0)) - Vec3::Z).length() < 1e-5);
-        let cone = Surface { shape: Shape::Cone { radius: 2.0, half_height: 2.0 }, ..cyl };
-        assert!((surface_normal(&cone, Vec3::new(0.3, 0.2, -2.0)) + Vec3::Z).length() < 1e-5);
-        let n = surface_normal(&cone, Vec3::new(1.0, 0.0, 0.0));
+        let cyl = world_with(Shape::Cylinder { radius: 2.0, half_height: 5.0 }, [0.0; 3], 0.0);
+        assert!((normal_at(&cyl, Vec3::new(2.0, 0.0, 1.0)) - Vec3::X).length() < 1e-5);
+        assert!((normal_at(&cyl, Vec3::new(0.5, 0.0, 5.0)) - Vec3::Z).length() < 1e-5);
+        let cone = world_with(Shape::Cone { radius: 2.0, half_height: 2.0 }, [0.0; 3], 0.0);
+        assert!((normal_at(&cone, Vec3::new(0.3, 0.2, -2.0)) + Vec3::Z).length() < 1e-5);
+        let n = normal_at(&cone, Vec3::new(1.0, 0.0, 0.0));
         assert!(n.x > 0.8 && n.z > 0.3, "{n:?}");
+    }
+
+    #[test]
+    fn surface_tags_round_trip() {
+        let t = SurfaceTag { instance: 123_456, color: [1, 2, 250], windows: true };
+        assert_eq!(SurfaceTag::unpack(t.pack()), Some(t));
+        let pad = SurfaceTag { instance: PAD_INSTANCE, color: [0; 3], windows: false };
+        assert_eq!(SurfaceTag::unpack(pad.pack()), Some(pad));
+        assert_eq!(SurfaceTag::unpack(UAV_USER_DATA), None);
     }
 
     #[test]
