@@ -5,7 +5,7 @@ use openvln_schemas::Vec3;
 use openvln_simulator::city::{CityConfig, generate_scene};
 use openvln_simulator::planner::Obstacles;
 use openvln_simulator::route::max_height_along;
-use openvln_simulator::scene::{GROUND_INSTANCE, Instance, InstanceKind, Primitive, Scene, Shape, Style};
+use openvln_simulator::scene::{Instance, InstanceKind, Scene};
 use openvln_simulator::world::World;
 use rand::{Rng, SeedableRng};
 
@@ -15,52 +15,13 @@ const TARGET: u32 = 100;
 
 /// Open ground 1 km across with the given boxes (centre, half extents) as buildings.
 fn box_scene(boxes: &[([f32; 3], [f32; 3])]) -> Scene {
-    let mut primitives = vec![Primitive::upright(
-        Shape::Cuboid { half_extents: [600.0, 600.0, 0.5] },
-        [500.0, 500.0, -0.5],
-        0.0,
-        [90, 90, 90],
-        GROUND_INSTANCE,
-    )];
-    let mut instances = vec![Instance {
-        id: GROUND_INSTANCE,
-        kind: InstanceKind::Ground,
-        category: "ground".into(),
-        colour: "grey".into(),
-        size: [1200.0, 1200.0, 1.0],
-        position: [500.0, 500.0, -0.5],
-        placement: None,
-    }];
-    for (k, (c, h)) in boxes.iter().enumerate() {
-        let id = 2 + k as u32;
-        primitives.push(Primitive::upright(Shape::Cuboid { half_extents: *h }, *c, 0.0, [200, 180, 160], id));
-        instances.push(Instance {
-            id,
-            kind: InstanceKind::Building,
-            category: "building".into(),
-            colour: "beige".into(),
-            size: [2.0 * h[0], 2.0 * h[1], 2.0 * h[2]],
-            position: *c,
-            placement: None,
-        });
-    }
-    Scene { id: 0, seed: 0, style: Style::Downtown, size: [1000.0, 1000.0], primitives, instances }
+    Scene::open_ground(boxes)
 }
 
 /// `box_scene` plus a 4 m red container (instance [`TARGET`]) standing at `at` on the ground.
 fn scene_with_target(boxes: &[([f32; 3], [f32; 3])], at: [f32; 2]) -> Scene {
     let mut s = box_scene(boxes);
-    let position = [at[0], at[1], 2.0];
-    s.primitives.push(Primitive::upright(Shape::Cuboid { half_extents: [2.0; 3] }, position, 0.0, [220, 30, 30], TARGET));
-    s.instances.push(Instance {
-        id: TARGET,
-        kind: InstanceKind::Object,
-        category: "container".into(),
-        colour: "red".into(),
-        size: [4.0; 3],
-        position,
-        placement: None,
-    });
+    s.add(InstanceKind::Object, TARGET, "container", "red", [at[0], at[1], 2.0], [2.0; 3], [220, 30, 30]);
     s
 }
 

@@ -104,6 +104,23 @@ impl PathGeom {
         self.pts.windows(2).zip(&self.cum).map(|(w, &s0)| (s0, w[0], w[1], dist2d(w[0], w[1])))
     }
 
+    /// Nearest point of the path to `p` (used by the tests to cross-check `rect_closest`).
+    #[cfg(test)]
+    pub fn closest(&self, p: P2) -> Closest {
+        let mut best = Closest { s: 0.0, dist: f64::INFINITY, lateral: 0.0 };
+        for (s0, a, b, len) in self.segments() {
+            let d = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
+            let t = ((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]).clamp(0.0, len);
+            let q = [a[0] + d[0] * t, a[1] + d[1] * t];
+            let dist = dist2d(p, q);
+            if dist < best.dist - 1e-9 {
+                let lateral = d[0] * (p[1] - a[1]) - d[1] * (p[0] - a[0]);
+                best = Closest { s: s0 + t, dist, lateral };
+            }
+        }
+        best
+    }
+
     /// Nearest approach of the path to a footprint, sampled every metre: the distance, the arc
     /// length there (the middle of the first stretch over the rectangle, when it passes over),
     /// and which side the rectangle is on (as in [`Closest::lateral`]).

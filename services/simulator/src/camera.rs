@@ -85,6 +85,9 @@ pub fn view_rotation(view: CameraView) -> UnitQuaternion<f64> {
 pub struct Camera {
     config: CameraConfig,
     rays: Vec<Vec3>,
+    /// Sky colour per pixel of the horizontal views: cameras follow yaw only, so a pixel's ray
+    /// elevation, and with it the sky gradient, never changes. (The down view never sees sky.)
+    sky: Vec<[u8; 3]>,
     fog: FogTable,
 }
 
@@ -132,7 +135,8 @@ impl Camera {
             }
         }
         let fog = FogTable::new(config.max_range_m as f32, config.fog_distance_m as f32);
-        Ok(Self { config, rays, fog })
+        let sky = rays.iter().map(|d| sky(*d)).collect();
+        Ok(Self { config, rays, sky, fog })
     }
 
     pub fn config(&self) -> &CameraConfig {
@@ -187,14 +191,16 @@ impl Camera {
         let rows: Vec<_> = frames
             .iter_mut()
             .flat_map(|f| {
-                let rot = self.view_matrix(pose, f.view);
+                let (view, rot) = (f.view, self.view_matrix(pose, f.view));
                 f.rgb.chunks_mut(w * 3).zip(f.depth.chunks_mut(w)).zip(f.instance.chunks_mut(w)).enumerate().map(
-                    move |(y, ((rgb, depth), inst))| (rot, y, rgb, depth, inst),
+                    move |(y, ((rgb, depth), inst))| (view, rot, y, rgb, depth, inst),
                 )
             })
             .collect();
-        rows.into_par_iter().for_each(|(rot, y, rgb, depth, inst)| {
+        rows.into_par_iter().for_each(|(view, rot, y, rgb, depth, inst)| {
             let dirs = &self.rays[y * w..(y + 1) * w];
+            let skies = &self.sky[y * w..(y + 1) * w];
+            let down = view == CameraView::Down;
             // QueryPipeline is not Sync, so each task builds its own (cheap).
             let query = query_pipeline(world, exclude);
             for (k, dir) in dirs.iter().enumerate() {
@@ -202,7 +208,7 @@ impl Camera {
                 let hit = query.cast_ray(&ray, range, true);
                 let (colour, d, id) = match hit.and_then(|(c, toi)| world.surface(c).map(|s| (s, toi))) {
                     Some(((collider, tag), toi)) => (shade(collider, tag, &ray, toi, fog), toi, tag.instance),
-                    None => (sky(ray.dir), range, SKY_INSTANCE),
+                    None => (if down { sky(ray.dir) } else { skies[k] }, range, SKY_INSTANCE),
                 };
                 rgb[3 * k..3 * k + 3].copy_from_slice(&colour);
                 depth[k] = d;

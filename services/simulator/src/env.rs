@@ -372,7 +372,6 @@ fn first_collision(events: &Receiver<CollisionEvent>, world: &World, uav: &Airfr
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scene::Instance;
     use crate::world::tests::box_scene;
     use openvln_schemas::{Pose, TargetObject};
 
@@ -381,22 +380,7 @@ mod tests {
     /// Open ground, a wall at x = 130, and a target object at (100, 160).
     fn scene() -> Scene {
         let mut s = box_scene(&[([130.0, 100.0, 30.0], [1.0, 30.0, 30.0])]);
-        s.primitives.push(crate::scene::Primitive::upright(
-            crate::scene::Shape::Cuboid { half_extents: [2.0, 2.0, 2.0] },
-            [100.0, 160.0, 2.0],
-            0.0,
-            [220, 30, 30],
-            TARGET,
-        ));
-        s.instances.push(Instance {
-            id: TARGET,
-            kind: InstanceKind::Object,
-            category: "container".into(),
-            colour: "red".into(),
-            size: [4.0, 4.0, 4.0],
-            position: [100.0, 160.0, 2.0],
-            placement: None,
-        });
+        s.add(InstanceKind::Object, TARGET, "container", "red", [100.0, 160.0, 2.0], [2.0; 3], [220, 30, 30]);
         s
     }
 

@@ -123,6 +123,41 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// A hand-made scene for tests and experiments: open ground 1 km across (top face at z = 0)
+    /// with the given boxes (centre, half extents) as buildings, instance ids 2, 3, ...
+    pub fn open_ground(boxes: &[([f32; 3], [f32; 3])]) -> Scene {
+        let mut scene = Scene { id: 0, seed: 0, style: Style::Downtown, size: [1000.0, 1000.0], primitives: vec![], instances: vec![] };
+        scene.add(InstanceKind::Ground, GROUND_INSTANCE, "ground", "grey", [500.0, 500.0, -0.5], [600.0, 600.0, 0.5], [90, 90, 90]);
+        for (k, (c, h)) in boxes.iter().enumerate() {
+            scene.add(InstanceKind::Building, 2 + k as u32, "building", "beige", *c, *h, [200, 180, 160]);
+        }
+        scene
+    }
+
+    /// Adds one axis-aligned box as a new instance (ids must stay increasing).
+    #[allow(clippy::too_many_arguments)]
+    pub fn add(
+        &mut self,
+        kind: InstanceKind,
+        id: u32,
+        category: &str,
+        colour: &str,
+        center: [f32; 3],
+        half_extents: [f32; 3],
+        color: [u8; 3],
+    ) {
+        self.primitives.push(Primitive::upright(Shape::Cuboid { half_extents }, center, 0.0, color, id));
+        self.instances.push(Instance {
+            id,
+            kind,
+            category: category.into(),
+            colour: colour.into(),
+            size: half_extents.map(|h| 2.0 * h),
+            position: center,
+            placement: None,
+        });
+    }
+
     pub fn instance(&self, id: u32) -> Option<&Instance> {
         // Instances are stored sorted by id, so a binary search suffices.
         self.instances.binary_search_by_key(&id, |i| i.id).ok().map(|k| &self.instances[k])

@@ -211,39 +211,10 @@ pub fn surface_normal(collider: &Collider, hit: Vec3) -> Vec3 {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::scene::{Instance, Primitive, Style};
+    use crate::scene::Primitive;
 
     pub(crate) fn box_scene(boxes: &[([f32; 3], [f32; 3])]) -> Scene {
-        let mut primitives = vec![Primitive::upright(
-            Shape::Cuboid { half_extents: [600.0, 600.0, 0.5] },
-            [500.0, 500.0, -0.5],
-            0.0,
-            [90, 90, 90],
-            crate::scene::GROUND_INSTANCE,
-        )];
-        let mut instances = vec![Instance {
-            id: 1,
-            kind: InstanceKind::Ground,
-            category: "ground".into(),
-            colour: "grey".into(),
-            size: [1200.0, 1200.0, 1.0],
-            position: [500.0, 500.0, -0.5],
-            placement: None,
-        }];
-        for (k, (c, h)) in boxes.iter().enumerate() {
-            let id = 2 + k as u32;
-            primitives.push(Primitive::upright(Shape::Cuboid { half_extents: *h }, *c, 0.0, [200, 180, 160], id));
-            instances.push(Instance {
-                id,
-                kind: InstanceKind::Building,
-                category: "building".into(),
-                colour: "beige".into(),
-                size: [2.0 * h[0], 2.0 * h[1], 2.0 * h[2]],
-                position: *c,
-                placement: None,
-            });
-        }
-        Scene { id: 0, seed: 0, style: Style::Downtown, size: [1000.0, 1000.0], primitives, instances }
+        Scene::open_ground(boxes)
     }
 
     /// The collider of the single primitive added to an empty box scene.
