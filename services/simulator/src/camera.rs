@@ -95,7 +95,8 @@ pub struct Camera {
 /// was a measurable share of the shading cost).
 struct FogTable {
     scale: f32,
-    values: [f32; FOG_STEPS + 1],
+    /// Fog fraction in 1/256ths, so blending stays in integers.
+    values: [u16; FOG_STEPS + 1],
 }
 
 const FOG_STEPS: usize = 256;
@@ -104,13 +105,13 @@ impl FogTable {
     fn new(range: f32, fog_distance: f32) -> Self {
         let values = std::array::from_fn(|i| {
             let d = range * i as f32 / FOG_STEPS as f32;
-            d / (d + fog_distance)
+            (256.0 * d / (d + fog_distance)).round() as u16
         });
         Self { scale: FOG_STEPS as f32 / range, values }
     }
 
     #[inline]
-    fn at(&self, d: f32) -> f32 {
+    fn at(&self, d: f32) -> u16 {
         self.values[((d * self.scale) as usize).min(FOG_STEPS)]
     }
 }
@@ -119,6 +120,7 @@ impl FogTable {
 const SUN: [f32; 3] = [0.4212, 0.2808, 0.8625];
 const SKY_HORIZON: [f32; 3] = [205.0, 218.0, 232.0];
 const SKY_ZENITH: [f32; 3] = [105.0, 150.0, 215.0];
+const SKY_HORIZON_U8: [u8; 3] = [205, 218, 232];
 
 impl Camera {
     pub fn new(config: CameraConfig) -> Result<Self, CameraError> {
@@ -259,10 +261,13 @@ fn shade(collider: &Collider, surface: SurfaceTag, ray: &Ray, toi: f32, fog: &Fo
             light = light.max(0.7);
         }
     }
-    let f = fog.at(toi);
+    // Integer blending: float-to-u8 casts were a visible share of the per-pixel cost.
+    let f = u32::from(fog.at(toi));
+    let light = (light * 256.0) as u32;
     std::array::from_fn(|i| {
-        let lit = (albedo[i] * light).min(255.0);
-        (lit + (SKY_HORIZON[i] - lit) * f) as u8
+        let lit = ((albedo[i] as u32 * light) >> 8).min(255);
+        let sky = SKY_HORIZON_U8[i] as u32;
+        ((lit * (256 - f) + sky * f) >> 8) as u8
     })
 }
 
