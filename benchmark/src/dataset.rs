@@ -203,7 +203,7 @@ fn make_episode(
                 category: target.category.clone(),
                 position: target.position.map(f64::from),
             },
-            reference_path: expert.path,
+            reference_path: expert.plan.path,
         });
     }
     Err(DatasetError::Exhausted {

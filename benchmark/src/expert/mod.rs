@@ -273,17 +273,18 @@ pub struct PlannedPath {
     pub planning_s: f64,
 }
 
-/// A verified expert path: the plan (fields as in [`PlannedPath`]) and the report of flying it.
+/// A verified expert path: the plan and the report of flying it. Derefs to the plan.
 #[derive(Debug, Clone)]
 pub struct ExpertPath {
-    pub path: Vec<Vec3>,
-    pub length_m: f64,
-    pub viewpoint: Vec3,
-    pub corners: Vec<Vec3>,
-    pub trajectory: ReferenceTrajectory,
-    pub expansions: usize,
-    pub planning_s: f64,
+    pub plan: PlannedPath,
     pub flight: FlightReport,
+}
+
+impl std::ops::Deref for ExpertPath {
+    type Target = PlannedPath;
+    fn deref(&self) -> &PlannedPath {
+        &self.plan
+    }
 }
 
 /// Plans expert paths in one scene. Holds the shared world and grid by reference, and a small pool
@@ -336,16 +337,7 @@ impl<'a> ExpertPlanner<'a> {
     pub fn plan_episode_path(&self, start: Vec3, target: u32) -> Result<ExpertPath, ExpertError> {
         let plan = self.plan_reference(start, target)?;
         let flight = self.verify(&plan.trajectory)?;
-        Ok(ExpertPath {
-            path: plan.path,
-            length_m: plan.length_m,
-            viewpoint: plan.viewpoint,
-            corners: plan.corners,
-            trajectory: plan.trajectory,
-            expansions: plan.expansions,
-            planning_s: plan.planning_s,
-            flight,
-        })
+        Ok(ExpertPath { plan, flight })
     }
 
     /// Everything but the flight check.
