@@ -54,7 +54,7 @@ fn sample_poses(world: &World, n: usize) -> Vec<Pose> {
     while poses.len() < n {
         let p = Vector3::new(rng.random_range(0.0..w as f64), rng.random_range(0.0..h as f64), rng.random_range(10.0..60.0));
         if obstacles.point_is_free(&p, 1.0) {
-            poses.push(Pose::level(p.into(), rng.random_range(-3.14..3.14)));
+            poses.push(Pose::level(p.into(), rng.random_range(-std::f64::consts::PI..std::f64::consts::PI)));
         }
     }
     poses
