@@ -242,7 +242,7 @@ fn sky(dir: Vec3) -> [u8; 3] {
 
 fn shade(collider: &Collider, surface: SurfaceTag, ray: &Ray, toi: f32, fog: &FogTable) -> [u8; 3] {
     let hit = ray.origin + ray.dir * toi;
-    let n = surface_normal(collider, hit);
+    let n = surface_normal(collider, &surface, hit);
     let sun = Vec3::from_array(SUN);
     let mut light = 0.5 + 0.5 * n.dot(sun).max(0.0);
     let mut albedo = surface.color.map(|c| c as f32);

@@ -20,24 +20,36 @@ pub const PAD_INSTANCE: u32 = u32::MAX;
 
 const NOT_A_SURFACE_BIT: u128 = 1 << 127;
 const WINDOWS_BIT: u128 = 1 << 56;
+const BOX_BIT: u128 = 1 << 57;
+/// Half extents of unrotated cuboids are packed in bits 64.. as three 21-bit fixed-point numbers
+/// (1/128 m steps, up to 16 km), so the camera's hot path needs no shape downcast.
+const HALF_SCALE: f32 = 128.0;
+const HALF_MASK: u128 = (1 << 21) - 1;
 
 /// What a collider's `user_data` says about the surface it is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SurfaceTag {
     pub instance: u32,
     pub color: [u8; 3],
     /// Buildings get a window pattern on their walls.
     pub windows: bool,
+    /// Half extents when the collider is an unrotated cuboid (quantised to 1/128 m).
+    pub box_half: Option<Vec3>,
 }
 
 impl SurfaceTag {
     pub fn pack(self) -> u128 {
         let [r, g, b] = self.color;
+        let half = self.box_half.map_or(0, |h| {
+            let q = |v: f32| ((v * HALF_SCALE).round() as u128).min(HALF_MASK);
+            BOX_BIT | q(h.x) << 64 | q(h.y) << 85 | q(h.z) << 106
+        });
         u128::from(self.instance)
             | u128::from(r) << 32
             | u128::from(g) << 40
             | u128::from(b) << 48
             | if self.windows { WINDOWS_BIT } else { 0 }
+            | half
     }
 
     #[inline]
@@ -45,10 +57,12 @@ impl SurfaceTag {
         if data & NOT_A_SURFACE_BIT != 0 {
             return None;
         }
+        let half = |shift: u32| ((data >> shift) & HALF_MASK) as f32 * (1.0 / HALF_SCALE);
         Some(Self {
             instance: data as u32,
             color: [(data >> 32) as u8, (data >> 40) as u8, (data >> 48) as u8],
             windows: data & WINDOWS_BIT != 0,
+            box_half: (data & BOX_BIT != 0).then(|| Vec3::new(half(64), half(85), half(106))),
         })
     }
 }
@@ -95,7 +109,11 @@ impl World {
                 Shape::Ball { radius } => (ColliderBuilder::ball(radius), rotation),
             };
             let windows = scene.instance(p.instance).is_some_and(|i| i.kind == InstanceKind::Building);
-            let tag = SurfaceTag { instance: p.instance, color: p.color, windows };
+            let box_half = match p.shape {
+                Shape::Cuboid { half_extents } if rotation == Quat::IDENTITY => Some(Vec3::from_array(half_extents)),
+                _ => None,
+            };
+            let tag = SurfaceTag { instance: p.instance, color: p.color, windows, box_half };
             physics.insert_collider(
                 builder.position(Pose::from_parts(center, collider_rotation)).user_data(tag.pack()),
                 None,
@@ -112,7 +130,12 @@ impl World {
         self.remove_pad();
         let center = glam_vec(&top) - Vec3::new(0.0, 0.0, PAD_HALF_EXTENTS[2]);
         let [x, y, z] = PAD_HALF_EXTENTS;
-        let tag = SurfaceTag { instance: PAD_INSTANCE, color: PAD_COLOR, windows: false };
+        let tag = SurfaceTag {
+            instance: PAD_INSTANCE,
+            color: PAD_COLOR,
+            windows: false,
+            box_half: Some(Vec3::from_array(PAD_HALF_EXTENTS)),
+        };
         let handle =
             self.physics.insert_collider(ColliderBuilder::cuboid(x, y, z).translation(center).user_data(tag.pack()), None);
         self.pad = Some(handle);
@@ -169,23 +192,16 @@ impl World {
 /// from the analytic shape because asking rapier for normals roughly doubles the cost of a ray.
 /// Shapes are in rapier's local frames (cylinders and cones along `y`, cone apex at `+y`).
 #[inline]
-pub fn surface_normal(collider: &Collider, hit: Vec3) -> Vec3 {
+pub fn surface_normal(collider: &Collider, tag: &SurfaceTag, hit: Vec3) -> Vec3 {
     let pose = collider.position();
+    if let Some(half) = tag.box_half {
+        return cuboid_normal((hit - pose.translation) / half);
+    }
     let rotated = pose.rotation != Quat::IDENTITY;
     let offset = hit - pose.translation;
     let local = if rotated { pose.rotation.inverse() * offset } else { offset };
     let n = match collider.shape().as_typed_shape() {
-        TypedShape::Cuboid(c) => {
-            let r = local / c.half_extents;
-            let a = r.abs();
-            if a.x >= a.y && a.x >= a.z {
-                Vec3::new(r.x.signum(), 0.0, 0.0)
-            } else if a.y >= a.z {
-                Vec3::new(0.0, r.y.signum(), 0.0)
-            } else {
-                Vec3::new(0.0, 0.0, r.z.signum())
-            }
-        }
+        TypedShape::Cuboid(c) => cuboid_normal(local / c.half_extents),
         TypedShape::Cylinder(c) => {
             let radial = Vec3::new(local.x, 0.0, local.z);
             let to_side = c.radius - radial.length();
@@ -208,6 +224,19 @@ pub fn surface_normal(collider: &Collider, hit: Vec3) -> Vec3 {
     if rotated { pose.rotation * n } else { n }
 }
 
+/// The face normal of a box at a point given relative to its half extents.
+#[inline]
+fn cuboid_normal(r: Vec3) -> Vec3 {
+    let a = r.abs();
+    if a.x >= a.y && a.x >= a.z {
+        Vec3::new(r.x.signum(), 0.0, 0.0)
+    } else if a.y >= a.z {
+        Vec3::new(0.0, r.y.signum(), 0.0)
+    } else {
+        Vec3::new(0.0, 0.0, r.z.signum())
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -225,8 +254,8 @@ pub(crate) mod tests {
     }
 
     fn normal_at(world: &World, hit: Vec3) -> Vec3 {
-        let (co, _) = world.physics.colliders.iter().last().map(|(h, _)| world.surface(h).unwrap()).unwrap();
-        surface_normal(co, hit)
+        let (co, tag) = world.physics.colliders.iter().last().map(|(h, _)| world.surface(h).unwrap()).unwrap();
+        surface_normal(co, &tag, hit)
     }
 
     #[test]
@@ -237,6 +266,14 @@ pub(crate) mod tests {
         assert!((n - Vec3::Y).length() < 1e-5, "{n:?}");
         let n = normal_at(&w, Vec3::new(10.0, 0.0, 3.0));
         assert!((n - Vec3::Z).length() < 1e-5, "{n:?}");
+    }
+
+    #[test]
+    fn axis_aligned_box_normals_use_the_packed_extents() {
+        let w = world_with(Shape::Cuboid { half_extents: [2.0, 1.0, 3.0] }, [10.0, 0.0, 0.0], 0.0);
+        assert!((normal_at(&w, Vec3::new(12.0, 0.2, 0.0)) - Vec3::X).length() < 1e-6);
+        assert!((normal_at(&w, Vec3::new(10.5, -1.0, 0.3)) + Vec3::Y).length() < 1e-6);
+        assert!((normal_at(&w, Vec3::new(9.0, 0.5, 3.0)) - Vec3::Z).length() < 1e-6);
     }
 
     #[test]
@@ -252,9 +289,11 @@ pub(crate) mod tests {
 
     #[test]
     fn surface_tags_round_trip() {
-        let t = SurfaceTag { instance: 123_456, color: [1, 2, 250], windows: true };
+        let t = SurfaceTag { instance: 123_456, color: [1, 2, 250], windows: true, box_half: None };
         assert_eq!(SurfaceTag::unpack(t.pack()), Some(t));
-        let pad = SurfaceTag { instance: PAD_INSTANCE, color: [0; 3], windows: false };
+        let b = SurfaceTag { box_half: Some(Vec3::new(600.0, 0.5, 75.25)), ..t };
+        assert_eq!(SurfaceTag::unpack(b.pack()), Some(b));
+        let pad = SurfaceTag { instance: PAD_INSTANCE, color: [0; 3], windows: false, box_half: None };
         assert_eq!(SurfaceTag::unpack(pad.pack()), Some(pad));
         assert_eq!(SurfaceTag::unpack(UAV_USER_DATA), None);
     }
