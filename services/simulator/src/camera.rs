@@ -207,14 +207,12 @@ impl Camera {
             let query = query_pipeline(world, exclude);
             // Two passes over the row: all ray casts first, then all shading, so neither loop's
             // branches and caches are disturbed by the other's.
-            let mut hits: Vec<Option<(ColliderHandle, f32)>> = Vec::with_capacity(w);
-            hits.extend(dirs.iter().map(|dir| query.cast_ray(&Ray::new(origin, rot * *dir), range, true)));
-            for (k, (dir, hit)) in dirs.iter().zip(hits).enumerate() {
+            let rays: Vec<Ray> = dirs.iter().map(|dir| Ray::new(origin, rot * *dir)).collect();
+            let hits: Vec<Option<(ColliderHandle, f32)>> = rays.iter().map(|ray| query.cast_ray(ray, range, true)).collect();
+            for (k, (ray, hit)) in rays.iter().zip(hits).enumerate() {
                 let (colour, d, id) = match hit.and_then(|(c, toi)| world.surface(c).map(|s| (s, toi))) {
-                    Some(((collider, tag), toi)) => {
-                        (shade(collider, tag, &Ray::new(origin, rot * *dir), toi, fog), toi, tag.instance)
-                    }
-                    None => (if down { sky(rot * *dir) } else { skies[k] }, range, SKY_INSTANCE),
+                    Some(((collider, tag), toi)) => (shade(collider, tag, ray, toi, fog), toi, tag.instance),
+                    None => (if down { sky(ray.dir) } else { skies[k] }, range, SKY_INSTANCE),
                 };
                 rgb[3 * k..3 * k + 3].copy_from_slice(&colour);
                 depth[k] = d;
