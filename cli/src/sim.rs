@@ -4,15 +4,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
-use openvln_schemas::{AssistanceLevel, EpisodeSpec, Pose};
+use openvln_schemas::{AssistanceLevel, EpisodeSpec, Pose, jsonl};
 use openvln_simulator::camera::Camera;
 use openvln_simulator::city::{SCENE_COUNT, generate_scene};
 use openvln_simulator::config::SimConfig;
 use openvln_simulator::env::Env;
-use openvln_simulator::episode_file::read_episodes;
 use openvln_simulator::image_io::write_frames;
 use openvln_simulator::route::scripted_episode;
-use openvln_simulator::scripted::follow_reference;
+use openvln_simulator::scripted::fly_scripted;
 use openvln_simulator::world::World;
 
 #[derive(Subcommand)]
@@ -108,7 +107,7 @@ pub fn run(command: SimCommand) -> Result<()> {
         SimCommand::Fly { scene, target, episodes, level, out, all_frames, config } => {
             let config = SimConfig::load(config.as_deref())?;
             let specs = match episodes {
-                Some(path) => read_episodes(&path)?,
+                Some(path) => jsonl::read(&path, "episode")?,
                 None => vec![demo_episode(scene, target, &config)?],
             };
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -151,26 +150,18 @@ fn fly_one(env: &mut Env, spec: EpisodeSpec, level: AssistanceLevel, out: &Path,
     std::fs::create_dir_all(&dir)?;
     std::fs::write(dir.join("episode.json"), serde_json::to_string_pretty(&spec)?)?;
     let range = env.config().camera.max_range_m as f32;
-    let bounds = env.config().episode.clone();
-    let path = spec.reference_path.clone();
-    let bar = indicatif::ProgressBar::new(u64::from(bounds.max_steps)).with_message(spec.id.clone());
+    let bar = indicatif::ProgressBar::new(u64::from(env.config().episode.max_steps)).with_message(spec.id.clone());
     bar.set_style(indicatif::ProgressStyle::with_template("{msg} [{bar:30}] step {pos}/{len}").expect("valid template"));
-    let mut obs = env.reset(spec, level)?;
-    write_frames(&dir.join("frames"), "step000_", &obs.frames, range)?;
-    loop {
-        let action = follow_reference(&obs.state, &path, &bounds);
-        let outcome = env.step(action)?;
-        bar.inc(1);
-        obs = outcome.observation;
-        if all_frames || outcome.done {
+    let result = fly_scripted(env, spec, level, |obs, done| -> Result<()> {
+        if obs.step > 0 {
+            bar.inc(1);
+        }
+        if obs.step == 0 || all_frames || done {
             write_frames(&dir.join("frames"), &format!("step{:03}_", obs.step), &obs.frames, range)?;
         }
-        if outcome.done {
-            break;
-        }
-    }
+        Ok(())
+    })?;
     bar.finish_and_clear();
-    let result = env.result()?;
     std::fs::write(dir.join("result.json"), serde_json::to_string_pretty(&result)?)?;
     Ok(result)
 }

@@ -51,3 +51,41 @@ pub fn write<T: Serialize>(path: &Path, values: &[T]) -> Result<(), JsonlError> 
     }
     out.flush().map_err(err)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{EpisodeSpec, Pose, TargetObject};
+
+    fn spec() -> EpisodeSpec {
+        EpisodeSpec {
+            id: "e0".into(),
+            scene: 0,
+            split: None,
+            start: Pose::level([1.0, 2.0, 0.5], 0.0),
+            instruction: "fly to the red water tower".into(),
+            target: TargetObject { instance_id: 7, category: "water tower".into(), position: [10.0, 10.0, 5.0] },
+            reference_path: vec![[1.0, 2.0, 0.5], [10.0, 10.0, 12.0]],
+        }
+    }
+
+    #[test]
+    fn round_trip_and_errors_name_file_and_line() {
+        let dir = std::env::temp_dir().join(format!("openvln-episodes-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("good.jsonl");
+        write(&good, &[spec(), spec()]).unwrap();
+        assert_eq!(read::<EpisodeSpec>(&good, "episode").unwrap(), vec![spec(), spec()]);
+
+        let bad = dir.join("bad.jsonl");
+        let text = std::fs::read_to_string(&good).unwrap();
+        let truncated = &text[..text.len() - 20];
+        std::fs::write(&bad, truncated).unwrap();
+        let e = read::<EpisodeSpec>(&bad, "episode").unwrap_err().to_string();
+        assert!(e.contains("bad.jsonl:2") && e.contains("malformed"), "{e}");
+
+        std::fs::write(&bad, "\n\n").unwrap();
+        assert!(matches!(read::<EpisodeSpec>(&bad, "episode"), Err(JsonlError::Empty { .. })));
+        assert!(read::<EpisodeSpec>(&dir.join("missing.jsonl"), "episode").unwrap_err().to_string().contains("missing.jsonl"));
+    }
+}

@@ -13,6 +13,15 @@ use super::*;
 
 const TARGET: u32 = 100;
 
+/// A closed 40 m box (walls 1 m thick, roof) around (300, 300).
+const ENCLOSURE: [([f32; 3], [f32; 3]); 5] = [
+    ([280.0, 300.0, 15.0], [1.0, 21.0, 15.0]),
+    ([320.0, 300.0, 15.0], [1.0, 21.0, 15.0]),
+    ([300.0, 280.0, 15.0], [21.0, 1.0, 15.0]),
+    ([300.0, 320.0, 15.0], [21.0, 1.0, 15.0]),
+    ([300.0, 300.0, 30.5], [21.0, 21.0, 0.5]),
+];
+
 /// Open ground 1 km across with the given boxes (centre, half extents) as buildings.
 fn box_scene(boxes: &[([f32; 3], [f32; 3])]) -> Scene {
     Scene::open_ground(boxes)
@@ -100,14 +109,7 @@ fn grid_marks_a_box_occupied_and_open_air_free() {
 
 #[test]
 fn enclosed_space_is_its_own_component() {
-    // A closed 40 m box (walls 1 m thick, roof) around (300, 300).
-    let walls = [
-        ([280.0, 300.0, 15.0], [1.0, 21.0, 15.0]),
-        ([320.0, 300.0, 15.0], [1.0, 21.0, 15.0]),
-        ([300.0, 280.0, 15.0], [21.0, 1.0, 15.0]),
-        ([300.0, 320.0, 15.0], [21.0, 1.0, 15.0]),
-        ([300.0, 300.0, 30.5], [21.0, 21.0, 0.5]),
-    ];
+    let walls = ENCLOSURE;
     let world = World::new(box_scene(&walls));
     let grid = OccupancyGrid::from_world(&world, &ExpertConfig::default()).unwrap();
     let inside = grid.cell_of(&Vector3::new(300.0, 300.0, 15.0)).unwrap();
@@ -210,13 +212,7 @@ fn smoothing_that_cuts_a_corner_is_refined() {
 
 #[test]
 fn an_enclosed_target_has_no_path() {
-    let walls = [
-        ([280.0, 300.0, 15.0], [1.0, 21.0, 15.0]),
-        ([320.0, 300.0, 15.0], [1.0, 21.0, 15.0]),
-        ([300.0, 280.0, 15.0], [21.0, 1.0, 15.0]),
-        ([300.0, 320.0, 15.0], [21.0, 1.0, 15.0]),
-        ([300.0, 300.0, 30.5], [21.0, 21.0, 0.5]),
-    ];
+    let walls = ENCLOSURE;
     let world = World::new(scene_with_target(&walls, [300.0, 300.0]));
     let cfg = ExpertConfig::default();
     let grid = OccupancyGrid::from_world(&world, &cfg).unwrap();

@@ -10,7 +10,8 @@ use rayon::prelude::*;
 
 use crate::camera::{Camera, CameraConfig, query_pipeline};
 use crate::config::SimConfig;
-use crate::env::Env;
+use crate::env::{Env, SimError};
+use crate::scripted::fly_scripted;
 use crate::flight::{Airframe, Controller, Reference};
 use crate::planner::Obstacles;
 use crate::route::scripted_episode;
@@ -106,25 +107,18 @@ fn scripted_episodes(world: &World, n: usize) -> Vec<EpisodeSpec> {
 fn fly(config: &SimConfig, world_scene: &crate::scene::Scene, episodes: &[EpisodeSpec]) -> (usize, f64) {
     let mut env = Env::with_scene(config.clone(), world_scene.clone()).expect("valid config");
     let start = Instant::now();
-    let mut steps = 0;
-    for spec in episodes {
-        let path = spec.reference_path.clone();
-        let mut obs = env.reset(spec.clone(), AssistanceLevel::L1).expect("scripted episode is valid");
-        loop {
-            let action = crate::scripted::follow_reference(&obs.state, &path, &config.episode);
-            let out = env.step(action).expect("scripted action is valid");
-            steps += 1;
-            obs = out.observation;
-            if out.done {
-                break;
-            }
-        }
-    }
+    let steps = episodes
+        .iter()
+        .map(|spec| {
+            let r = fly_scripted(&mut env, spec.clone(), AssistanceLevel::L1, |_, _| Ok::<_, SimError>(()));
+            r.expect("scripted episode is valid").steps as usize
+        })
+        .sum();
     (steps, start.elapsed().as_secs_f64())
 }
 
 /// Runs every measurement; `progress` is told what is being measured.
-pub fn run(options: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, crate::env::SimError> {
+pub fn run(options: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, SimError> {
     let config = SimConfig::default();
     let scene = crate::city::generate_scene(options.scene, &config.city)?;
     let world = World::new(scene.clone());

@@ -11,7 +11,6 @@ pub mod assistance;
 pub mod config;
 pub mod env;
 pub mod route;
-pub mod episode_file;
 pub mod image_io;
 pub mod scripted;
 pub mod bench;

@@ -9,7 +9,7 @@ use clap::Parser;
 use openvln_schemas::{AssistanceLevel, EpisodeSpec};
 use openvln_simulator::config::SimConfig;
 use openvln_simulator::env::Env;
-use openvln_simulator::scripted::follow_reference;
+use openvln_simulator::scripted::fly_scripted;
 
 #[derive(Parser)]
 #[command(name = "openvln-simulator", version, about = "Fly episode specs read from stdin; write results to stdout")]
@@ -25,7 +25,7 @@ fn main() -> Result<()> {
     tracing_subscriber::fmt().with_writer(std::io::stderr).init();
     let args = Args::parse();
     let config = SimConfig::load(args.config.as_deref())?;
-    let mut env = Env::new(config.clone())?;
+    let mut env = Env::new(config)?;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     for (k, line) in std::io::stdin().lock().lines().enumerate() {
@@ -41,22 +41,10 @@ fn main() -> Result<()> {
                 continue;
             }
         };
-        match fly(&mut env, spec, args.level, &config) {
+        match fly_scripted(&mut env, spec, args.level, |_, _| Ok::<_, anyhow::Error>(())) {
             Ok(result) => writeln!(out, "{}", serde_json::to_string(&result)?)?,
             Err(e) => tracing::error!("stdin:{}: {e}", k + 1),
         }
     }
     Ok(())
-}
-
-fn fly(env: &mut Env, spec: EpisodeSpec, level: AssistanceLevel, config: &SimConfig) -> Result<openvln_schemas::EpisodeResult> {
-    let path = spec.reference_path.clone();
-    let mut obs = env.reset(spec, level)?;
-    loop {
-        let outcome = env.step(follow_reference(&obs.state, &path, &config.episode))?;
-        if outcome.done {
-            return Ok(env.result()?);
-        }
-        obs = outcome.observation;
-    }
 }

@@ -2,9 +2,32 @@
 //! and the speed benchmark (and the benchmark's Oracle).
 
 use nalgebra::{Rotation3, Vector3};
-use openvln_schemas::{Action, UavState, Vec3, wrap_angle};
+use openvln_schemas::{Action, AssistanceLevel, EpisodeResult, EpisodeSpec, Observation, UavState, Vec3, wrap_angle};
 
 use crate::config::EpisodeConfig;
+use crate::env::{Env, SimError};
+
+/// Flies `spec` to its end with [`follow_reference`]. `on_observation` sees the observation after
+/// reset and after every step (with whether the episode is done), e.g. to save frames.
+pub fn fly_scripted<E: From<SimError>>(
+    env: &mut Env,
+    spec: EpisodeSpec,
+    level: AssistanceLevel,
+    mut on_observation: impl FnMut(&Observation, bool) -> Result<(), E>,
+) -> Result<EpisodeResult, E> {
+    let path = spec.reference_path.clone();
+    let bounds = env.config().episode.clone();
+    let mut obs = env.reset(spec, level)?;
+    on_observation(&obs, false)?;
+    loop {
+        let outcome = env.step(follow_reference(&obs.state, &path, &bounds))?;
+        on_observation(&outcome.observation, outcome.done)?;
+        if outcome.done {
+            return Ok(env.result()?);
+        }
+        obs = outcome.observation;
+    }
+}
 
 /// Distance to the path end at which the pilot stops, metres.
 pub const STOP_RADIUS_M: f64 = 2.0;
