@@ -20,10 +20,27 @@ pub enum BenchCommand {
         #[arg(long)]
         json: Option<std::path::PathBuf>,
     },
+    /// SFT samples/s, RL environment steps/s, policy inference latency (1 thread and all cores).
+    Learn {
+        /// Also write the rows as JSON here.
+        #[arg(long)]
+        json: Option<std::path::PathBuf>,
+    },
 }
 
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
+        BenchCommand::Learn { json } => {
+            let bar = indicatif::ProgressBar::new_spinner();
+            bar.enable_steady_tick(std::time::Duration::from_millis(200));
+            let rows = openvln_learning::bench::run(|what| bar.set_message(what.to_string()))?;
+            bar.finish_and_clear();
+            println!("{}", markdown(&rows));
+            if let Some(path) = json {
+                std::fs::write(&path, serde_json::to_string_pretty(&rows)?)?;
+            }
+            Ok(())
+        }
         BenchCommand::Sim { scene, poses, episodes, json } => {
             let options = BenchOptions { scene, poses, episodes, ..Default::default() };
             let bar = indicatif::ProgressBar::new_spinner();

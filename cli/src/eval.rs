@@ -9,13 +9,31 @@ use openvln_benchmark::policy::{Builtin, BuiltinFactory, PolicyFactory};
 use openvln_benchmark::report::{TableRow, markdown, split_name};
 use openvln_benchmark::splits::{file_stem, parse_split};
 use openvln_schemas::{AssistanceLevel, EpisodeResult, EpisodeSpec, Split, jsonl};
+use openvln_learning::cma::CmaFactory;
+use openvln_learning::instructions::InstructionBank;
+use openvln_learning::learned::{GuidanceConfig, LearnedFactory, checkpoint_kind};
+use openvln_learning::samples::action_scale;
 use openvln_simulator::config::SimConfig;
+use std::sync::Arc;
 
 #[derive(Args)]
 pub struct EvalArgs {
-    /// random, fixed or oracle.
+    /// random, fixed, oracle, or checkpoint:PATH (a policy or CMA checkpoint directory).
     #[arg(long)]
     policy: String,
+    /// Method name in the table and in result file names (default: the policy's name; for a
+    /// checkpoint, its directory name). No underscores.
+    #[arg(long)]
+    name: Option<String>,
+    /// Value-model checkpoint: turns on value-guided waypoint selection for a policy checkpoint.
+    #[arg(long)]
+    value: Option<PathBuf>,
+    /// Candidates per step for value-guided selection.
+    #[arg(long, default_value_t = 8)]
+    candidates: usize,
+    /// MiniLM model directory for checkpoint policies (default: $OPENVLN_MINILM_DIR or the wheel).
+    #[arg(long)]
+    model_dir: Option<PathBuf>,
     /// test-seen, test-unseen-map, test-unseen-object, train, or all (the three test splits).
     #[arg(long, default_value = "test-seen")]
     split: String,
@@ -70,18 +88,30 @@ fn level_name(l: AssistanceLevel) -> &'static str {
     }
 }
 
-pub fn factory(policy: &str, config: &SimConfig) -> Result<Box<dyn PolicyFactory>> {
-    let kind: Builtin = policy.parse().map_err(anyhow::Error::msg)?;
-    Ok(Box::new(BuiltinFactory { kind, bounds: config.episode.clone() }))
+fn checkpoint_factory(dir: &Path, args: &EvalArgs, config: &SimConfig, specs: &[EpisodeSpec]) -> Result<Box<dyn PolicyFactory>> {
+    let texts: Vec<&str> = specs.iter().map(|e| e.instruction.as_str()).collect();
+    let bank = Arc::new(InstructionBank::encode(&texts, args.model_dir.as_deref(), &args.data.join("embeddings"))?);
+    let scale = action_scale(&config.episode);
+    let kind = checkpoint_kind(dir).with_context(|| format!("reading checkpoint {}", dir.display()))?;
+    Ok(match kind.as_str() {
+        "policy" => {
+            let f = LearnedFactory::load(dir, bank, scale)?;
+            match &args.value {
+                Some(v) => Box::new(f.with_guidance(v, GuidanceConfig { candidates: args.candidates, ..Default::default() })?),
+                None => Box::new(f),
+            }
+        }
+        "cma" => Box::new(CmaFactory::load(dir, bank, scale)?),
+        other => bail!("checkpoint {} holds a {other} model, not a policy", dir.display()),
+    })
 }
 
 pub fn run_eval(args: EvalArgs) -> Result<()> {
     let config = SimConfig::load(args.config.as_deref())?;
-    let factory = factory(&args.policy, &config)?;
     let splits = parse_splits(&args.split)?;
     let levels = parse_levels(&args.level)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let mut rows = Vec::new();
+    let mut per_split = Vec::new();
     for &split in &splits {
         let path = args.data.join(format!("{}.jsonl", file_stem(split)));
         if !path.exists() {
@@ -91,21 +121,43 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
         if let Some(n) = args.episodes {
             specs.truncate(n);
         }
+        per_split.push((split, specs));
+    }
+    let (factory, default_name): (Box<dyn PolicyFactory>, String) = match args.policy.strip_prefix("checkpoint:") {
+        Some(dir) => {
+            let dir = PathBuf::from(dir);
+            let all: Vec<EpisodeSpec> = per_split.iter().flat_map(|(_, s)| s.iter().cloned()).collect();
+            let name = dir.file_name().map_or("checkpoint".into(), |n| n.to_string_lossy().replace('_', "-"));
+            (checkpoint_factory(&dir, &args, &config, &all)?, name)
+        }
+        None => {
+            let kind: Builtin = args.policy.parse().map_err(anyhow::Error::msg)?;
+            let f = BuiltinFactory { kind, bounds: config.episode.clone() };
+            let name = f.name();
+            (Box::new(f), name)
+        }
+    };
+    let name = args.name.clone().unwrap_or(default_name);
+    if name.contains('_') {
+        bail!("method name '{name}' must not contain '_' (result file names are split on it)");
+    }
+    let mut rows = Vec::new();
+    for (split, specs) in &per_split {
+        let split = *split;
         for &level in &levels {
-            let bar = indicatif::ProgressBar::new(specs.len() as u64)
-                .with_message(format!("{} {} {:?}", factory.name(), split_name(Some(split)), level));
+            let bar = indicatif::ProgressBar::new(specs.len() as u64).with_message(format!("{name} {} {:?}", split_name(Some(split)), level));
             bar.set_style(indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} episodes, {per_sec}, eta {eta}")?);
             let start = std::time::Instant::now();
-            let results = evaluate(&config, &specs, factory.as_ref(), level, args.seed, &|_| bar.inc(1))?;
+            let results = evaluate(&config, specs, factory.as_ref(), level, args.seed, &|_| bar.inc(1))?;
             bar.finish_and_clear();
             let secs = start.elapsed().as_secs_f64();
             tracing::info!(
-                "{} {} {:?}: {} episodes in {:.1} s ({:.1} episodes/min)",
-                factory.name(), split_name(Some(split)), level, results.len(), secs, results.len() as f64 * 60.0 / secs
+                "{name} {} {:?}: {} episodes in {:.1} s ({:.1} episodes/min)",
+                split_name(Some(split)), level, results.len(), secs, results.len() as f64 * 60.0 / secs
             );
-            let file = args.out.join(format!("{}_{}_{}.jsonl", factory.name().to_lowercase(), file_stem(split), level_name(level)));
+            let file = args.out.join(format!("{}_{}_{}.jsonl", name.to_lowercase(), file_stem(split), level_name(level)));
             jsonl::write(&file, &results)?;
-            rows.push(TableRow::from_results(&factory.name(), level, Some(split), &results));
+            rows.push(TableRow::from_results(&name, level, Some(split), &results));
         }
     }
     let table = markdown(&rows);

@@ -3,7 +3,9 @@
 mod bench;
 mod dataset;
 mod eval;
+mod report;
 mod sim;
+mod train;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -30,6 +32,11 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Recompute the summary table from per-episode result lines.
     Metrics(eval::MetricsArgs),
+    /// Draw training curves (curves.csv of one or more runs) as PNG plots and an index.md.
+    Report(report::ReportArgs),
+    /// Train the learned policies: sft, value, rl, cma, or all (sft + value + rl).
+    #[command(subcommand)]
+    Train(train::TrainCommand),
 }
 
 fn main() -> Result<()> {
@@ -43,5 +50,7 @@ fn main() -> Result<()> {
         Command::Dataset(c) => dataset::run(c),
         Command::Eval(a) => eval::run_eval(a),
         Command::Metrics(a) => eval::run_metrics(a),
+        Command::Train(c) => train::run(c),
+        Command::Report(a) => report::run(a),
     }
 }

@@ -100,38 +100,50 @@ impl SimConfig {
         path: Option<&Path>,
         env: impl IntoIterator<Item = (String, String)>,
     ) -> Result<Self, ConfigError> {
-        let (mut table, origin) = match path {
-            Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .map_err(|source| ConfigError::Read { path: p.display().to_string(), source })?;
-                let table: toml::Table = text
-                    .parse()
-                    .map_err(|e: toml::de::Error| ConfigError::Parse { path: p.display().to_string(), message: e.to_string() })?;
-                (table, p.display().to_string())
-            }
-            None => (toml::Table::new(), "defaults".to_string()),
-        };
-        let mut overridden = Vec::new();
-        for (key, value) in env {
-            let Some(rest) = key.strip_prefix(ENV_PREFIX) else { continue };
-            let parts: Vec<String> = rest.split("__").map(|s| s.to_ascii_lowercase()).collect();
-            let parsed = format!("v = {value}")
-                .parse::<toml::Table>()
-                .ok()
-                .and_then(|mut t| t.remove("v"))
-                .unwrap_or(toml::Value::String(value));
-            set_path(&mut table, &parts, parsed);
-            overridden.push(key);
-        }
-        let origin = if overridden.is_empty() { origin } else { format!("{origin} with {}", overridden.join(", ")) };
-        let config: SimConfig = toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| ConfigError::Invalid { origin: origin.clone(), message: e.to_string() })?;
+        let (config, origin): (SimConfig, String) = load_toml_with_env(path, ENV_PREFIX, env)?;
         config.camera.validate().map_err(|e| ConfigError::Invalid { origin: origin.clone(), message: e.to_string() })?;
         config.airframe.validate().map_err(|message| ConfigError::Invalid { origin: origin.clone(), message })?;
         config.city.validate().map_err(|e| ConfigError::Invalid { origin, message: e.to_string() })?;
         Ok(config)
     }
+}
+
+/// Reads a TOML config of type `T` from `path` (or the defaults) and applies overrides from `env`
+/// named `<prefix>SECTION__FIELD` (see the module docs). Returns the config and a description of
+/// where it came from, for error messages.
+pub fn load_toml_with_env<T: serde::de::DeserializeOwned>(
+    path: Option<&Path>,
+    prefix: &str,
+    env: impl IntoIterator<Item = (String, String)>,
+) -> Result<(T, String), ConfigError> {
+    let (mut table, origin) = match path {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).map_err(|source| ConfigError::Read { path: p.display().to_string(), source })?;
+            let table: toml::Table = text
+                .parse()
+                .map_err(|e: toml::de::Error| ConfigError::Parse { path: p.display().to_string(), message: e.to_string() })?;
+            (table, p.display().to_string())
+        }
+        None => (toml::Table::new(), "defaults".to_string()),
+    };
+    let mut overridden = Vec::new();
+    for (key, value) in env {
+        let Some(rest) = key.strip_prefix(prefix) else { continue };
+        let parts: Vec<String> = rest.split("__").map(|s| s.to_ascii_lowercase()).collect();
+        let parsed = format!("v = {value}")
+            .parse::<toml::Table>()
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or(toml::Value::String(value));
+        set_path(&mut table, &parts, parsed);
+        overridden.push(key);
+    }
+    let origin = if overridden.is_empty() { origin } else { format!("{origin} with {}", overridden.join(", ")) };
+    let config: T = toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| ConfigError::Invalid { origin: origin.clone(), message: e.to_string() })?;
+    Ok((config, origin))
 }
 
 fn set_path(table: &mut toml::Table, parts: &[String], value: toml::Value) {

@@ -1,0 +1,266 @@
+//! Saved policies as harness policies: `openvln eval --policy checkpoint:PATH`.
+//!
+//! A policy checkpoint acts with its distribution's mode (mean waypoint; STOP when p > 0.5). With
+//! value guidance, it instead samples `candidates` waypoints, drops those the depth images show
+//! as blocked (the planner's feasibility check, done on what the UAV sees), scores the rest with
+//! the value model at the candidate's pose and flies the best; STOP still follows the STOP head.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use candle_core::Device;
+use openvln_benchmark::policy::{Policy, PolicyFactory};
+use openvln_nn::action::{ACTION_DIM, ActionScale};
+use openvln_nn::checkpoint::read_sidecar;
+use openvln_nn::distribution::{ActionSample, DistRow};
+use openvln_nn::features::{Batch, EpisodeContext, InstructionFeatures, ObsFeatures, observation_features};
+use openvln_nn::policy::{POLICY_KIND, PolicyModel};
+use openvln_schemas::{Action, CameraFrame, CameraView, EpisodeSpec, Observation, Pose};
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+use crate::LearnError;
+use crate::instructions::InstructionBank;
+use crate::value::ValueModel;
+
+/// Value-guided waypoint selection at inference (defaults documented per field).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GuidanceConfig {
+    /// Candidates sampled per step (default 8).
+    pub candidates: usize,
+    /// Free space required beyond a candidate along its ray, metres (default 3).
+    pub clearance_m: f64,
+}
+
+impl Default for GuidanceConfig {
+    fn default() -> Self {
+        Self { candidates: 8, clearance_m: 3.0 }
+    }
+}
+
+/// The distribution of one observation under `model`, with its backbone features.
+pub fn policy_row(model: &PolicyModel, obs: &ObsFeatures, ins: &InstructionFeatures) -> Result<(DistRow, f32), LearnError> {
+    let out = model.net.forward(&Batch::new(&[(obs, ins)], &model_device(model))?)?;
+    let row = out.dist.rows()?[0];
+    Ok((row, out.critic.to_vec1::<f32>()?[0]))
+}
+
+pub fn model_device(model: &PolicyModel) -> Device {
+    model.varmap.all_vars().first().map_or(Device::Cpu, |v| v.device().clone())
+}
+
+struct Guide {
+    value: ValueModel,
+    encoder: PolicyModel,
+    config: GuidanceConfig,
+}
+
+/// Loads checkpoints once; makes one [`LearnedPolicy`] per harness worker.
+pub struct LearnedFactory {
+    name: String,
+    model: Arc<PolicyModel>,
+    guide: Option<Arc<Guide>>,
+    bank: Arc<InstructionBank>,
+    scale: ActionScale,
+}
+
+impl LearnedFactory {
+    pub fn load(dir: &Path, bank: Arc<InstructionBank>, scale: ActionScale) -> Result<Self, LearnError> {
+        let (model, _) = PolicyModel::load(dir, &openvln_nn::default_device())?;
+        Ok(Self { name: format!("checkpoint:{}", dir.display()), model: Arc::new(model), guide: None, bank, scale })
+    }
+
+    pub fn from_model(name: &str, model: PolicyModel, bank: Arc<InstructionBank>, scale: ActionScale) -> Self {
+        Self { name: name.into(), model: Arc::new(model), guide: None, bank, scale }
+    }
+
+    /// Turns on value-guided selection with the value model in `value_dir` (its encoder is loaded
+    /// from the path recorded in its sidecar).
+    pub fn with_guidance(mut self, value_dir: &Path, config: GuidanceConfig) -> Result<Self, LearnError> {
+        let device = model_device(&self.model);
+        let value = ValueModel::load(value_dir, &device)?;
+        let (encoder, _) = PolicyModel::load(&value.encoder_dir, &device)?;
+        self.name = format!("{}+value", self.name);
+        self.guide = Some(Arc::new(Guide { value, encoder, config }));
+        Ok(self)
+    }
+}
+
+impl PolicyFactory for LearnedFactory {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+    fn make(&self) -> Box<dyn Policy> {
+        Box::new(LearnedPolicy {
+            model: Arc::clone(&self.model),
+            guide: self.guide.clone(),
+            bank: Arc::clone(&self.bank),
+            scale: self.scale,
+            instruction: None,
+            context: None,
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(0),
+        })
+    }
+}
+
+/// Whether the kind of a checkpoint directory is `kind`.
+pub fn checkpoint_kind(dir: &Path) -> Result<String, LearnError> {
+    match read_sidecar(dir, POLICY_KIND) {
+        Ok(_) => Ok(POLICY_KIND.into()),
+        Err(openvln_nn::NnError::WrongKind { found, .. }) => Ok(found),
+        Err(e) => Err(e.into()),
+    }
+}
+
+pub struct LearnedPolicy {
+    model: Arc<PolicyModel>,
+    guide: Option<Arc<Guide>>,
+    bank: Arc<InstructionBank>,
+    scale: ActionScale,
+    instruction: Option<Arc<InstructionFeatures>>,
+    context: Option<EpisodeContext>,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl LearnedPolicy {
+    fn try_act(&mut self, obs: &Observation) -> Result<Action, LearnError> {
+        let ins = match &self.instruction {
+            Some(i) => Arc::clone(i),
+            None => {
+                let i = self.bank.get(&obs.instruction)?;
+                self.instruction = Some(Arc::clone(&i));
+                i
+            }
+        };
+        let context = *self.context.get_or_insert(EpisodeContext { start: obs.state.pose, previous: [0.0; ACTION_DIM] });
+        let features = observation_features(obs, &context)?;
+        let (row, _) = policy_row(&self.model, &features, &ins)?;
+        let mode = row.mode();
+        let chosen = match (&self.guide, mode.stop) {
+            (Some(g), false) => self.guided(g.clone(), &row, obs, &features, &ins, &context)?.unwrap_or(mode),
+            _ => mode,
+        };
+        let action = self.scale.action(&chosen.u, chosen.stop);
+        if let Some(c) = self.context.as_mut() {
+            c.previous = self.scale.normalise(&action);
+        }
+        Ok(action)
+    }
+
+    fn guided(
+        &mut self,
+        g: Arc<Guide>,
+        row: &DistRow,
+        obs: &Observation,
+        features: &ObsFeatures,
+        ins: &InstructionFeatures,
+        context: &EpisodeContext,
+    ) -> Result<Option<ActionSample>, LearnError> {
+        let mut candidates = vec![row.mode()];
+        candidates.extend((1..g.config.candidates).map(|_| ActionSample { stop: false, ..row.sample(&mut self.rng) }));
+        candidates.retain(|c| feasible(&self.scale.action(&c.u, false), &obs.frames, g.config.clearance_m));
+        if candidates.is_empty() {
+            return Ok(None);
+        }
+        // Score each candidate by the value of the state it leads to: the current images with the
+        // state vector moved to the candidate pose.
+        let moved: Vec<ObsFeatures> = candidates
+            .iter()
+            .map(|c| {
+                let a = self.scale.action(&c.u, false);
+                let pose = a.target_from(&obs.state.pose);
+                let next = Pose::level(pose.position, pose.yaw);
+                let ctx = EpisodeContext { previous: c.u, ..*context };
+                ObsFeatures {
+                    patches: features.patches.clone(),
+                    state: openvln_nn::features::state_vector(&next, obs.step + 1, obs.hint, &ctx),
+                }
+            })
+            .collect();
+        let items: Vec<_> = moved.iter().map(|m| (m, ins)).collect();
+        let f = g.encoder.net.backbone.forward(&Batch::new(&items, &model_device(&g.encoder))?)?.features;
+        let v = g.value.values(&f)?;
+        let best = (0..v.len()).max_by(|&a, &b| v[a].total_cmp(&v[b])).expect("non-empty");
+        Ok(Some(candidates[best]))
+    }
+}
+
+/// The depth images' check that a waypoint is not behind an obstacle: the ray toward it (in the
+/// horizontal view that contains its bearing, or the down view when it descends steeply) must be
+/// free for its length plus `clearance_m`.
+pub fn feasible(action: &Action, frames: &[CameraFrame], clearance_m: f64) -> bool {
+    let (f, l, u) = (action.forward, action.left, action.up);
+    let horizontal = f.hypot(l);
+    let length = (horizontal * horizontal + u * u).sqrt();
+    if length < 0.5 {
+        return true;
+    }
+    let (view, x, y, z) = if u < 0.0 && -u > horizontal {
+        // Down camera: image right = body right (-left), image up = forward.
+        (CameraView::Down, -l, -f, -u)
+    } else {
+        let bearing = l.atan2(f).to_degrees();
+        match bearing {
+            b if (-45.0..=45.0).contains(&b) => (CameraView::Front, -l, -u, f),
+            b if (45.0..=135.0).contains(&b) => (CameraView::Left, f, -u, l),
+            b if (-135.0..=-45.0).contains(&b) => (CameraView::Right, -f, -u, -l),
+            _ => (CameraView::Rear, l, -u, -f),
+        }
+    };
+    let Some(frame) = frames.iter().find(|fr| fr.view == view) else { return true };
+    if z <= 0.0 {
+        return true;
+    }
+    // 90 degree field of view: normalised image coordinates are x/z, y/z in [-1, 1].
+    let (nx, ny) = ((x / z).clamp(-1.0, 1.0), (y / z).clamp(-1.0, 1.0));
+    let (w, h) = (frame.width as f64, frame.height as f64);
+    let px = (((nx + 1.0) / 2.0 * w) as usize).min(frame.width as usize - 1);
+    let py = (((ny + 1.0) / 2.0 * h) as usize).min(frame.height as usize - 1);
+    frame.depth[py * frame.width as usize + px] as f64 > length + clearance_m
+}
+
+impl Policy for LearnedPolicy {
+    fn reset(&mut self, spec: &EpisodeSpec, seed: u64) {
+        self.instruction = self.bank.get(&spec.instruction).ok();
+        self.context = Some(EpisodeContext { start: spec.start, previous: [0.0; ACTION_DIM] });
+        self.rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    }
+
+    fn act(&mut self, obs: &Observation) -> Action {
+        if self.context.is_some_and(|c| obs.step == 0 && c.start != obs.state.pose) {
+            // Start from the pose the simulator actually placed the UAV at (a take-off pad may lift it).
+            self.context = Some(EpisodeContext { start: obs.state.pose, previous: [0.0; ACTION_DIM] });
+        }
+        self.try_act(obs).unwrap_or_else(|e| {
+            tracing::warn!("learned policy failed, stopping: {e}");
+            Action::STOP
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frames(depth: f32) -> Vec<CameraFrame> {
+        CameraView::ALL
+            .iter()
+            .map(|&view| CameraFrame { view, width: 8, height: 8, rgb: vec![0; 192], depth: vec![depth; 64], instance: vec![0; 64] })
+            .collect()
+    }
+
+    #[test]
+    fn feasibility_reads_the_depth_along_the_waypoint() {
+        let open = frames(100.0);
+        let wall = frames(6.0);
+        let forward = Action::fly(8.0, 0.0, 0.0, 0.0);
+        assert!(feasible(&forward, &open, 3.0));
+        assert!(!feasible(&forward, &wall, 3.0));
+        assert!(feasible(&Action::fly(2.0, 0.0, 0.0, 0.0), &wall, 3.0), "short hop before the wall");
+        let mut left_wall = open.clone();
+        left_wall[1].depth = vec![4.0; 64];
+        assert!(!feasible(&Action::fly(0.0, 6.0, 0.0, 0.0), &left_wall, 3.0));
+        assert!(feasible(&forward, &left_wall, 3.0));
+    }
+}

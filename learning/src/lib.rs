@@ -1,0 +1,34 @@
+//! Training of openvln's models, as plain libraries that run in-process. Each stage reads and
+//! writes checkpoints and data through files or plain values, never shared memory, so the next
+//! step can wrap it as a Zenoh service (policy inference, value model, reward verifier, trainer).
+//!
+//! - [`instructions`]: frozen MiniLM features per instruction text.
+//! - [`samples`]: expert (and DAgger-mixed) trajectories as network inputs with labels.
+//! - [`imitation`]: the behaviour-cloning loss (TravelUAV's L1 distance + 1 - cos direction).
+//! - [`sft`]: supervised pre-training, the "supervised waypoint predictor" and pi_ref.
+//! - [`value`]: the value model (the paper's Eq. 1, made well-posed).
+//! - [`verifier`]: the reward verifier and the other reward terms.
+//! - [`ppo`], [`rollout`]: RL fine-tuning, PPO's clipped surrogate plus beta KL(pi || pi_ref).
+//! - [`cma`]: the CMA baseline's training.
+//! - [`learned`]: saved policies as harness policies (`checkpoint:PATH`), with optional
+//!   value-guided waypoint selection.
+//! - [`config`]: the TOML config of all stages; [`curves`]: training curves as CSV.
+
+pub mod bench;
+pub mod cma;
+pub mod config;
+pub mod curves;
+mod error;
+pub mod imitation;
+pub mod instructions;
+pub mod learned;
+pub mod pipeline;
+pub mod ppo;
+pub mod rollout;
+pub mod samples;
+pub mod synthetic;
+pub mod sft;
+pub mod value;
+pub mod verifier;
+
+pub use error::LearnError;

@@ -1,0 +1,327 @@
+//! Stage 4, RL fine-tuning: the paper's Eq. 4, PPO's clipped surrogate plus beta * KL(pi || pi_ref),
+//! with advantages by GAE over the verifier's rewards (or, as a switch, the paper's literal form:
+//! the ratio times the step reward R_t). Every line of the update is in [`update`], CleanRL style.
+
+use std::path::Path;
+
+use candle_core::{Device, Tensor};
+use openvln_nn::action::ActionScale;
+use openvln_nn::distribution::ActionDist;
+use openvln_nn::features::Batch;
+use openvln_nn::optim::{Adam, AdamConfig};
+use openvln_nn::policy::PolicyModel;
+use openvln_schemas::AssistanceLevel;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use serde::{Deserialize, Serialize};
+
+use crate::LearnError;
+use crate::learned::model_device;
+use crate::rollout::Rollout;
+use crate::verifier::RewardConfig;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    /// Clipped surrogate on GAE advantages (with the critic head as baseline).
+    Gae,
+    /// The paper's literal Eq. 4: the clipped ratio times the step's reward R_t.
+    Literal,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RlConfig {
+    /// Adam (default lr 1e-4, the paper's; global gradient norm clipped at 0.5).
+    pub adam: AdamConfig,
+    /// KL(pi || pi_ref) weight beta (default 0.1, the paper's).
+    pub beta: f64,
+    /// PPO clip range epsilon (default 0.2).
+    pub clip: f64,
+    /// Discount (default 0.99).
+    pub gamma: f64,
+    /// GAE lambda (default 0.95).
+    pub gae_lambda: f64,
+    /// `gae` (default) or `literal`.
+    pub objective: Objective,
+    /// Normalise advantages per minibatch (default true).
+    pub normalize_advantages: bool,
+    /// Critic loss weight (default 0.5).
+    pub value_coef: f64,
+    /// Entropy bonus weight (default 0).
+    pub entropy_coef: f64,
+    /// Optimisation passes over each iteration's rollouts (default 4).
+    pub update_epochs: usize,
+    /// Steps per minibatch (default 64).
+    pub minibatch: usize,
+    /// Iterations of rollouts + update (default 20).
+    pub iterations: usize,
+    /// Episodes flown per iteration (default 16).
+    pub episodes_per_iteration: usize,
+    /// Decision steps after which a rollout is cut (bootstrapped), default 60 (expert paths take
+    /// about 25 at small scale).
+    pub max_steps: usize,
+    /// Assistance level of the rollouts (default L1).
+    pub level: AssistanceLevel,
+    pub rewards: RewardConfig,
+    /// Validate (deterministic policy, SR) every this many iterations (default 5; 0 = never).
+    pub eval_every: usize,
+    /// Episodes of the validation slice (default 24), taken from the training split outside the
+    /// 25% partition, never from a test split.
+    pub validation_episodes: usize,
+    /// Seed of episode sampling and action sampling (default 0).
+    pub seed: u64,
+}
+
+impl Default for RlConfig {
+    fn default() -> Self {
+        Self {
+            adam: AdamConfig::default(),
+            beta: 0.1,
+            clip: 0.2,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            objective: Objective::Gae,
+            normalize_advantages: true,
+            value_coef: 0.5,
+            entropy_coef: 0.0,
+            update_epochs: 4,
+            minibatch: 64,
+            iterations: 20,
+            episodes_per_iteration: 16,
+            max_steps: 60,
+            level: AssistanceLevel::L1,
+            rewards: RewardConfig::default(),
+            eval_every: 5,
+            validation_episodes: 24,
+            seed: 0,
+        }
+    }
+}
+
+/// Generalised advantage estimation over one rollout. `bootstrap` is the critic's value after
+/// the last step when it was cut short (ignored when the last step is terminal).
+pub fn gae(rewards: &[f64], values: &[f64], last_terminal: bool, bootstrap: f64, gamma: f64, lambda: f64) -> (Vec<f64>, Vec<f64>) {
+    let n = rewards.len();
+    let mut adv = vec![0.0; n];
+    let mut running = 0.0;
+    for t in (0..n).rev() {
+        let next_value = if t + 1 < n { values[t + 1] } else if last_terminal { 0.0 } else { bootstrap };
+        let delta = rewards[t] + gamma * next_value - values[t];
+        running = delta + gamma * lambda * running;
+        adv[t] = running;
+    }
+    let returns = adv.iter().zip(values).map(|(a, v)| a + v).collect();
+    (adv, returns)
+}
+
+/// PPO's clipped surrogate loss, mean over the batch: max(-A r, -A clip(r, 1-e, 1+e)).
+/// Returns the loss and the fraction of samples where clipping was active.
+pub fn clipped_surrogate(log_ratio: &Tensor, advantages: &Tensor, clip: f64) -> Result<(Tensor, f64), LearnError> {
+    let ratio = log_ratio.exp()?;
+    let unclipped = (advantages.neg()? * &ratio)?;
+    let clipped = (advantages.neg()? * ratio.clamp(1.0 - clip, 1.0 + clip)?)?;
+    let loss = unclipped.maximum(&clipped)?.mean_all()?;
+    let frac = ((&ratio - 1.0)?.abs()?.gt(clip)?.to_dtype(candle_core::DType::F32)?.mean_all()?).to_scalar::<f32>()? as f64;
+    Ok((loss, frac))
+}
+
+/// What one update measured (means over minibatches).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct UpdateStats {
+    pub policy_loss: f64,
+    pub kl_ref: f64,
+    pub approx_kl: f64,
+    pub clip_fraction: f64,
+    pub entropy: f64,
+    pub value_loss: f64,
+    pub grad_norm: f64,
+}
+
+struct Flat<'a> {
+    rollout: &'a Rollout,
+    step: usize,
+    advantage: f64,
+    ret: f64,
+}
+
+/// One PPO update on `rollouts` (the whole algorithm, top to bottom).
+pub fn update(policy: &PolicyModel, adam: &mut Adam, rollouts: &[Rollout], config: &RlConfig, seed: u64) -> Result<UpdateStats, LearnError> {
+    let device: Device = model_device(policy);
+    // 1. Advantages and returns per rollout.
+    let mut flat = Vec::new();
+    for r in rollouts {
+        let rewards: Vec<f64> = r.steps.iter().map(|s| s.reward).collect();
+        let values: Vec<f64> = r.steps.iter().map(|s| s.critic as f64).collect();
+        let terminal = r.steps.last().is_some_and(|s| s.terminal);
+        let (adv, ret) = match config.objective {
+            Objective::Gae => gae(&rewards, &values, terminal, r.bootstrap as f64, config.gamma, config.gae_lambda),
+            Objective::Literal => (rewards.clone(), gae(&rewards, &values, terminal, r.bootstrap as f64, config.gamma, 1.0).1),
+        };
+        for (k, (a, g)) in adv.into_iter().zip(ret).enumerate() {
+            flat.push(Flat { rollout: r, step: k, advantage: a, ret: g });
+        }
+    }
+    if flat.is_empty() {
+        return Err(LearnError::Data("no rollout steps to learn from".into()));
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut order: Vec<usize> = (0..flat.len()).collect();
+    let (mut stats, mut n) = (UpdateStats::default(), 0.0);
+    for _ in 0..config.update_epochs {
+        order.shuffle(&mut rng);
+        for chunk in order.chunks(config.minibatch.max(2)) {
+            let mb: Vec<&Flat> = chunk.iter().map(|&i| &flat[i]).collect();
+            let steps: Vec<_> = mb.iter().map(|f| &f.rollout.steps[f.step]).collect();
+            let items: Vec<_> = mb.iter().map(|f| (&f.rollout.steps[f.step].obs, f.rollout.instruction.as_ref())).collect();
+            let batch = Batch::new(&items, &device)?;
+            let b = mb.len();
+            let u = Tensor::from_vec(steps.iter().flat_map(|s| s.sample.u).collect::<Vec<f32>>(), (b, 4), &device)?;
+            let stop = Tensor::from_vec(steps.iter().map(|s| if s.sample.stop { 1f32 } else { 0.0 }).collect::<Vec<_>>(), b, &device)?;
+            let old_log_prob = Tensor::from_vec(steps.iter().map(|s| s.log_prob).collect::<Vec<_>>(), b, &device)?;
+            let mut adv: Vec<f32> = mb.iter().map(|f| f.advantage as f32).collect();
+            if config.normalize_advantages && b > 1 {
+                let mean = adv.iter().sum::<f32>() / b as f32;
+                let std = (adv.iter().map(|a| (a - mean).powi(2)).sum::<f32>() / (b - 1) as f32).sqrt();
+                adv.iter_mut().for_each(|a| *a = (*a - mean) / (std + 1e-8));
+            }
+            let adv = Tensor::from_vec(adv, b, &device)?;
+            let returns = Tensor::from_vec(mb.iter().map(|f| f.ret as f32).collect::<Vec<_>>(), b, &device)?;
+            let reference = ActionDist {
+                mean: Tensor::from_vec(steps.iter().flat_map(|s| s.reference.mean).collect::<Vec<f32>>(), (b, 4), &device)?,
+                log_std: Tensor::from_vec(steps.iter().flat_map(|s| s.reference.log_std).collect::<Vec<f32>>(), (b, 4), &device)?,
+                stop_logit: Tensor::from_vec(steps.iter().map(|s| s.reference.stop_logit).collect::<Vec<_>>(), b, &device)?,
+            };
+            // 2. The new policy's log-probs of the rollout's actions.
+            let out = policy.net.forward(&batch)?;
+            let log_ratio = (out.dist.log_prob(&u, &stop)? - &old_log_prob)?;
+            // 3. Clipped surrogate, KL to the reference policy, critic regression, entropy.
+            let (policy_loss, clip_fraction) = clipped_surrogate(&log_ratio, &adv, config.clip)?;
+            let kl_ref = out.dist.kl(&reference)?.mean_all()?;
+            let value_loss = ((&out.critic - &returns)?.sqr()?.mean_all()? * 0.5)?;
+            let entropy = out.dist.entropy()?.mean_all()?;
+            let loss = (((&policy_loss + (&kl_ref * config.beta)?)? + (&value_loss * config.value_coef)?)? - (&entropy * config.entropy_coef)?)?;
+            // 4. One clipped Adam step.
+            let grad_norm = adam.step(&loss.backward()?)?;
+            // Diagnostics: approx KL(old || new) = E[(r - 1) - log r] (Schulman's k3).
+            let approx_kl = ((log_ratio.exp()? - 1.0)? - &log_ratio)?.mean_all()?.to_scalar::<f32>()? as f64;
+            let s = |t: &Tensor| -> Result<f64, LearnError> { Ok(t.to_scalar::<f32>()? as f64) };
+            stats.policy_loss += s(&policy_loss)?;
+            stats.kl_ref += s(&kl_ref)?;
+            stats.approx_kl += approx_kl;
+            stats.clip_fraction += clip_fraction;
+            stats.entropy += s(&entropy)?;
+            stats.value_loss += s(&value_loss)?;
+            stats.grad_norm += grad_norm;
+            n += 1.0;
+        }
+    }
+    for v in [
+        &mut stats.policy_loss,
+        &mut stats.kl_ref,
+        &mut stats.approx_kl,
+        &mut stats.clip_fraction,
+        &mut stats.entropy,
+        &mut stats.value_loss,
+        &mut stats.grad_norm,
+    ] {
+        *v /= n;
+    }
+    Ok(stats)
+}
+
+pub const RL_COLUMNS: [&str; 16] = [
+    "reward",
+    "reward_verifier",
+    "reward_value",
+    "reward_success",
+    "reward_collision",
+    "episode_length",
+    "train_sr",
+    "policy_loss",
+    "kl",
+    "approx_kl",
+    "clip_fraction",
+    "entropy",
+    "value_loss",
+    "grad_norm",
+    "val_sr",
+    "val_spl",
+];
+
+/// Saves the fine-tuned policy with its optimiser state.
+pub fn save(policy: &PolicyModel, adam: &Adam, out: &Path, info: serde_json::Value) -> Result<(), LearnError> {
+    policy.save(out, adam.steps(), info, Some(adam))?;
+    Ok(())
+}
+
+/// Scale of actions used for rollouts, from the simulator's bounds.
+pub fn scale(sim: &openvln_simulator::config::SimConfig) -> ActionScale {
+    crate::samples::action_scale(&sim.episode)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learned::policy_row;
+    use crate::rollout::RolloutStep;
+    use crate::synthetic::synthetic_trajectories;
+    use crate::verifier::RewardTerms;
+
+    /// Rollouts of `policy` on synthetic observations, with the policy's own log-probs.
+    fn rollouts(policy: &PolicyModel) -> Vec<Rollout> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        synthetic_trajectories(3, 5, 7)
+            .into_iter()
+            .map(|t| {
+                let steps = t
+                    .steps
+                    .iter()
+                    .enumerate()
+                    .map(|(k, s)| {
+                        let (row, critic) = policy_row(policy, &s.obs, &t.instruction).unwrap();
+                        let sample = row.sample(&mut rng);
+                        RolloutStep {
+                            obs: s.obs.clone(),
+                            sample,
+                            log_prob: row.log_prob(&sample) as f32,
+                            critic,
+                            reference: row,
+                            terms: RewardTerms::default(),
+                            reward: if sample.u[0] > 0.0 { 1.0 } else { -1.0 },
+                            terminal: k == 4,
+                        }
+                    })
+                    .collect();
+                Rollout { instruction: t.instruction.clone(), steps, bootstrap: 0.0, result: t.result.clone() }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_first_minibatch_sees_ratio_one_and_zero_kl() {
+        let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
+        let config = RlConfig { update_epochs: 1, minibatch: 64, adam: AdamConfig { lr: 0.0, ..Default::default() }, ..Default::default() };
+        let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
+        let s = update(&policy, &mut adam, &rollouts(&policy), &config, 0).unwrap();
+        assert!(s.approx_kl.abs() < 1e-5 && s.clip_fraction == 0.0 && s.kl_ref.abs() < 1e-5, "{s:?}");
+    }
+
+    #[test]
+    fn updates_raise_the_probability_of_rewarded_actions() {
+        let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
+        let data = rollouts(&policy);
+        let config = RlConfig { update_epochs: 4, minibatch: 64, beta: 0.0, adam: AdamConfig { lr: 1e-3, ..Default::default() }, ..Default::default() };
+        let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
+        update(&policy, &mut adam, &data, &config, 0).unwrap();
+        // Sum over steps of sign(reward) * (new log-prob - old log-prob) must be positive.
+        let mut gain = 0.0;
+        for r in &data {
+            for s in &r.steps {
+                let (row, _) = policy_row(&policy, &s.obs, &r.instruction).unwrap();
+                gain += s.reward.signum() * (row.log_prob(&s.sample) - s.log_prob as f64);
+            }
+        }
+        assert!(gain > 0.0, "{gain}");
+    }
+}

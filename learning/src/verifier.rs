@@ -1,0 +1,137 @@
+//! Stage 3, the reward verifier and the other reward terms of RL fine-tuning.
+//!
+//! - **Verifier** (the paper's): R = min(r_level, 1 / (1 - cos(F_s, F_w))). F_s are the frozen
+//!   encoder's features (the reference policy's backbone: images + instruction + state) of the
+//!   state reached; F_w the same features of the ground-truth waypoint's view, i.e. the expert's
+//!   recorded observation at the reference waypoint the expert would fly to from where the UAV
+//!   was. `r_level` is 5 by default; 1, 3 and infinity (no cap) are the ablation.
+//! - **Value progress**: V(s_t+1) - V(s_t), the paper's Eq. 1 read as a dense reward.
+//! - **Outcome**: a success bonus at the end of a successful episode and a collision penalty.
+//!
+//! Each term has a weight; the reward of a step is the weighted sum.
+
+use serde::{Deserialize, Serialize};
+
+/// Reward weights and the verifier cap (defaults documented per field).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardConfig {
+    /// Cap of the verifier reward (default 5; the ablation uses 1, 3 and `inf`).
+    pub r_level: f64,
+    /// Weight of the verifier term (default 0.2: one capped step is worth as much as the success bonus / 5).
+    pub verifier_weight: f64,
+    /// Weight of the value-progress term (default 5: a full expert trajectory gains about 1 in value).
+    pub value_weight: f64,
+    /// Reward at the end of a successful episode (default 5).
+    pub success_bonus: f64,
+    /// Penalty when the UAV collides (default 2).
+    pub collision_penalty: f64,
+    /// Compare features after removing the mean expert feature (default true; see
+    /// `rollout::ExpertReferences`). False is the literal cosine of the raw features.
+    pub center_features: bool,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self { r_level: 5.0, verifier_weight: 0.2, value_weight: 5.0, success_bonus: 5.0, collision_penalty: 2.0, center_features: true }
+    }
+}
+
+/// The unweighted terms of one step's reward.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct RewardTerms {
+    pub verifier: f64,
+    pub value: f64,
+    pub success: f64,
+    pub collision: f64,
+}
+
+impl RewardTerms {
+    pub fn total(&self, c: &RewardConfig) -> f64 {
+        c.verifier_weight * self.verifier + c.value_weight * self.value + c.success_bonus * self.success
+            - c.collision_penalty * self.collision
+    }
+}
+
+pub fn cosine(a: &[f32], b: &[f32]) -> f64 {
+    let (mut ab, mut aa, mut bb) = (0f64, 0f64, 0f64);
+    for (x, y) in a.iter().zip(b) {
+        ab += (*x as f64) * (*y as f64);
+        aa += (*x as f64).powi(2);
+        bb += (*y as f64).powi(2);
+    }
+    ab / (aa.sqrt() * bb.sqrt()).max(1e-12)
+}
+
+/// min(r_level, 1 / (1 - cos(F_s, F_w))). Identical features give `r_level` (infinity if uncapped).
+pub fn verifier_reward(state_features: &[f32], waypoint_features: &[f32], r_level: f64) -> f64 {
+    let gap = 1.0 - cosine(state_features, waypoint_features);
+    if gap <= 0.0 { r_level } else { (1.0 / gap).min(r_level) }
+}
+
+/// The reference waypoint for a UAV at `position`: the expert state after the one nearest to it.
+pub fn reference_waypoint(expert_positions: &[[f64; 3]], position: &[f64; 3]) -> usize {
+    let d = |p: &[f64; 3]| (0..3).map(|i| (p[i] - position[i]).powi(2)).sum::<f64>();
+    let nearest = (0..expert_positions.len()).min_by(|&a, &b| d(&expert_positions[a]).total_cmp(&d(&expert_positions[b]))).unwrap_or(0);
+    (nearest + 1).min(expert_positions.len().saturating_sub(1))
+}
+
+/// The terms of one step: `f_next` the frozen features of the state reached, `f_waypoint` those of
+/// the reference waypoint, values before and after, and how the step ended.
+pub fn step_terms(
+    f_next: &[f32],
+    f_waypoint: &[f32],
+    value_before: f64,
+    value_after: f64,
+    success: bool,
+    collided: bool,
+    config: &RewardConfig,
+) -> RewardTerms {
+    RewardTerms {
+        verifier: verifier_reward(f_next, f_waypoint, config.r_level),
+        value: value_after - value_before,
+        success: if success { 1.0 } else { 0.0 },
+        collision: if collided { 1.0 } else { 0.0 },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn verifier_follows_the_formula_and_its_cap() {
+        // cos = 0.5 -> 1 / 0.5 = 2.
+        let a = [1.0f32, 0.0];
+        let b = [0.5f32, 0.75f32.sqrt()];
+        assert!((verifier_reward(&a, &b, 5.0) - 2.0).abs() < 1e-6);
+        assert_eq!(verifier_reward(&a, &b, 1.0), 1.0, "capped at r_level 1");
+        // Orthogonal -> 1; opposite -> 0.5.
+        assert!((verifier_reward(&a, &[0.0, 1.0], 5.0) - 1.0).abs() < 1e-9);
+        assert!((verifier_reward(&a, &[-1.0, 0.0], 5.0) - 0.5).abs() < 1e-9);
+        // Identical: the cap, or infinity when uncapped; nearly identical and uncapped: large.
+        assert_eq!(verifier_reward(&a, &a, 3.0), 3.0);
+        assert_eq!(verifier_reward(&a, &a, f64::INFINITY), f64::INFINITY);
+        let c = [1.0f32, 0.01];
+        assert!(verifier_reward(&a, &c, f64::INFINITY) > 1000.0);
+    }
+
+    #[test]
+    fn value_and_outcome_terms() {
+        let c = RewardConfig::default();
+        let t = step_terms(&[1.0], &[1.0], 0.25, 0.5, true, false, &c);
+        assert_eq!(t.value, 0.25);
+        assert_eq!(t.success, 1.0);
+        assert_eq!(t.total(&c), 0.2 * 5.0 + 5.0 * 0.25 + 5.0);
+        let crash = step_terms(&[1.0, 0.0], &[0.0, 1.0], 0.5, 0.4, false, true, &c);
+        assert!((crash.total(&c) - (0.2 * 1.0 - 5.0 * 0.1 - 2.0)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_waypoint_is_the_expert_state_after_the_nearest() {
+        let path = [[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [20.0, 0.0, 0.0]];
+        assert_eq!(reference_waypoint(&path, &[1.0, 2.0, 0.0]), 1);
+        assert_eq!(reference_waypoint(&path, &[11.0, 0.0, 0.0]), 2);
+        assert_eq!(reference_waypoint(&path, &[50.0, 0.0, 0.0]), 2, "clamped at the end");
+    }
+}

@@ -1,0 +1,124 @@
+//! Checkpoints: a directory with `model.safetensors` (the weights), `model.json` (the sidecar:
+//! kind, format version, training step, architecture config, free-form training info) and, when
+//! training can resume, `optimizer.safetensors`.
+
+use std::path::{Path, PathBuf};
+
+use candle_nn::VarMap;
+use serde::{Deserialize, Serialize};
+
+use crate::NnError;
+use crate::optim::Adam;
+
+pub const FORMAT_VERSION: u32 = 1;
+pub const WEIGHTS: &str = "model.safetensors";
+pub const SIDECAR: &str = "model.json";
+pub const OPTIMIZER: &str = "optimizer.safetensors";
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sidecar {
+    /// "policy", "value" or "cma".
+    pub kind: String,
+    pub version: u32,
+    /// Optimiser steps taken so far.
+    pub step: u64,
+    /// The model's architecture config.
+    pub config: serde_json::Value,
+    /// Anything else worth keeping (training stage, seed, data, reference checkpoint).
+    #[serde(default)]
+    pub info: serde_json::Value,
+}
+
+impl Sidecar {
+    pub fn new(kind: &str, step: u64, config: &impl Serialize, info: serde_json::Value) -> Self {
+        Self { kind: kind.into(), version: FORMAT_VERSION, step, config: serde_json::to_value(config).expect("configs serialise"), info }
+    }
+
+    pub fn config<T: serde::de::DeserializeOwned>(&self, dir: &Path) -> Result<T, NnError> {
+        serde_json::from_value(self.config.clone())
+            .map_err(|e| NnError::Sidecar { path: dir.join(SIDECAR).display().to_string(), message: e.to_string() })
+    }
+}
+
+/// Writes weights, sidecar and (optionally) optimizer state into `dir`, creating it.
+pub fn save(dir: &Path, varmap: &VarMap, sidecar: &Sidecar, optimizer: Option<&Adam>) -> Result<(), NnError> {
+    std::fs::create_dir_all(dir).map_err(NnError::io(dir))?;
+    varmap.save(dir.join(WEIGHTS))?;
+    if let Some(opt) = optimizer {
+        opt.save(&dir.join(OPTIMIZER))?;
+    }
+    let path = dir.join(SIDECAR);
+    std::fs::write(&path, serde_json::to_string_pretty(sidecar).expect("sidecar serialises")).map_err(NnError::io(&path))?;
+    Ok(())
+}
+
+/// Reads the sidecar of the checkpoint in `dir` and checks its kind and version.
+pub fn read_sidecar(dir: &Path, expected_kind: &str) -> Result<Sidecar, NnError> {
+    let path = dir.join(SIDECAR);
+    let text = std::fs::read_to_string(&path).map_err(NnError::io(&path))?;
+    let s: Sidecar =
+        serde_json::from_str(&text).map_err(|e| NnError::Sidecar { path: path.display().to_string(), message: e.to_string() })?;
+    if s.version != FORMAT_VERSION {
+        return Err(NnError::Sidecar { path: path.display().to_string(), message: format!("format version {} (this build reads {FORMAT_VERSION})", s.version) });
+    }
+    if s.kind != expected_kind {
+        return Err(NnError::WrongKind { path: dir.display().to_string(), found: s.kind, expected: expected_kind.into() });
+    }
+    Ok(s)
+}
+
+/// Loads weights into a varmap whose variables were created by building the model from the
+/// sidecar's config.
+pub fn load_weights(dir: &Path, varmap: &mut VarMap) -> Result<(), NnError> {
+    let path = dir.join(WEIGHTS);
+    if !path.exists() {
+        return Err(NnError::Io { path: path.display().to_string(), source: std::io::ErrorKind::NotFound.into() });
+    }
+    varmap.load(&path)?;
+    Ok(())
+}
+
+pub fn optimizer_path(dir: &Path) -> PathBuf {
+    dir.join(OPTIMIZER)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::Batch;
+    use crate::policy::{PolicyConfig, PolicyNet};
+    use crate::testing::batch;
+    use candle_core::{DType, Device};
+    use candle_nn::VarBuilder;
+
+    fn policy() -> (VarMap, PolicyNet) {
+        let vm = VarMap::new();
+        let net = PolicyNet::new(&PolicyConfig::default(), VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)).unwrap();
+        (vm, net)
+    }
+
+    fn out(net: &PolicyNet, b: &Batch) -> Vec<f32> {
+        net.forward(b).unwrap().dist.mean.flatten_all().unwrap().to_vec1().unwrap()
+    }
+
+    #[test]
+    fn policy_round_trips() {
+        let dir = std::env::temp_dir().join(format!("openvln-ckpt-{}", std::process::id()));
+        let (vm, net) = policy();
+        let side = Sidecar::new("policy", 7, &PolicyConfig::default(), serde_json::json!({"stage": "sft"}));
+        save(&dir, &vm, &side, None).unwrap();
+        let read = read_sidecar(&dir, "policy").unwrap();
+        assert_eq!(read, side);
+        let config: PolicyConfig = read.config(&dir).unwrap();
+        let (mut vm2, net2) = policy();
+        let b = batch(3, 9);
+        assert_ne!(out(&net, &b), out(&net2, &b), "fresh weights differ");
+        load_weights(&dir, &mut vm2).unwrap();
+        assert_eq!(config, PolicyConfig::default());
+        assert_eq!(out(&net, &b), out(&net2, &b));
+        let err = read_sidecar(&dir, "value").unwrap_err().to_string();
+        assert!(err.contains("holds a policy model, expected value"), "{err}");
+        let missing = read_sidecar(&dir.join("nope"), "policy").unwrap_err().to_string();
+        assert!(missing.contains("model.json"), "{missing}");
+    }
+}
