@@ -101,7 +101,12 @@ fn checkpoint_factory(dir: &Path, args: &EvalArgs, config: &SimConfig, specs: &[
                 None => Box::new(f),
             }
         }
-        "cma" => Box::new(CmaFactory::load(dir, bank, scale)?),
+        "cma" => {
+            if args.value.is_some() {
+                bail!("--value guides policy checkpoints only; {} is a CMA checkpoint", dir.display());
+            }
+            Box::new(CmaFactory::load(dir, bank, scale)?)
+        }
         other => bail!("checkpoint {} holds a {other} model, not a policy", dir.display()),
     })
 }
@@ -131,6 +136,9 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
             (checkpoint_factory(&dir, &args, &config, &all)?, name)
         }
         None => {
+            if args.value.is_some() {
+                bail!("--value guides checkpoint policies only, not '{}'", args.policy);
+            }
             let kind: Builtin = args.policy.parse().map_err(anyhow::Error::msg)?;
             let f = BuiltinFactory { kind, bounds: config.episode.clone() };
             let name = f.name();

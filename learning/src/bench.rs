@@ -88,7 +88,7 @@ pub fn run(mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, LearnError> 
     let scale = action_scale(&sim.episode);
     for &t in &threads {
         progress(&format!("RL iteration, {t} thread(s)"));
-        let models = RolloutModels { policy: &policy, reference: &reference, value: &value, experts: &experts, rewards: config.rewards, scale };
+        let models = RolloutModels { policy: &policy, reference: &reference, value: &value, experts: &experts, rewards: config.rewards, scale, gamma: config.gamma };
         let (rollouts, secs) = pool(t).install(|| -> Result<_, LearnError> {
             let s = Instant::now();
             let r = collect_rollouts(&sim, &models, &specs, &bank, AssistanceLevel::L1, config.max_steps, 0)?;
@@ -98,7 +98,7 @@ pub fn run(mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, LearnError> 
         let trainee = policy.duplicate()?;
         let mut adam = Adam::new(&trainee.varmap, config.adam)?;
         let s = Instant::now();
-        pool(t).install(|| update(&trainee, &mut adam, &rollouts, &config, 0))?;
+        pool(t).install(|| update(&trainee, &reference, &mut adam, &rollouts, &config, 0))?;
         let upd = s.elapsed().as_secs_f64();
         rows.push(BenchRow { what: "RL rollout steps (simulation + inference)".into(), threads: t, value: steps as f64 / secs, unit: "steps/s" });
         rows.push(BenchRow { what: "RL env steps incl. PPO update (4 epochs)".into(), threads: t, value: steps as f64 / (secs + upd), unit: "steps/s" });

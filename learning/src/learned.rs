@@ -9,7 +9,9 @@ use std::path::Path;
 use std::sync::Arc;
 
 use candle_core::Device;
+use openvln_benchmark::eval::clamp_action;
 use openvln_benchmark::policy::{Policy, PolicyFactory};
+use openvln_simulator::config::EpisodeConfig;
 use openvln_nn::action::{ACTION_DIM, ActionScale};
 use openvln_nn::checkpoint::read_sidecar;
 use openvln_nn::distribution::{ActionSample, DistRow};
@@ -43,6 +45,9 @@ impl Default for GuidanceConfig {
 pub fn policy_row(model: &PolicyModel, obs: &ObsFeatures, ins: &InstructionFeatures) -> Result<(DistRow, f32), LearnError> {
     let out = model.net.forward(&Batch::new(&[(obs, ins)], &model_device(model))?)?;
     let row = out.dist.rows()?[0];
+    if !row.mean.iter().chain(&row.log_std).chain([&row.stop_logit]).all(|v| v.is_finite()) {
+        return Err(LearnError::Data(format!("the policy produced a non-finite distribution {row:?}")));
+    }
     Ok((row, out.critic.to_vec1::<f32>()?[0]))
 }
 
@@ -141,8 +146,9 @@ impl LearnedPolicy {
             (Some(g), false) => self.guided(g.clone(), &row, obs, &features, &ins, &context)?.unwrap_or(mode),
             _ => mode,
         };
-        let action = self.scale.action(&chosen.u, chosen.stop);
-        if let Some(c) = self.context.as_mut() {
+        // The harness clamps the action; the state vector records the clamped one, as in training.
+        let action = clamp_action(self.scale.action(&chosen.u, chosen.stop), &bounds(&self.scale));
+        if let (Some(c), false) = (self.context.as_mut(), action.stop) {
             c.previous = self.scale.normalise(&action);
         }
         Ok(action)
@@ -168,14 +174,15 @@ impl LearnedPolicy {
         let moved: Vec<ObsFeatures> = candidates
             .iter()
             .map(|c| {
-                let a = self.scale.action(&c.u, false);
+                let a = clamp_action(self.scale.action(&c.u, false), &bounds(&self.scale));
                 let pose = a.target_from(&obs.state.pose);
                 let next = Pose::level(pose.position, pose.yaw);
-                let ctx = EpisodeContext { previous: c.u, ..*context };
-                ObsFeatures {
+                let ctx = EpisodeContext { previous: self.scale.normalise(&a), ..*context };
+                let moved = ObsFeatures {
                     patches: features.patches.clone(),
                     state: openvln_nn::features::state_vector(&next, obs.step + 1, obs.hint, &ctx),
-                }
+                };
+                moved.without_clock()
             })
             .collect();
         let items: Vec<_> = moved.iter().map(|m| (m, ins)).collect();
@@ -183,6 +190,16 @@ impl LearnedPolicy {
         let v = g.value.values(&f)?;
         let best = (0..v.len()).max_by(|&a, &b| v[a].total_cmp(&v[b])).expect("non-empty");
         Ok(Some(candidates[best]))
+    }
+}
+
+/// The action bounds of a scale (what `clamp_action` needs).
+fn bounds(scale: &ActionScale) -> EpisodeConfig {
+    EpisodeConfig {
+        max_horizontal_m: scale.horizontal_m,
+        max_vertical_m: scale.vertical_m,
+        max_yaw_change_deg: scale.yaw_rad.to_degrees(),
+        ..EpisodeConfig::default()
     }
 }
 

@@ -66,6 +66,9 @@ pub struct SftSummary {
 
 /// Stage 1: SFT with optional DAgger rounds; writes the policy checkpoint to `out`.
 pub fn run_sft(data: &RunData, config: &SftConfig, out: &Path, progress: Progress) -> Result<SftSummary, LearnError> {
+    if !(0.0..=1.0).contains(&config.dagger_beta) {
+        return Err(LearnError::Config { origin: "sft".into(), message: format!("dagger_beta {} is not a probability", config.dagger_beta) });
+    }
     let t0 = Instant::now();
     let scale = action_scale(&data.sim.episode);
     let trajs = expert_trajectories(data, config.level, config.seed, progress)?;
@@ -161,6 +164,15 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
     let (policy, _) = PolicyModel::load(sft_dir, &device)?;
     let reference = policy.duplicate()?;
     let value = ValueModel::load(value_dir, &device)?;
+    let sft_abs = std::fs::canonicalize(sft_dir).map_err(LearnError::io(sft_dir))?;
+    if value.encoder_dir != sft_abs {
+        return Err(LearnError::Data(format!(
+            "value model {} was trained on the features of {}, not of {}",
+            value_dir.display(),
+            value.encoder_dir.display(),
+            sft_abs.display()
+        )));
+    }
     let trajs = expert_trajectories(data, config.level, config.seed, progress)?;
     let experts = expert_references(&reference, &trajs)?;
     let mut adam = Adam::new(&policy.varmap, config.adam)?;
@@ -168,8 +180,6 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
     let scale = action_scale(&data.sim.episode);
     let (mut env_steps, mut rollout_s, mut update_s, mut val) = (0usize, 0.0, 0.0, Vec::new());
-    let mut sim = data.sim.clone();
-    sim.episode.max_steps = sim.episode.max_steps.min(config.max_steps as u32);
     let (sr0, spl0) = if config.eval_every > 0 { validate(data, &policy, config.level)? } else { (f64::NAN, f64::NAN) };
     if config.eval_every > 0 {
         curves.row(0, &[("val_sr", sr0), ("val_spl", spl0)])?;
@@ -178,11 +188,11 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
     for it in 1..=config.iterations {
         let episodes: Vec<EpisodeSpec> = data.train.choose_multiple(&mut rng, config.episodes_per_iteration).cloned().collect();
         let tr = Instant::now();
-        let models = RolloutModels { policy: &policy, reference: &reference, value: &value, experts: &experts, rewards: config.rewards, scale };
-        let rollouts = collect_rollouts(&sim, &models, &episodes, &data.bank, config.level, config.max_steps, config.seed.wrapping_mul(1000).wrapping_add(it as u64))?;
+        let models = RolloutModels { policy: &policy, reference: &reference, value: &value, experts: &experts, rewards: config.rewards, scale, gamma: config.gamma };
+        let rollouts = collect_rollouts(&data.sim, &models, &episodes, &data.bank, config.level, config.max_steps, config.seed.wrapping_mul(1000).wrapping_add(it as u64))?;
         rollout_s += tr.elapsed().as_secs_f64();
         let tu = Instant::now();
-        let stats = update(&policy, &mut adam, &rollouts, config, config.seed + it as u64)?;
+        let stats = update(&policy, &reference, &mut adam, &rollouts, config, config.seed + it as u64)?;
         update_s += tu.elapsed().as_secs_f64();
         let steps: usize = rollouts.iter().map(|r| r.steps.len()).sum();
         env_steps += steps;

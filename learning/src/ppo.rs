@@ -44,7 +44,8 @@ pub struct RlConfig {
     pub gae_lambda: f64,
     /// `gae` (default) or `literal`.
     pub objective: Objective,
-    /// Normalise advantages per minibatch (default true).
+    /// Normalise GAE advantages over each iteration's batch (default true; never applied to the
+    /// literal objective, whose R_t enter as they are).
     pub normalize_advantages: bool,
     /// Critic loss weight (default 0.5).
     pub value_coef: f64,
@@ -145,8 +146,19 @@ struct Flat<'a> {
     ret: f64,
 }
 
-/// One PPO update on `rollouts` (the whole algorithm, top to bottom).
-pub fn update(policy: &PolicyModel, adam: &mut Adam, rollouts: &[Rollout], config: &RlConfig, seed: u64) -> Result<UpdateStats, LearnError> {
+/// One PPO update of `policy` on `rollouts`, with the KL term toward the frozen `reference`
+/// (the whole algorithm, top to bottom).
+pub fn update(
+    policy: &PolicyModel,
+    reference: &PolicyModel,
+    adam: &mut Adam,
+    rollouts: &[Rollout],
+    config: &RlConfig,
+    seed: u64,
+) -> Result<UpdateStats, LearnError> {
+    if config.update_epochs == 0 {
+        return Err(LearnError::Data("rl.update_epochs must be at least 1".into()));
+    }
     let device: Device = model_device(policy);
     // 1. Advantages and returns per rollout.
     let mut flat = Vec::new();
@@ -165,6 +177,12 @@ pub fn update(policy: &PolicyModel, adam: &mut Adam, rollouts: &[Rollout], confi
     if flat.is_empty() {
         return Err(LearnError::Data("no rollout steps to learn from".into()));
     }
+    if config.normalize_advantages && config.objective == Objective::Gae && flat.len() > 1 {
+        let n = flat.len() as f64;
+        let mean = flat.iter().map(|f| f.advantage).sum::<f64>() / n;
+        let std = (flat.iter().map(|f| (f.advantage - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        flat.iter_mut().for_each(|f| f.advantage = (f.advantage - mean) / (std + 1e-8));
+    }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut order: Vec<usize> = (0..flat.len()).collect();
     let (mut stats, mut n) = (UpdateStats::default(), 0.0);
@@ -179,19 +197,10 @@ pub fn update(policy: &PolicyModel, adam: &mut Adam, rollouts: &[Rollout], confi
             let u = Tensor::from_vec(steps.iter().flat_map(|s| s.sample.u).collect::<Vec<f32>>(), (b, 4), &device)?;
             let stop = Tensor::from_vec(steps.iter().map(|s| if s.sample.stop { 1f32 } else { 0.0 }).collect::<Vec<_>>(), b, &device)?;
             let old_log_prob = Tensor::from_vec(steps.iter().map(|s| s.log_prob).collect::<Vec<_>>(), b, &device)?;
-            let mut adv: Vec<f32> = mb.iter().map(|f| f.advantage as f32).collect();
-            if config.normalize_advantages && b > 1 {
-                let mean = adv.iter().sum::<f32>() / b as f32;
-                let std = (adv.iter().map(|a| (a - mean).powi(2)).sum::<f32>() / (b - 1) as f32).sqrt();
-                adv.iter_mut().for_each(|a| *a = (*a - mean) / (std + 1e-8));
-            }
-            let adv = Tensor::from_vec(adv, b, &device)?;
+            let adv = Tensor::from_vec(mb.iter().map(|f| f.advantage as f32).collect::<Vec<_>>(), b, &device)?;
             let returns = Tensor::from_vec(mb.iter().map(|f| f.ret as f32).collect::<Vec<_>>(), b, &device)?;
-            let reference = ActionDist {
-                mean: Tensor::from_vec(steps.iter().flat_map(|s| s.reference.mean).collect::<Vec<f32>>(), (b, 4), &device)?,
-                log_std: Tensor::from_vec(steps.iter().flat_map(|s| s.reference.log_std).collect::<Vec<f32>>(), (b, 4), &device)?,
-                stop_logit: Tensor::from_vec(steps.iter().map(|s| s.reference.stop_logit).collect::<Vec<_>>(), b, &device)?,
-            };
+            let reference = reference.net.forward(&batch)?.dist;
+            let reference = ActionDist { mean: reference.mean.detach(), log_std: reference.log_std.detach(), stop_logit: reference.stop_logit.detach() };
             // 2. The new policy's log-probs of the rollout's actions.
             let out = policy.net.forward(&batch)?;
             let log_ratio = (out.dist.log_prob(&u, &stop)? - &old_log_prob)?;
@@ -286,7 +295,6 @@ mod tests {
                             sample,
                             log_prob: row.log_prob(&sample) as f32,
                             critic,
-                            reference: row,
                             terms: RewardTerms::default(),
                             reward: if sample.u[0] > 0.0 { 1.0 } else { -1.0 },
                             terminal: k == 4,
@@ -303,7 +311,7 @@ mod tests {
         let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
         let config = RlConfig { update_epochs: 1, minibatch: 64, adam: AdamConfig { lr: 0.0, ..Default::default() }, ..Default::default() };
         let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
-        let s = update(&policy, &mut adam, &rollouts(&policy), &config, 0).unwrap();
+        let s = update(&policy, &policy.duplicate().unwrap(), &mut adam, &rollouts(&policy), &config, 0).unwrap();
         assert!(s.approx_kl.abs() < 1e-5 && s.clip_fraction == 0.0 && s.kl_ref.abs() < 1e-5, "{s:?}");
     }
 
@@ -313,7 +321,7 @@ mod tests {
         let data = rollouts(&policy);
         let config = RlConfig { update_epochs: 4, minibatch: 64, beta: 0.0, adam: AdamConfig { lr: 1e-3, ..Default::default() }, ..Default::default() };
         let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
-        update(&policy, &mut adam, &data, &config, 0).unwrap();
+        update(&policy, &policy.duplicate().unwrap(), &mut adam, &data, &config, 0).unwrap();
         // Sum over steps of sign(reward) * (new log-prob - old log-prob) must be positive.
         let mut gain = 0.0;
         for r in &data {
@@ -323,5 +331,43 @@ mod tests {
             }
         }
         assert!(gain > 0.0, "{gain}");
+    }
+
+    #[test]
+    fn gae_matches_hand_computation() {
+        // Two steps, terminal: delta1 = 1 - 0.5 = 0.5; delta0 = 0 + 0.9 * 0.5 - 0.2 = 0.25;
+        // A1 = 0.5; A0 = 0.25 + 0.9 * 0.8 * 0.5 = 0.61.
+        let (a, r) = gae(&[0.0, 1.0], &[0.2, 0.5], true, 99.0, 0.9, 0.8);
+        assert!((a[1] - 0.5).abs() < 1e-12 && (a[0] - 0.61).abs() < 1e-12);
+        assert!((r[0] - 0.81).abs() < 1e-12);
+        // Cut short: the bootstrap value enters the last delta.
+        let (a, _) = gae(&[1.0], &[0.0], false, 2.0, 0.5, 1.0);
+        assert!((a[0] - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn clipped_surrogate_matches_hand_values() {
+        let d = Device::Cpu;
+        // ratios 1.5, 0.5, 1.1 with advantages +1, +1, -2 and clip 0.2:
+        // sample 0: max(-1.5, -1.2) = -1.2 (clipped); sample 1: max(-0.5, -0.8) = -0.5;
+        // sample 2: max(2.2, 2.2) = 2.2. Mean = 0.5 / 3. Clipped: samples 0 and 1 (|r - 1| > 0.2).
+        let lr = Tensor::new(&[1.5f32.ln(), 0.5f32.ln(), 1.1f32.ln()], &d).unwrap();
+        let adv = Tensor::new(&[1f32, 1.0, -2.0], &d).unwrap();
+        let (loss, frac) = clipped_surrogate(&lr, &adv, 0.2).unwrap();
+        assert!((loss.to_scalar::<f32>().unwrap() as f64 - 0.5 / 3.0).abs() < 1e-5);
+        assert!((frac - 2.0 / 3.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_literal_objective_uses_the_step_rewards_as_advantages() {
+        let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
+        let data = rollouts(&policy);
+        let config = RlConfig { objective: Objective::Literal, update_epochs: 1, adam: AdamConfig { lr: 0.0, ..Default::default() }, ..Default::default() };
+        let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
+        // At ratio 1 the clipped surrogate is -mean(A); literal A = R_t (not normalised).
+        let s = update(&policy, &policy.duplicate().unwrap(), &mut adam, &data, &config, 0).unwrap();
+        let rewards: Vec<f64> = data.iter().flat_map(|r| r.steps.iter().map(|s| s.reward)).collect();
+        let want = -rewards.iter().sum::<f64>() / rewards.len() as f64;
+        assert!((s.policy_loss - want).abs() < 1e-5, "{} vs {want}", s.policy_loss);
     }
 }

@@ -1,16 +1,17 @@
 //! RL rollouts: the current policy flies training episodes; every step records what PPO needs
-//! (inputs, sampled action, its log-prob, the critic's estimate, the reference policy's
-//! distribution for the KL term) and the reward terms of the verifier.
+//! (inputs, sampled action, its log-prob, the critic's estimate) and the reward terms of the
+//! verifier. (The reference policy's distribution for the KL term is computed at update time, in
+//! batches.)
 
 use std::collections::HashMap;
 use std::sync::Arc;
 
 use openvln_benchmark::eval::{clamp_action, episode_seed};
 use openvln_nn::action::{ACTION_DIM, ActionScale};
-use openvln_nn::distribution::{ActionSample, DistRow};
+use openvln_nn::distribution::ActionSample;
 use openvln_nn::features::{Batch, EpisodeContext, InstructionFeatures, ObsFeatures, observation_features};
 use openvln_nn::policy::PolicyModel;
-use openvln_schemas::{AssistanceLevel, EpisodeResult, EpisodeSpec};
+use openvln_schemas::{AssistanceLevel, EndReason, EpisodeResult, EpisodeSpec};
 use openvln_simulator::config::SimConfig;
 use openvln_simulator::env::Env;
 use rayon::prelude::*;
@@ -20,7 +21,7 @@ use crate::instructions::InstructionBank;
 use crate::learned::{model_device, policy_row};
 use crate::samples::Trajectory;
 use crate::value::ValueModel;
-use crate::verifier::{RewardConfig, RewardTerms, reference_waypoint, step_terms};
+use crate::verifier::{RewardConfig, RewardTerms, StepOutcome, reference_waypoint, step_terms};
 
 /// The expert's trajectory of an episode, as the verifier sees it.
 #[derive(Debug, Clone)]
@@ -49,25 +50,21 @@ impl ExpertReferences {
 /// Expert references of `trajectories` (features from the frozen `encoder`).
 pub fn expert_references(encoder: &PolicyModel, trajectories: &[Trajectory]) -> Result<ExpertReferences, LearnError> {
     let device = model_device(encoder);
-    let episodes: HashMap<String, ExpertReference> = trajectories
-        .iter()
-        .filter(|t| !t.steps.is_empty())
-        .map(|t| {
-            let f = crate::value::trajectory_features(encoder, t, &device)?.to_vec2::<f32>()?;
-            let positions = t.steps.iter().map(|s| s.pose.position).collect();
-            Ok((t.spec.id.clone(), ExpertReference { positions, features: f }))
-        })
-        .collect::<Result<_, LearnError>>()?;
     let dim = encoder.config.backbone.dim;
-    let mut mean = vec![0f32; dim];
+    let mut sum = vec![0f64; dim];
     let mut n = 0usize;
-    for e in episodes.values() {
-        for f in &e.features {
-            mean.iter_mut().zip(f).for_each(|(m, v)| *m += v);
+    let mut episodes = HashMap::new();
+    // Summed in trajectory order (not map order) so the mean is the same bits in every run.
+    for t in trajectories.iter().filter(|t| !t.steps.is_empty()) {
+        let features = crate::value::trajectory_features(encoder, t, &device)?.to_vec2::<f32>()?;
+        for f in &features {
+            sum.iter_mut().zip(f).for_each(|(m, v)| *m += *v as f64);
             n += 1;
         }
+        let positions = t.steps.iter().map(|s| s.pose.position).collect();
+        episodes.insert(t.spec.id.clone(), ExpertReference { positions, features });
     }
-    mean.iter_mut().for_each(|m| *m /= n.max(1) as f32);
+    let mean = sum.iter().map(|m| (m / n.max(1) as f64) as f32).collect();
     Ok(ExpertReferences { episodes, mean })
 }
 
@@ -77,10 +74,10 @@ pub struct RolloutStep {
     pub sample: ActionSample,
     pub log_prob: f32,
     pub critic: f32,
-    pub reference: DistRow,
     pub terms: RewardTerms,
     pub reward: f64,
-    /// The episode ended at this step (a terminal state: no bootstrap).
+    /// The episode ended at this step in a terminal state (STOP, collision, out of bounds, stuck):
+    /// no bootstrap. A cut at `max_steps` or at the simulator's step limit is not terminal.
     pub terminal: bool,
 }
 
@@ -101,13 +98,16 @@ pub struct RolloutModels<'a> {
     pub experts: &'a ExpertReferences,
     pub rewards: RewardConfig,
     pub scale: ActionScale,
+    /// The RL discount (for the value-shaping term).
+    pub gamma: f64,
 }
 
-/// Frozen features and value of one observation.
-fn frozen(models: &RolloutModels, obs: &ObsFeatures, ins: &InstructionFeatures) -> Result<(Vec<f32>, f64, DistRow), LearnError> {
-    let out = models.reference.net.forward(&Batch::new(&[(obs, ins)], &model_device(models.reference))?)?;
-    let v = models.value.values(&out.backbone.features)?[0] as f64;
-    Ok((out.backbone.features.flatten_all()?.to_vec1()?, v, out.dist.rows()?[0]))
+/// Frozen features (of the clock-free inputs) and value of one observation.
+fn frozen(models: &RolloutModels, obs: &ObsFeatures, ins: &InstructionFeatures) -> Result<(Vec<f32>, f64), LearnError> {
+    let input = obs.without_clock();
+    let f = models.reference.net.backbone.forward(&Batch::new(&[(&input, ins)], &model_device(models.reference))?)?.features;
+    let v = models.value.values(&f)?[0] as f64;
+    Ok((f.flatten_all()?.to_vec1()?, v))
 }
 
 /// Flies one episode with the stochastic policy, for at most `max_steps` decisions.
@@ -127,7 +127,7 @@ pub fn rollout_episode(
     let mut obs = env.reset(spec.clone(), level)?;
     let mut context = EpisodeContext { start: obs.state.pose, previous: [0.0; ACTION_DIM] };
     let mut features = observation_features(&obs, &context)?;
-    let (_, mut v_now, mut ref_now) = frozen(models, &features, &instruction)?;
+    let (_, mut v_now) = frozen(models, &features, &instruction)?;
     let mut steps = Vec::new();
     loop {
         let (row, critic) = policy_row(models.policy, &features, &instruction)?;
@@ -139,25 +139,33 @@ pub fn rollout_episode(
             context.previous = models.scale.normalise(&action);
         }
         let next = observation_features(&out.observation, &context)?;
-        let (f_next, v_next, ref_next) = frozen(models, &next, &instruction)?;
+        let (f_next, v_next) = frozen(models, &next, &instruction)?;
+        let terminal = out.done && out.end_reason != Some(EndReason::StepLimit);
         let success = out.done && env.result()?.metrics.success;
         let (fs, fw) = (models.experts.prepare(&f_next, &models.rewards), models.experts.prepare(&expert.features[waypoint], &models.rewards));
-        let terms = step_terms(&fs, &fw, v_now, v_next, success, out.collided, &models.rewards);
+        let outcome = StepOutcome {
+            f_next: &fs,
+            f_waypoint: &fw,
+            value_before: v_now,
+            value_after: if terminal { 0.0 } else { v_next },
+            success,
+            collided: out.collided,
+        };
+        let terms = step_terms(&outcome, models.gamma, &models.rewards);
         steps.push(RolloutStep {
             obs: features,
             log_prob: row.log_prob(&sample) as f32,
             sample,
             critic,
-            reference: ref_now,
             reward: terms.total(&models.rewards),
             terms,
-            terminal: out.done,
+            terminal,
         });
         if out.done || steps.len() >= max_steps {
-            let bootstrap = if out.done { 0.0 } else { policy_row(models.policy, &next, &instruction)?.1 };
+            let bootstrap = if terminal { 0.0 } else { policy_row(models.policy, &next, &instruction)?.1 };
             return Ok(Rollout { instruction, steps, bootstrap, result: env.result()? });
         }
-        (features, v_now, ref_now, obs) = (next, v_next, ref_next, out.observation);
+        (features, v_now, obs) = (next, v_next, out.observation);
     }
 }
 

@@ -117,11 +117,13 @@ impl ValueModel {
     }
 }
 
-/// Frozen-encoder features of every step of a trajectory, `[T, D]` (no gradient).
+/// Frozen-encoder features of every step of a trajectory, `[T, D]` (no gradient), computed from
+/// the clock-free inputs (`ObsFeatures::without_clock`).
 pub fn trajectory_features(encoder: &PolicyModel, t: &Trajectory, device: &Device) -> Result<Tensor, LearnError> {
     let mut parts = Vec::new();
     for chunk in t.steps.chunks(64) {
-        let items: Vec<_> = chunk.iter().map(|s| (&s.obs, t.instruction.as_ref())).collect();
+        let inputs: Vec<_> = chunk.iter().map(|s| s.obs.without_clock()).collect();
+        let items: Vec<_> = inputs.iter().map(|o| (o, t.instruction.as_ref())).collect();
         parts.push(encoder.net.backbone.forward(&Batch::new(&items, device)?)?.features.detach());
     }
     Ok(Tensor::cat(&parts, 0)?)

@@ -5,7 +5,9 @@
 //!   state reached; F_w the same features of the ground-truth waypoint's view, i.e. the expert's
 //!   recorded observation at the reference waypoint the expert would fly to from where the UAV
 //!   was. `r_level` is 5 by default; 1, 3 and infinity (no cap) are the ablation.
-//! - **Value progress**: V(s_t+1) - V(s_t), the paper's Eq. 1 read as a dense reward.
+//! - **Value progress**: gamma V(s_t+1) - V(s_t), the paper's Eq. 1 read as a dense reward, in
+//!   potential-based shaping form (with the discount, so it cannot change which policy is optimal;
+//!   it only makes progress visible at every step).
 //! - **Outcome**: a success bonus at the end of a successful episode and a collision penalty.
 //!
 //! Each term has a weight; the reward of a step is the weighted sum.
@@ -76,20 +78,26 @@ pub fn reference_waypoint(expert_positions: &[[f64; 3]], position: &[f64; 3]) ->
     (nearest + 1).min(expert_positions.len().saturating_sub(1))
 }
 
-/// The terms of one step: `f_next` the frozen features of the state reached, `f_waypoint` those of
-/// the reference waypoint, values before and after, and how the step ended.
-pub fn step_terms(
-    f_next: &[f32],
-    f_waypoint: &[f32],
-    value_before: f64,
-    value_after: f64,
-    success: bool,
-    collided: bool,
-    config: &RewardConfig,
-) -> RewardTerms {
+/// What one step's reward is computed from.
+#[derive(Debug, Clone, Copy)]
+pub struct StepOutcome<'a> {
+    /// Frozen features of the state reached.
+    pub f_next: &'a [f32],
+    /// Frozen features of the reference waypoint.
+    pub f_waypoint: &'a [f32],
+    pub value_before: f64,
+    /// V of the state reached (0 after a terminal step: nothing follows it).
+    pub value_after: f64,
+    pub success: bool,
+    pub collided: bool,
+}
+
+/// The unweighted terms of one step; `gamma` is the RL discount of the shaping term.
+pub fn step_terms(o: &StepOutcome, gamma: f64, config: &RewardConfig) -> RewardTerms {
+    let (success, collided) = (o.success, o.collided);
     RewardTerms {
-        verifier: verifier_reward(f_next, f_waypoint, config.r_level),
-        value: value_after - value_before,
+        verifier: verifier_reward(o.f_next, o.f_waypoint, config.r_level),
+        value: gamma * o.value_after - o.value_before,
         success: if success { 1.0 } else { 0.0 },
         collision: if collided { 1.0 } else { 0.0 },
     }
@@ -119,12 +127,13 @@ mod tests {
     #[test]
     fn value_and_outcome_terms() {
         let c = RewardConfig::default();
-        let t = step_terms(&[1.0], &[1.0], 0.25, 0.5, true, false, &c);
-        assert_eq!(t.value, 0.25);
+        let o = StepOutcome { f_next: &[1.0], f_waypoint: &[1.0], value_before: 0.25, value_after: 0.5, success: true, collided: false };
+        let t = step_terms(&o, 0.9, &c);
+        assert!((t.value - (0.9 * 0.5 - 0.25)).abs() < 1e-12);
         assert_eq!(t.success, 1.0);
-        assert_eq!(t.total(&c), 0.2 * 5.0 + 5.0 * 0.25 + 5.0);
-        let crash = step_terms(&[1.0, 0.0], &[0.0, 1.0], 0.5, 0.4, false, true, &c);
-        assert!((crash.total(&c) - (0.2 * 1.0 - 5.0 * 0.1 - 2.0)).abs() < 1e-9);
+        assert!((t.total(&c) - (0.2 * 5.0 + 5.0 * 0.2 + 5.0)).abs() < 1e-12);
+        let crash = StepOutcome { f_next: &[1.0, 0.0], f_waypoint: &[0.0, 1.0], value_before: 0.5, value_after: 0.4, success: false, collided: true };
+        assert!((step_terms(&crash, 1.0, &c).total(&c) - (0.2 * 1.0 - 5.0 * 0.1 - 2.0)).abs() < 1e-9);
     }
 
     #[test]

@@ -31,6 +31,8 @@ pub const STEP_SCALE: f64 = 200.0;
 const HINTS: [Hint; 7] = [Hint::TakeOff, Hint::Cruise, Hint::TurnLeft, Hint::TurnRight, Hint::Ascend, Hint::Descend, Hint::Land];
 /// odometry (3) + altitude + sin/cos heading change + step + hint one-hot (none + 7) + previous waypoint.
 pub const STATE_DIM: usize = 3 + 1 + 2 + 1 + 1 + HINTS.len() + ACTION_DIM;
+/// Where the step count sits in the state vector.
+pub const STEP_SLOT: usize = 6;
 /// MiniLM embedding width.
 pub const TEXT_DIM: usize = 384;
 
@@ -145,7 +147,7 @@ pub fn state_vector(pose: &Pose, step: u32, hint: Option<Hint>, context: &Episod
     v[3] = (pose.position[2] / DISTANCE_SCALE_M) as f32;
     v[4] = heading.sin() as f32;
     v[5] = heading.cos() as f32;
-    v[6] = (step as f64 / STEP_SCALE) as f32;
+    v[STEP_SLOT] = (step as f64 / STEP_SCALE) as f32;
     let hint_slot = hint.and_then(|h| HINTS.iter().position(|x| *x == h)).map_or(0, |k| k + 1);
     v[7 + hint_slot] = 1.0;
     v[STATE_DIM - ACTION_DIM..].copy_from_slice(&context.previous);
@@ -155,6 +157,17 @@ pub fn state_vector(pose: &Pose, step: u32, hint: Option<Hint>, context: &Episod
 /// Network inputs of one observation.
 pub fn observation_features(obs: &Observation, context: &EpisodeContext) -> Result<ObsFeatures, NnError> {
     Ok(ObsFeatures { patches: patch_bytes(&obs.frames)?, state: state_vector(&obs.state.pose, obs.step, obs.hint, context) })
+}
+
+impl ObsFeatures {
+    /// The same inputs with the step count zeroed. The value model and the verifier read these:
+    /// along expert paths the step count alone would predict progress, and a value that is a clock
+    /// rewards taking steps rather than getting closer.
+    pub fn without_clock(&self) -> ObsFeatures {
+        let mut state = self.state;
+        state[STEP_SLOT] = 0.0;
+        ObsFeatures { patches: self.patches.clone(), state }
+    }
 }
 
 /// A batch of inputs as tensors.
