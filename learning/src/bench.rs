@@ -5,18 +5,16 @@
 use std::time::Instant;
 
 use candle_core::Device;
-use openvln_nn::features::{Batch, EpisodeContext, observation_features};
+use openvln_nn::features::Batch;
 use openvln_nn::optim::Adam;
 use openvln_nn::policy::PolicyModel;
-use openvln_schemas::{Action, AssistanceLevel};
+use openvln_schemas::AssistanceLevel;
 use openvln_simulator::bench::BenchRow;
 use openvln_simulator::config::SimConfig;
-use openvln_simulator::env::Env;
 
 use crate::LearnError;
 use crate::curves::CurveWriter;
 use crate::instructions::InstructionBank;
-use crate::learned::policy_row;
 use crate::ppo::{RlConfig, update};
 use crate::rollout::{RolloutModels, collect_rollouts, expert_references};
 use crate::samples::{action_scale, collect};
@@ -98,46 +96,19 @@ pub fn run(mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, LearnError> 
         let trainee = policy.duplicate()?;
         let mut adam = Adam::new(&trainee.varmap, config.adam)?;
         let s = Instant::now();
-        pool(t).install(|| update(&trainee, &reference, &mut adam, &rollouts, &config, 0))?;
+        pool(t).install(|| update(&trainee, &reference, &mut adam, &rollouts, &config, false, 0))?;
         let upd = s.elapsed().as_secs_f64();
         rows.push(BenchRow { what: "RL rollout steps (simulation + inference)".into(), threads: t, value: steps as f64 / secs, unit: "steps/s" });
         rows.push(BenchRow { what: "RL env steps incl. PPO update (4 epochs)".into(), threads: t, value: steps as f64 / (secs + upd), unit: "steps/s" });
+        // Where a rollout step's time goes (summed over the rollouts' own clocks, per step).
+        let sum = |f: &dyn Fn(&crate::rollout::RolloutTiming) -> f64| rollouts.iter().map(|r| f(&r.timing)).sum::<f64>() * 1e3 / steps as f64;
+        let (sim_ms, feat_ms, inf_ms, total_ms) = (sum(&|x| x.simulation), sum(&|x| x.features), sum(&|x| x.inference), sum(&|x| x.total));
+        rows.push(BenchRow { what: "  per rollout step: simulation + rendering".into(), threads: t, value: sim_ms, unit: "ms" });
+        rows.push(BenchRow { what: "  per rollout step: feature pooling".into(), threads: t, value: feat_ms, unit: "ms" });
+        rows.push(BenchRow { what: "  per rollout step: policy + frozen encoder + value".into(), threads: t, value: inf_ms, unit: "ms" });
+        rows.push(BenchRow { what: "  per rollout step: everything else".into(), threads: t, value: total_ms - sim_ms - feat_ms - inf_ms, unit: "ms" });
+        rows.push(BenchRow { what: "  per env step: PPO update".into(), threads: t, value: upd * 1e3 / steps as f64, unit: "ms" });
     }
 
-    // Where one rollout step's time goes (1 thread): simulation + rendering, feature pooling,
-    // the two forward passes (policy, frozen reference + value), and the rest.
-    progress("RL step breakdown");
-    let (sim_s, feat_s, infer_s, n) = pool(1).install(|| -> Result<_, LearnError> {
-        let mut env = Env::new(sim.clone())?;
-        let (mut sim_s, mut feat_s, mut infer_s, mut n) = (0.0, 0.0, 0.0, 0usize);
-        for spec in &specs {
-            let ins = bank.get(&spec.instruction)?;
-            let mut obs = env.reset(spec.clone(), AssistanceLevel::L1)?;
-            let ctx = EpisodeContext { start: obs.state.pose, previous: [0.0; 4] };
-            for _ in 0..10 {
-                let s = Instant::now();
-                let f = observation_features(&obs, &ctx)?;
-                feat_s += s.elapsed().as_secs_f64();
-                let s = Instant::now();
-                policy_row(&policy, &f, &ins)?;
-                let out = reference.net.forward(&Batch::new(&[(&f, ins.as_ref())], &device)?)?;
-                value.values(&out.backbone.features)?;
-                infer_s += s.elapsed().as_secs_f64();
-                let s = Instant::now();
-                let step = env.step(Action::fly(4.0, 0.0, 1.0, 0.0))?;
-                sim_s += s.elapsed().as_secs_f64();
-                n += 1;
-                if step.done {
-                    break;
-                }
-                obs = step.observation;
-            }
-        }
-        Ok((sim_s, feat_s, infer_s, n))
-    })?;
-    let per = |s: f64| s * 1e3 / n as f64;
-    rows.push(BenchRow { what: "RL step: simulation + rendering".into(), threads: 1, value: per(sim_s), unit: "ms" });
-    rows.push(BenchRow { what: "RL step: feature pooling".into(), threads: 1, value: per(feat_s), unit: "ms" });
-    rows.push(BenchRow { what: "RL step: policy + reference + value inference".into(), threads: 1, value: per(infer_s), unit: "ms" });
     Ok(rows)
 }

@@ -109,7 +109,7 @@ impl PolicyFactory for LearnedFactory {
     }
 }
 
-/// Whether the kind of a checkpoint directory is `kind`.
+/// The kind of model a checkpoint directory holds ("policy", "value", "cma").
 pub fn checkpoint_kind(dir: &Path) -> Result<String, LearnError> {
     match read_sidecar(dir, POLICY_KIND) {
         Ok(_) => Ok(POLICY_KIND.into()),

@@ -140,6 +140,8 @@ pub struct RlSummary {
     pub env_steps_per_second: f64,
     pub rollout_seconds: f64,
     pub update_seconds: f64,
+    /// Summed over all rollouts (per worker thread, so it can exceed `rollout_seconds`).
+    pub rollout_timing: crate::rollout::RolloutTiming,
     pub validation_sr: Vec<(usize, f64)>,
     pub seconds: f64,
 }
@@ -162,6 +164,9 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
     let t0 = Instant::now();
     let device = default_device();
     let (policy, _) = PolicyModel::load(sft_dir, &device)?;
+    if let Some(s) = config.exploration_log_std {
+        policy.set_log_std(s)?;
+    }
     let reference = policy.duplicate()?;
     let value = ValueModel::load(value_dir, &device)?;
     let sft_abs = std::fs::canonicalize(sft_dir).map_err(LearnError::io(sft_dir))?;
@@ -180,6 +185,7 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
     let scale = action_scale(&data.sim.episode);
     let (mut env_steps, mut rollout_s, mut update_s, mut val) = (0usize, 0.0, 0.0, Vec::new());
+    let mut timing = crate::rollout::RolloutTiming::default();
     let (sr0, spl0) = if config.eval_every > 0 { validate(data, &policy, config.level)? } else { (f64::NAN, f64::NAN) };
     if config.eval_every > 0 {
         curves.row(0, &[("val_sr", sr0), ("val_spl", spl0)])?;
@@ -191,8 +197,15 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
         let models = RolloutModels { policy: &policy, reference: &reference, value: &value, experts: &experts, rewards: config.rewards, scale, gamma: config.gamma };
         let rollouts = collect_rollouts(&data.sim, &models, &episodes, &data.bank, config.level, config.max_steps, config.seed.wrapping_mul(1000).wrapping_add(it as u64))?;
         rollout_s += tr.elapsed().as_secs_f64();
+        for r in &rollouts {
+            timing.simulation += r.timing.simulation;
+            timing.features += r.timing.features;
+            timing.inference += r.timing.inference;
+            timing.total += r.timing.total;
+        }
         let tu = Instant::now();
-        let stats = update(&policy, &reference, &mut adam, &rollouts, config, config.seed + it as u64)?;
+        let critic_only = it <= config.critic_warmup_iterations;
+        let stats = update(&policy, &reference, &mut adam, &rollouts, config, critic_only, config.seed + it as u64)?;
         update_s += tu.elapsed().as_secs_f64();
         let steps: usize = rollouts.iter().map(|r| r.steps.len()).sum();
         env_steps += steps;
@@ -235,6 +248,7 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
         env_steps_per_second: env_steps as f64 / (rollout_s + update_s),
         rollout_seconds: rollout_s,
         update_seconds: update_s,
+        rollout_timing: timing,
         validation_sr: val,
         seconds: t0.elapsed().as_secs_f64(),
     };
@@ -249,7 +263,7 @@ pub fn run_cma(data: &RunData, config: &CmaTrainConfig, out: &Path, progress: Pr
     let collect_seconds = t0.elapsed().as_secs_f64();
     let total = config.epochs as u64;
     let report = train_cma(&trajs, &action_scale(&data.sim.episode), config, out, &mut |e, _| progress("cma epochs", e as u64, total))?;
-    let summary = serde_json::json!({"trajectories": trajs.len(), "collect_seconds": collect_seconds, "report": format!("{report:?}"), "seconds": t0.elapsed().as_secs_f64()});
+    let summary = serde_json::json!({"trajectories": trajs.len(), "collect_seconds": collect_seconds, "report": report, "seconds": t0.elapsed().as_secs_f64()});
     write_summary(out, &summary)?;
     Ok(summary)
 }

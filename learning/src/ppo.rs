@@ -57,11 +57,18 @@ pub struct RlConfig {
     pub minibatch: usize,
     /// Iterations of rollouts + update (default 20).
     pub iterations: usize,
+    /// First iterations that train only the critic head (default 0). SFT leaves the critic
+    /// untrained, so the first advantages are noise; warming it up keeps them from moving the
+    /// policy.
+    pub critic_warmup_iterations: usize,
     /// Episodes flown per iteration (default 16).
     pub episodes_per_iteration: usize,
     /// Decision steps after which a rollout is cut (bootstrapped), default 60 (expert paths take
     /// about 25 at small scale).
     pub max_steps: usize,
+    /// Exploration noise: sets the log-std of both the policy and pi_ref at the start of RL
+    /// (default none: keep SFT's, about -1.4, i.e. 2.5 m of horizontal noise per waypoint).
+    pub exploration_log_std: Option<f64>,
     /// Assistance level of the rollouts (default L1).
     pub level: AssistanceLevel,
     pub rewards: RewardConfig,
@@ -89,8 +96,10 @@ impl Default for RlConfig {
             update_epochs: 4,
             minibatch: 64,
             iterations: 20,
+            critic_warmup_iterations: 0,
             episodes_per_iteration: 16,
             max_steps: 60,
+            exploration_log_std: None,
             level: AssistanceLevel::L1,
             rewards: RewardConfig::default(),
             eval_every: 5,
@@ -147,13 +156,14 @@ struct Flat<'a> {
 }
 
 /// One PPO update of `policy` on `rollouts`, with the KL term toward the frozen `reference`
-/// (the whole algorithm, top to bottom).
+/// (the whole algorithm, top to bottom). With `critic_only`, only the critic's loss is applied.
 pub fn update(
     policy: &PolicyModel,
     reference: &PolicyModel,
     adam: &mut Adam,
     rollouts: &[Rollout],
     config: &RlConfig,
+    critic_only: bool,
     seed: u64,
 ) -> Result<UpdateStats, LearnError> {
     if config.update_epochs == 0 {
@@ -207,9 +217,15 @@ pub fn update(
             // 3. Clipped surrogate, KL to the reference policy, critic regression, entropy.
             let (policy_loss, clip_fraction) = clipped_surrogate(&log_ratio, &adv, config.clip)?;
             let kl_ref = out.dist.kl(&reference)?.mean_all()?;
-            let value_loss = ((&out.critic - &returns)?.sqr()?.mean_all()? * 0.5)?;
+            let critic = if critic_only { policy.net.critic_of(&out.backbone.features.detach())? } else { out.critic.clone() };
+            let value_loss = ((&critic - &returns)?.sqr()?.mean_all()? * 0.5)?;
             let entropy = out.dist.entropy()?.mean_all()?;
-            let loss = (((&policy_loss + (&kl_ref * config.beta)?)? + (&value_loss * config.value_coef)?)? - (&entropy * config.entropy_coef)?)?;
+            let critic_loss = (&value_loss * config.value_coef)?;
+            let loss = if critic_only {
+                critic_loss
+            } else {
+                (((&policy_loss + (&kl_ref * config.beta)?)? + critic_loss)? - (&entropy * config.entropy_coef)?)?
+            };
             // 4. One clipped Adam step.
             let grad_norm = adam.step(&loss.backward()?)?;
             // Diagnostics: approx KL(old || new) = E[(r - 1) - log r] (Schulman's k3).
@@ -301,7 +317,7 @@ mod tests {
                         }
                     })
                     .collect();
-                Rollout { instruction: t.instruction.clone(), steps, bootstrap: 0.0, result: t.result.clone() }
+                Rollout { instruction: t.instruction.clone(), steps, bootstrap: 0.0, result: t.result.clone(), timing: Default::default() }
             })
             .collect()
     }
@@ -311,7 +327,7 @@ mod tests {
         let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
         let config = RlConfig { update_epochs: 1, minibatch: 64, adam: AdamConfig { lr: 0.0, ..Default::default() }, ..Default::default() };
         let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
-        let s = update(&policy, &policy.duplicate().unwrap(), &mut adam, &rollouts(&policy), &config, 0).unwrap();
+        let s = update(&policy, &policy.duplicate().unwrap(), &mut adam, &rollouts(&policy), &config, false, 0).unwrap();
         assert!(s.approx_kl.abs() < 1e-5 && s.clip_fraction == 0.0 && s.kl_ref.abs() < 1e-5, "{s:?}");
     }
 
@@ -321,7 +337,7 @@ mod tests {
         let data = rollouts(&policy);
         let config = RlConfig { update_epochs: 4, minibatch: 64, beta: 0.0, adam: AdamConfig { lr: 1e-3, ..Default::default() }, ..Default::default() };
         let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
-        update(&policy, &policy.duplicate().unwrap(), &mut adam, &data, &config, 0).unwrap();
+        update(&policy, &policy.duplicate().unwrap(), &mut adam, &data, &config, false, 0).unwrap();
         // Sum over steps of sign(reward) * (new log-prob - old log-prob) must be positive.
         let mut gain = 0.0;
         for r in &data {
@@ -331,6 +347,20 @@ mod tests {
             }
         }
         assert!(gain > 0.0, "{gain}");
+    }
+
+    #[test]
+    fn critic_warmup_leaves_the_policy_alone() {
+        let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
+        let data = rollouts(&policy);
+        let config = RlConfig { update_epochs: 3, adam: AdamConfig { lr: 1e-2, ..Default::default() }, ..Default::default() };
+        let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
+        let probe = |p: &PolicyModel| policy_row(p, &data[0].steps[0].obs, &data[0].instruction).unwrap();
+        let (before, critic_before) = probe(&policy);
+        update(&policy, &policy.duplicate().unwrap(), &mut adam, &data, &config, true, 0).unwrap();
+        let (after, critic_after) = probe(&policy);
+        assert_eq!(before, after);
+        assert_ne!(critic_before, critic_after);
     }
 
     #[test]
@@ -365,7 +395,7 @@ mod tests {
         let config = RlConfig { objective: Objective::Literal, update_epochs: 1, adam: AdamConfig { lr: 0.0, ..Default::default() }, ..Default::default() };
         let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
         // At ratio 1 the clipped surrogate is -mean(A); literal A = R_t (not normalised).
-        let s = update(&policy, &policy.duplicate().unwrap(), &mut adam, &data, &config, 0).unwrap();
+        let s = update(&policy, &policy.duplicate().unwrap(), &mut adam, &data, &config, false, 0).unwrap();
         let rewards: Vec<f64> = data.iter().flat_map(|r| r.steps.iter().map(|s| s.reward)).collect();
         let want = -rewards.iter().sum::<f64>() / rewards.len() as f64;
         assert!((s.policy_loss - want).abs() < 1e-5, "{} vs {want}", s.policy_loss);

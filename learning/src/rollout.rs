@@ -5,6 +5,7 @@
 
 use std::collections::HashMap;
 use std::sync::Arc;
+use std::time::Instant;
 
 use openvln_benchmark::eval::{clamp_action, episode_seed};
 use openvln_nn::action::{ACTION_DIM, ActionScale};
@@ -81,6 +82,19 @@ pub struct RolloutStep {
     pub terminal: bool,
 }
 
+/// Where a rollout's time went, seconds.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct RolloutTiming {
+    /// `Env::reset` and `Env::step`: planning, physics, rendering, assistance.
+    pub simulation: f64,
+    /// Pooling camera frames into patches and building state vectors.
+    pub features: f64,
+    /// Forward passes: the policy, the frozen encoder and the value head.
+    pub inference: f64,
+    /// Everything from the first reset to the end.
+    pub total: f64,
+}
+
 #[derive(Debug, Clone)]
 pub struct Rollout {
     pub instruction: Arc<InstructionFeatures>,
@@ -88,6 +102,7 @@ pub struct Rollout {
     /// Critic estimate after the last step when the rollout was cut short (0 if terminal).
     pub bootstrap: f32,
     pub result: EpisodeResult,
+    pub timing: RolloutTiming,
 }
 
 /// Everything a rollout worker reads.
@@ -124,22 +139,38 @@ pub fn rollout_episode(
     let expert = models.experts.episodes.get(&spec.id).ok_or_else(|| LearnError::Data(format!("no expert reference for episode {}", spec.id)))?;
     let bounds = env.config().episode.clone();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut timing = RolloutTiming::default();
+    let started = Instant::now();
+    let clock = Instant::now();
     let mut obs = env.reset(spec.clone(), level)?;
+    timing.simulation += clock.elapsed().as_secs_f64();
     let mut context = EpisodeContext { start: obs.state.pose, previous: [0.0; ACTION_DIM] };
+    let clock = Instant::now();
     let mut features = observation_features(&obs, &context)?;
+    timing.features += clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
     let (_, mut v_now) = frozen(models, &features, &instruction)?;
+    timing.inference += clock.elapsed().as_secs_f64();
     let mut steps = Vec::new();
     loop {
+        let clock = Instant::now();
         let (row, critic) = policy_row(models.policy, &features, &instruction)?;
+        timing.inference += clock.elapsed().as_secs_f64();
         let sample = row.sample(&mut rng);
         let action = clamp_action(models.scale.action(&sample.u, sample.stop), &bounds);
         let waypoint = reference_waypoint(&expert.positions, &obs.state.pose.position);
+        let clock = Instant::now();
         let out = env.step(action)?;
+        timing.simulation += clock.elapsed().as_secs_f64();
         if !action.stop {
             context.previous = models.scale.normalise(&action);
         }
+        let clock = Instant::now();
         let next = observation_features(&out.observation, &context)?;
+        timing.features += clock.elapsed().as_secs_f64();
+        let clock = Instant::now();
         let (f_next, v_next) = frozen(models, &next, &instruction)?;
+        timing.inference += clock.elapsed().as_secs_f64();
         let terminal = out.done && out.end_reason != Some(EndReason::StepLimit);
         let success = out.done && env.result()?.metrics.success;
         let (fs, fw) = (models.experts.prepare(&f_next, &models.rewards), models.experts.prepare(&expert.features[waypoint], &models.rewards));
@@ -163,7 +194,8 @@ pub fn rollout_episode(
         });
         if out.done || steps.len() >= max_steps {
             let bootstrap = if terminal { 0.0 } else { policy_row(models.policy, &next, &instruction)?.1 };
-            return Ok(Rollout { instruction, steps, bootstrap, result: env.result()? });
+            timing.total = started.elapsed().as_secs_f64();
+            return Ok(Rollout { instruction, steps, bootstrap, result: env.result()?, timing });
         }
         (features, v_now, obs) = (next, v_next, out.observation);
     }

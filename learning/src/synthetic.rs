@@ -23,7 +23,12 @@ pub fn spec(id: &str) -> EpisodeSpec {
         scene: 0,
         split: None,
         start: Pose::default(),
-        instruction: format!("fly to the red car number {id}"),
+        // About as long as the benchmark's instructions (20-45 words), so timings are realistic.
+        instruction: format!(
+            "Travel roughly 90 m towards your back-left, at 123 degrees to your left. Along the way you \
+             will go by the tall grey building on your right and the black car on your left. Stop above \
+             the red car number {id}."
+        ),
         target: TargetObject { instance_id: 1, category: "car".into(), position: [50.0, 0.0, 2.0] },
         reference_path: vec![[0.0, 0.0, 5.0], [50.0, 0.0, 5.0]],
     }

@@ -36,7 +36,16 @@ fn sft_value_rl_and_evaluation_run_on_real_flights() {
     let v = run_value(&data, &dir.join("sft"), &value, AssistanceLevel::L1, &dir.join("value"), &none).unwrap();
     assert_eq!(v.trajectories, 4);
 
-    let rl = RlConfig { iterations: 2, episodes_per_iteration: 2, max_steps: 8, eval_every: 1, minibatch: 16, ..Default::default() };
+    let rl = RlConfig {
+        iterations: 2,
+        episodes_per_iteration: 2,
+        max_steps: 8,
+        eval_every: 1,
+        minibatch: 16,
+        critic_warmup_iterations: 1,
+        exploration_log_std: Some(-2.0),
+        ..Default::default()
+    };
     let r = run_rl(&data, &dir.join("sft"), &dir.join("value"), &rl, &dir.join("rl"), &none).unwrap();
     assert!(r.env_steps > 0 && r.validation_sr.len() == 3, "{r:?}");
     let curves = std::fs::read_to_string(dir.join("rl/curves.csv")).unwrap();

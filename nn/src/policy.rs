@@ -68,8 +68,13 @@ impl PolicyNet {
         let log_std = self.log_std.clamp(-5.0, 1.0)?.unsqueeze(0)?.broadcast_as((b, ACTION_DIM))?.contiguous()?;
         let stop_in = Tensor::cat(&[&bb.features, &bb.grounding_peak], D::Minus1)?;
         let stop_logit = self.stop.forward(&stop_in)?.squeeze(D::Minus1)?;
-        let critic = self.critic.forward(&bb.features)?.squeeze(D::Minus1)?;
+        let critic = self.critic_of(&bb.features)?;
         Ok(PolicyOut { dist: ActionDist { mean, log_std, stop_logit }, critic, backbone: bb })
+    }
+
+    /// `[B]` critic values of backbone features (pass detached features to train the head alone).
+    pub fn critic_of(&self, features: &Tensor) -> Result<Tensor> {
+        self.critic.forward(features)?.squeeze(D::Minus1)
     }
 }
 
@@ -102,6 +107,14 @@ impl PolicyModel {
 
     pub fn save(&self, dir: &Path, step: u64, info: serde_json::Value, optimizer: Option<&Adam>) -> std::result::Result<(), NnError> {
         checkpoint::save(dir, &self.varmap, &Sidecar::new(POLICY_KIND, step, &self.config, info), optimizer)
+    }
+
+    /// Sets the waypoint's log standard deviation (all dimensions) to `value`.
+    pub fn set_log_std(&self, value: f64) -> std::result::Result<(), NnError> {
+        let data = self.varmap.data().lock().expect("varmap lock");
+        let var = data.get("log_std").ok_or_else(|| NnError::Input("policy has no log_std variable".into()))?;
+        var.set(&var.as_tensor().ones_like()?.affine(value, 0.0)?)?;
+        Ok(())
     }
 
     /// A copy with its own variables (e.g. the frozen reference policy pi_ref).

@@ -190,7 +190,11 @@ pub fn run(options: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<Vec
 pub fn markdown(rows: &[BenchRow]) -> String {
     let mut s = String::from("| measurement | threads | value | unit |\n|---|---:|---:|---|\n");
     for r in rows {
-        let v = if r.unit == "ratio" { format!("{:.3}", r.value) } else { format!("{:.0}", r.value) };
+        let v = match r.unit {
+            "ratio" => format!("{:.3}", r.value),
+            "ms" => format!("{:.2}", r.value),
+            _ => format!("{:.0}", r.value),
+        };
         s.push_str(&format!("| {} | {} | {} | {} |\n", r.what, r.threads, v, r.unit));
     }
     s
