@@ -71,8 +71,20 @@ pub struct LearnedFactory {
 }
 
 impl LearnedFactory {
+    /// Loads a policy checkpoint. A checkpoint trained with other action bounds than `scale` is
+    /// refused: its normalised outputs would mean other distances.
     pub fn load(dir: &Path, bank: Arc<InstructionBank>, scale: ActionScale) -> Result<Self, LearnError> {
-        let (model, _) = PolicyModel::load(dir, &openvln_nn::default_device())?;
+        let (model, sidecar) = PolicyModel::load(dir, &openvln_nn::default_device())?;
+        if let Some(trained) = sidecar.info.get("action_scale") {
+            let trained: ActionScale = serde_json::from_value(trained.clone())
+                .map_err(|e| LearnError::Data(format!("{}: bad action_scale in the sidecar: {e}", dir.display())))?;
+            if trained != scale {
+                return Err(LearnError::Data(format!(
+                    "{} was trained with action bounds {trained:?}, but the simulator config has {scale:?}",
+                    dir.display()
+                )));
+            }
+        }
         Ok(Self { name: format!("checkpoint:{}", dir.display()), model: Arc::new(model), guide: None, bank, scale })
     }
 

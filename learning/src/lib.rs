@@ -12,7 +12,9 @@
 //! - [`cma`]: the CMA baseline's training.
 //! - [`learned`]: saved policies as harness policies (`checkpoint:PATH`), with optional
 //!   value-guided waypoint selection.
+//! - [`pipeline`]: the stages as runs (what `openvln train ...` calls).
 //! - [`config`]: the TOML config of all stages; [`curves`]: training curves as CSV.
+//! - [`bench`]: `openvln bench learn`; [`synthetic`]: generated data for tests and the bench.
 
 pub mod bench;
 pub mod cma;
@@ -26,8 +28,8 @@ pub mod pipeline;
 pub mod ppo;
 pub mod rollout;
 pub mod samples;
-pub mod synthetic;
 pub mod sft;
+pub mod synthetic;
 pub mod value;
 pub mod verifier;
 

@@ -95,7 +95,9 @@ pub fn run_sft(data: &RunData, config: &SftConfig, out: &Path, progress: Progres
         offset += config.dagger_epochs;
     }
     let train_seconds = t1.elapsed().as_secs_f64() - (collect_seconds - (t1 - t0).as_secs_f64()).max(0.0);
-    let info = serde_json::json!({"stage": "sft", "seed": config.seed, "episodes": data.train.len(), "dagger_rounds": config.dagger_rounds});
+    let info = serde_json::json!({
+        "stage": "sft", "seed": config.seed, "episodes": data.train.len(), "dagger_rounds": config.dagger_rounds, "action_scale": scale,
+    });
     crate::sft::save(&model, &adam, out, info)?;
     let summary = SftSummary {
         trajectories: train.len() + validation.len(),
@@ -239,7 +241,7 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
     }
     let info = serde_json::json!({
         "stage": "rl", "seed": config.seed, "sft": sft_dir.display().to_string(), "value": value_dir.display().to_string(),
-        "r_level": config.rewards.r_level, "objective": config.objective,
+        "r_level": config.rewards.r_level, "objective": config.objective, "action_scale": scale,
     });
     crate::ppo::save(&policy, &adam, out, info)?;
     let summary = RlSummary {

@@ -53,6 +53,9 @@ fn sft_value_rl_and_evaluation_run_on_real_flights() {
 
     // Both checkpoints fly through the harness, with and without value guidance.
     let scale = action_scale(&sim.episode);
+    let other = openvln_nn::action::ActionScale { horizontal_m: 20.0, ..scale };
+    let refused = LearnedFactory::load(&dir.join("sft"), Arc::clone(&bank), other).err().expect("other bounds are refused");
+    assert!(refused.to_string().contains("action bounds"), "{refused}");
     for factory in [
         LearnedFactory::load(&dir.join("rl"), Arc::clone(&bank), scale).unwrap(),
         LearnedFactory::load(&dir.join("sft"), Arc::clone(&bank), scale)
