@@ -359,7 +359,7 @@ mod tests {
     use crate::samples::Step;
     use openvln_nn::features::{ObsFeatures, PATCH_DIM, PATCHES, STATE_DIM};
     use openvln_schemas::{
-        AssistanceLevel, CameraFrame, CameraView, Difficulty, EndReason, EpisodeMetrics, EpisodeResult, Pose, TargetObject, UavState,
+        CameraFrame, CameraView, Pose, TargetObject, UavState,
     };
     use rand::Rng;
 
@@ -394,25 +394,7 @@ mod tests {
                         Step { expert: label(&obs.state), obs, target_mask: vec![0.0; PATCHES], pose: Pose::default() }
                     })
                     .collect::<Vec<_>>();
-                let result = EpisodeResult {
-                    episode_id: format!("e{k}"),
-                    scene: 0,
-                    split: None,
-                    level: AssistanceLevel::L1,
-                    steps: steps.len() as u32,
-                    end_reason: EndReason::Stop,
-                    metrics: EpisodeMetrics {
-                        success: true,
-                        oracle_success: true,
-                        navigation_error_m: 0.0,
-                        spl: 1.0,
-                        path_length_m: 20.0,
-                        reference_length_m: 20.0,
-                        difficulty: Difficulty::Easy,
-                    },
-                    trajectory: vec![],
-                    hints: vec![],
-                };
+                let result = crate::synthetic::successful_result(&format!("e{k}"), steps.len() as u32);
                 Trajectory { spec: spec(k), instruction: bank.get(TEXTS[k]).unwrap(), steps, result }
             })
             .collect()

@@ -34,6 +34,29 @@ pub fn spec(id: &str) -> EpisodeSpec {
     }
 }
 
+/// The result of a successful episode (only `success` matters to the code that reads it).
+pub fn successful_result(id: &str, steps: u32) -> EpisodeResult {
+    EpisodeResult {
+        episode_id: id.into(),
+        scene: 0,
+        split: None,
+        level: AssistanceLevel::L1,
+        steps,
+        end_reason: EndReason::Stop,
+        metrics: EpisodeMetrics {
+            success: true,
+            oracle_success: true,
+            navigation_error_m: 0.0,
+            spl: 1.0,
+            path_length_m: 50.0,
+            reference_length_m: 50.0,
+            difficulty: Difficulty::Easy,
+        },
+        trajectory: vec![],
+        hints: vec![],
+    }
+}
+
 pub fn synthetic_trajectories(n: usize, steps: usize, seed: u64) -> Vec<Trajectory> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     (0..n)
@@ -55,26 +78,8 @@ pub fn synthetic_trajectories(n: usize, steps: usize, seed: u64) -> Vec<Trajecto
                         pose: Pose::level([5.0 * t as f64, 0.0, 5.0], 0.0),
                     }
                 })
-                .collect();
-            let result = EpisodeResult {
-                episode_id: spec.id.clone(),
-                scene: 0,
-                split: None,
-                level: AssistanceLevel::L1,
-                steps: 0,
-                end_reason: EndReason::Stop,
-                metrics: EpisodeMetrics {
-                    success: true,
-                    oracle_success: true,
-                    navigation_error_m: 0.0,
-                    spl: 1.0,
-                    path_length_m: 50.0,
-                    reference_length_m: 50.0,
-                    difficulty: Difficulty::Easy,
-                },
-                trajectory: vec![],
-                hints: vec![],
-            };
+                .collect::<Vec<Step>>();
+            let result = successful_result(&spec.id, steps.len() as u32);
             Trajectory { instruction: bank.get(&spec.instruction).unwrap(), spec, steps, result }
         })
         .collect()
