@@ -156,7 +156,7 @@ pub fn validate(data: &RunData, policy: &PolicyModel, level: openvln_schemas::As
     let factory = LearnedFactory::from_model("validation", policy.duplicate()?, Arc::clone(&data.bank), action_scale(&data.sim.episode));
     let results = evaluate(&data.sim, &data.validation, &factory as &dyn PolicyFactory, level, 0, &|_| {})
         .map_err(|e| LearnError::Data(e.to_string()))?;
-    let metrics: Vec<_> = results.iter().map(|r| r.metrics.clone()).collect();
+    let metrics: Vec<_> = results.iter().map(|r| r.metrics).collect();
     let table = SummaryTable::from_metrics(&metrics);
     Ok((table.full.success_rate_pct, table.full.spl_pct))
 }

@@ -103,9 +103,9 @@ impl DistRow {
     pub fn sample(&self, rng: &mut impl Rng) -> ActionSample {
         let stop = rng.random_bool(self.stop_probability().clamp(0.0, 1.0));
         let mut u = [0f32; ACTION_DIM];
-        for i in 0..ACTION_DIM {
+        for ((u, m), s) in u.iter_mut().zip(self.mean).zip(self.log_std) {
             let e: f64 = rng.sample(StandardNormal);
-            u[i] = self.mean[i] + (self.log_std[i] as f64).exp() as f32 * e as f32;
+            *u = m + (s as f64).exp() as f32 * e as f32;
         }
         ActionSample { u, stop }
     }
@@ -153,11 +153,11 @@ mod tests {
         let u = Tensor::new(&[[0.3f32, 0.1, 0.0, -0.4], [0.9, 0.4, -0.2, 0.0]], &Device::Cpu).unwrap();
         let lp = d.log_prob(&u, &Tensor::new(&[0f32, 1.0], &Device::Cpu).unwrap()).unwrap().to_vec1::<f32>().unwrap();
         // Row 0 by hand: log(1 - sigmoid(-2)) + sum of N(u; m, s) log-densities.
-        let (m, s, x) = ([0.1, -0.2, 0.3, 0.0], [-1.0f64, -0.5, 0.0, 0.3], [0.3, 0.1, 0.0, -0.4]);
+        let (m, s, x) = ([0.1f64, -0.2, 0.3, 0.0], [-1.0f64, -0.5, 0.0, 0.3], [0.3f64, 0.1, 0.0, -0.4]);
         let gauss: f64 = (0..4)
             .map(|i| {
                 let sd = s[i].exp();
-                -((x[i] - m[i]) as f64).powi(2) / (2.0 * sd * sd) - sd.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln()
+                -(x[i] - m[i]).powi(2) / (2.0 * sd * sd) - sd.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln()
             })
             .sum();
         let want0 = (1.0 - 1.0 / (1.0 + 2f64.exp())).ln() + gauss;
