@@ -9,7 +9,7 @@ use openvln_nn::features::Batch;
 use openvln_nn::optim::Adam;
 use openvln_nn::policy::PolicyModel;
 use openvln_schemas::AssistanceLevel;
-use openvln_simulator::bench::BenchRow;
+use openvln_simulator::bench::{BenchRow, pool};
 use openvln_simulator::config::SimConfig;
 
 use crate::LearnError;
@@ -21,10 +21,6 @@ use crate::samples::{action_scale, collect};
 use crate::sft::{SFT_COLUMNS, SftConfig, fit};
 use crate::synthetic::{scripted_specs, synthetic_trajectories};
 use crate::value::ValueModel;
-
-fn pool(threads: usize) -> rayon::ThreadPool {
-    rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool")
-}
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);

@@ -22,7 +22,6 @@ use openvln_nn::features::{Batch, EpisodeContext, InstructionFeatures, observati
 use openvln_nn::layers::reseed;
 use openvln_nn::optim::{Adam, AdamConfig};
 use openvln_schemas::{Action, EpisodeSpec, Observation};
-use openvln_simulator::config::EpisodeConfig;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
@@ -302,16 +301,6 @@ pub struct CmaPolicy {
 }
 
 impl CmaPolicy {
-    /// The action bounds as the harness clamps to them (only the bounds matter to `clamp_action`).
-    fn bounds(&self) -> EpisodeConfig {
-        EpisodeConfig {
-            max_horizontal_m: self.scale.horizontal_m,
-            max_vertical_m: self.scale.vertical_m,
-            max_yaw_change_deg: self.scale.yaw_rad.to_degrees(),
-            ..EpisodeConfig::default()
-        }
-    }
-
     fn try_act(&mut self, obs: &Observation) -> Result<Action, LearnError> {
         if self.episode.is_none() {
             let text = if obs.instruction.is_empty() { &self.instruction } else { &obs.instruction };
@@ -323,7 +312,7 @@ impl CmaPolicy {
             let h = self.net.initial_state(1, &self.device)?;
             self.episode = Some(EpisodeMemory { instruction, text, h, context });
         }
-        let bounds = self.bounds();
+        let bounds = crate::samples::action_bounds(&self.scale);
         let ep = self.episode.as_mut().expect("set above");
         let features = observation_features(obs, &ep.context)?;
         let batch = Batch::new(&[(&features, &ep.instruction)], &self.device)?;

@@ -8,10 +8,8 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use candle_core::Device;
 use openvln_benchmark::eval::clamp_action;
 use openvln_benchmark::policy::{Policy, PolicyFactory};
-use openvln_simulator::config::EpisodeConfig;
 use openvln_nn::action::{ACTION_DIM, ActionScale};
 use openvln_nn::checkpoint::read_sidecar;
 use openvln_nn::distribution::{ActionSample, DistRow};
@@ -23,6 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 use crate::instructions::InstructionBank;
+use crate::samples::action_bounds;
 use crate::value::ValueModel;
 
 /// Value-guided waypoint selection at inference (defaults documented per field).
@@ -43,16 +42,12 @@ impl Default for GuidanceConfig {
 
 /// The distribution of one observation under `model`, with its backbone features.
 pub fn policy_row(model: &PolicyModel, obs: &ObsFeatures, ins: &InstructionFeatures) -> Result<(DistRow, f32), LearnError> {
-    let out = model.net.forward(&Batch::new(&[(obs, ins)], &model_device(model))?)?;
+    let out = model.net.forward(&Batch::new(&[(obs, ins)], &model.device())?)?;
     let row = out.dist.rows()?[0];
     if !row.mean.iter().chain(&row.log_std).chain([&row.stop_logit]).all(|v| v.is_finite()) {
         return Err(LearnError::Data(format!("the policy produced a non-finite distribution {row:?}")));
     }
     Ok((row, out.critic.to_vec1::<f32>()?[0]))
-}
-
-pub fn model_device(model: &PolicyModel) -> Device {
-    model.varmap.all_vars().first().map_or(Device::Cpu, |v| v.device().clone())
 }
 
 struct Guide {
@@ -95,7 +90,7 @@ impl LearnedFactory {
     /// Turns on value-guided selection with the value model in `value_dir` (its encoder is loaded
     /// from the path recorded in its sidecar).
     pub fn with_guidance(mut self, value_dir: &Path, config: GuidanceConfig) -> Result<Self, LearnError> {
-        let device = model_device(&self.model);
+        let device = self.model.device();
         let value = ValueModel::load(value_dir, &device)?;
         let (encoder, _) = PolicyModel::load(&value.encoder_dir, &device)?;
         self.name = format!("{}+value", self.name);
@@ -159,7 +154,7 @@ impl LearnedPolicy {
             _ => mode,
         };
         // The harness clamps the action; the state vector records the clamped one, as in training.
-        let action = clamp_action(self.scale.action(&chosen.u, chosen.stop), &bounds(&self.scale));
+        let action = clamp_action(self.scale.action(&chosen.u, chosen.stop), &action_bounds(&self.scale));
         if let (Some(c), false) = (self.context.as_mut(), action.stop) {
             c.previous = self.scale.normalise(&action);
         }
@@ -186,7 +181,7 @@ impl LearnedPolicy {
         let moved: Vec<ObsFeatures> = candidates
             .iter()
             .map(|c| {
-                let a = clamp_action(self.scale.action(&c.u, false), &bounds(&self.scale));
+                let a = clamp_action(self.scale.action(&c.u, false), &action_bounds(&self.scale));
                 let pose = a.target_from(&obs.state.pose);
                 let next = Pose::level(pose.position, pose.yaw);
                 let ctx = EpisodeContext { previous: self.scale.normalise(&a), ..*context };
@@ -198,20 +193,10 @@ impl LearnedPolicy {
             })
             .collect();
         let items: Vec<_> = moved.iter().map(|m| (m, ins)).collect();
-        let f = g.encoder.net.backbone.forward(&Batch::new(&items, &model_device(&g.encoder))?)?.features;
+        let f = g.encoder.net.backbone.forward(&Batch::new(&items, &g.encoder.device())?)?.features;
         let v = g.value.values(&f)?;
         let best = (0..v.len()).max_by(|&a, &b| v[a].total_cmp(&v[b])).expect("non-empty");
         Ok(Some(candidates[best]))
-    }
-}
-
-/// The action bounds of a scale (what `clamp_action` needs).
-fn bounds(scale: &ActionScale) -> EpisodeConfig {
-    EpisodeConfig {
-        max_horizontal_m: scale.horizontal_m,
-        max_vertical_m: scale.vertical_m,
-        max_yaw_change_deg: scale.yaw_rad.to_degrees(),
-        ..EpisodeConfig::default()
     }
 }
 
@@ -252,15 +237,13 @@ pub fn feasible(action: &Action, frames: &[CameraFrame], clearance_m: f64) -> bo
 impl Policy for LearnedPolicy {
     fn reset(&mut self, spec: &EpisodeSpec, seed: u64) {
         self.instruction = self.bank.get(&spec.instruction).ok();
-        self.context = Some(EpisodeContext { start: spec.start, previous: [0.0; ACTION_DIM] });
+        // The odometry origin is set at the first observation: the pose the simulator actually
+        // placed the UAV at (a take-off pad may lift it above the spec's start).
+        self.context = None;
         self.rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     }
 
     fn act(&mut self, obs: &Observation) -> Action {
-        if self.context.is_some_and(|c| obs.step == 0 && c.start != obs.state.pose) {
-            // Start from the pose the simulator actually placed the UAV at (a take-off pad may lift it).
-            self.context = Some(EpisodeContext { start: obs.state.pose, previous: [0.0; ACTION_DIM] });
-        }
         self.try_act(obs).unwrap_or_else(|e| {
             tracing::warn!("learned policy failed, stopping: {e}");
             Action::STOP

@@ -98,7 +98,7 @@ pub fn run_sft(data: &RunData, config: &SftConfig, out: &Path, progress: Progres
     let info = serde_json::json!({
         "stage": "sft", "seed": config.seed, "episodes": data.train.len(), "dagger_rounds": config.dagger_rounds, "action_scale": scale,
     });
-    crate::sft::save(&model, &adam, out, info)?;
+    model.save(out, adam.steps(), info, Some(&adam))?;
     let summary = SftSummary {
         trajectories: train.len() + validation.len(),
         steps: train.iter().map(|t| t.steps.len()).sum(),
@@ -243,7 +243,7 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
         "stage": "rl", "seed": config.seed, "sft": sft_dir.display().to_string(), "value": value_dir.display().to_string(),
         "r_level": config.rewards.r_level, "objective": config.objective, "action_scale": scale,
     });
-    crate::ppo::save(&policy, &adam, out, info)?;
+    policy.save(out, adam.steps(), info, Some(&adam))?;
     let summary = RlSummary {
         iterations: config.iterations,
         env_steps,

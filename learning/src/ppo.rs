@@ -2,10 +2,7 @@
 //! with advantages by GAE over the verifier's rewards (or, as a switch, the paper's literal form:
 //! the ratio times the step reward R_t). Every line of the update is in [`update`], CleanRL style.
 
-use std::path::Path;
-
 use candle_core::{Device, Tensor};
-use openvln_nn::action::ActionScale;
 use openvln_nn::distribution::ActionDist;
 use openvln_nn::features::Batch;
 use openvln_nn::optim::{Adam, AdamConfig};
@@ -16,7 +13,6 @@ use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
-use crate::learned::model_device;
 use crate::rollout::Rollout;
 use crate::verifier::RewardConfig;
 
@@ -169,7 +165,7 @@ pub fn update(
     if config.update_epochs == 0 {
         return Err(LearnError::Data("rl.update_epochs must be at least 1".into()));
     }
-    let device: Device = model_device(policy);
+    let device: Device = policy.device();
     // 1. Advantages and returns per rollout.
     let mut flat = Vec::new();
     for r in rollouts {
@@ -273,17 +269,6 @@ pub const RL_COLUMNS: [&str; 16] = [
     "val_sr",
     "val_spl",
 ];
-
-/// Saves the fine-tuned policy with its optimiser state.
-pub fn save(policy: &PolicyModel, adam: &Adam, out: &Path, info: serde_json::Value) -> Result<(), LearnError> {
-    policy.save(out, adam.steps(), info, Some(adam))?;
-    Ok(())
-}
-
-/// Scale of actions used for rollouts, from the simulator's bounds.
-pub fn scale(sim: &openvln_simulator::config::SimConfig) -> ActionScale {
-    crate::samples::action_scale(&sim.episode)
-}
 
 #[cfg(test)]
 mod tests {

@@ -19,7 +19,7 @@ use rayon::prelude::*;
 
 use crate::LearnError;
 use crate::instructions::InstructionBank;
-use crate::learned::{model_device, policy_row};
+use crate::learned::policy_row;
 use crate::samples::Trajectory;
 use crate::value::ValueModel;
 use crate::verifier::{RewardConfig, RewardTerms, StepOutcome, reference_waypoint, step_terms};
@@ -50,7 +50,7 @@ impl ExpertReferences {
 
 /// Expert references of `trajectories` (features from the frozen `encoder`).
 pub fn expert_references(encoder: &PolicyModel, trajectories: &[Trajectory]) -> Result<ExpertReferences, LearnError> {
-    let device = model_device(encoder);
+    let device = encoder.device();
     let dim = encoder.config.backbone.dim;
     let mut sum = vec![0f64; dim];
     let mut n = 0usize;
@@ -120,7 +120,7 @@ pub struct RolloutModels<'a> {
 /// Frozen features (of the clock-free inputs) and value of one observation.
 fn frozen(models: &RolloutModels, obs: &ObsFeatures, ins: &InstructionFeatures) -> Result<(Vec<f32>, f64), LearnError> {
     let input = obs.without_clock();
-    let f = models.reference.net.backbone.forward(&Batch::new(&[(&input, ins)], &model_device(models.reference))?)?.features;
+    let f = models.reference.net.backbone.forward(&Batch::new(&[(&input, ins)], &models.reference.device())?)?.features;
     let v = models.value.values(&f)?[0] as f64;
     Ok((f.flatten_all()?.to_vec1()?, v))
 }
@@ -172,7 +172,8 @@ pub fn rollout_episode(
         let (f_next, v_next) = frozen(models, &next, &instruction)?;
         timing.inference += clock.elapsed().as_secs_f64();
         let terminal = out.done && out.end_reason != Some(EndReason::StepLimit);
-        let success = out.done && env.result()?.metrics.success;
+        let ended = if out.done { Some(env.result()?) } else { None };
+        let success = ended.as_ref().is_some_and(|r| r.metrics.success);
         let (fs, fw) = (models.experts.prepare(&f_next, &models.rewards), models.experts.prepare(&expert.features[waypoint], &models.rewards));
         let outcome = StepOutcome {
             f_next: &fs,
@@ -195,7 +196,11 @@ pub fn rollout_episode(
         if out.done || steps.len() >= max_steps {
             let bootstrap = if terminal { 0.0 } else { policy_row(models.policy, &next, &instruction)?.1 };
             timing.total = started.elapsed().as_secs_f64();
-            return Ok(Rollout { instruction, steps, bootstrap, result: env.result()?, timing });
+            let result = match ended {
+                Some(r) => r,
+                None => env.result()?,
+            };
+            return Ok(Rollout { instruction, steps, bootstrap, result, timing });
         }
         (features, v_now, obs) = (next, v_next, out.observation);
     }

@@ -45,9 +45,20 @@ pub fn action_scale(bounds: &EpisodeConfig) -> ActionScale {
     ActionScale { horizontal_m: bounds.max_horizontal_m, vertical_m: bounds.max_vertical_m, yaw_rad: bounds.max_yaw_change_deg.to_radians() }
 }
 
+/// The inverse of [`action_scale`]: the episode bounds that `clamp_action` reads (the other
+/// fields keep their defaults; only the bounds matter to it).
+pub fn action_bounds(scale: &ActionScale) -> EpisodeConfig {
+    EpisodeConfig {
+        max_horizontal_m: scale.horizontal_m,
+        max_vertical_m: scale.vertical_m,
+        max_yaw_change_deg: scale.yaw_rad.to_degrees(),
+        ..EpisodeConfig::default()
+    }
+}
+
 /// The expert's label at a state.
-pub fn expert_label(spec: &EpisodeSpec, pose: &openvln_schemas::UavState, bounds: &EpisodeConfig) -> ActionSample {
-    let a = follow_reference(pose, &spec.reference_path, bounds);
+pub fn expert_label(spec: &EpisodeSpec, state: &openvln_schemas::UavState, bounds: &EpisodeConfig) -> ActionSample {
+    let a = follow_reference(state, &spec.reference_path, bounds);
     let scale = action_scale(bounds);
     if a.stop { ActionSample { u: [0.0; ACTION_DIM], stop: true } } else { ActionSample { u: scale.normalise(&a), stop: false } }
 }

@@ -2,7 +2,6 @@
 //! 25% partition, optionally with DAgger rounds. The result is both the "supervised waypoint
 //! predictor" baseline and the reference policy pi_ref of RL fine-tuning.
 
-use std::path::Path;
 use std::time::Instant;
 
 use candle_core::{Device, Tensor};
@@ -109,7 +108,7 @@ pub fn fit(
     epoch_offset: usize,
     on_epoch: &mut dyn FnMut(usize, f64),
 ) -> Result<FitReport, LearnError> {
-    let device = model.varmap.all_vars().first().map_or(Device::Cpu, |v| v.device().clone());
+    let device = model.device();
     let items: Vec<(&Step, &Trajectory)> = train.iter().flat_map(|t| t.steps.iter().map(move |s| (s, t))).collect();
     if items.is_empty() {
         return Err(LearnError::Data("no training steps".into()));
@@ -200,12 +199,6 @@ pub fn split_validation(mut trajectories: Vec<Trajectory>, fraction: f64, seed: 
     (trajectories, val)
 }
 
-/// Writes the model with its optimiser state and training info.
-pub fn save(model: &PolicyModel, adam: &Adam, out: &Path, info: serde_json::Value) -> Result<(), LearnError> {
-    model.save(out, adam.steps(), info, Some(adam))?;
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -221,7 +214,7 @@ mod tests {
         let mut curves = CurveWriter::create(&dir.join("curves.csv"), &SFT_COLUMNS).unwrap();
         let r = fit(&model, &mut adam, &trajs, &trajs[..1], &ActionScale::default(), &config, 15, &mut curves, 0, &mut |_, _| {}).unwrap();
         assert!(r.final_loss < 0.7 * r.first_loss, "{r:?}");
-        save(&model, &adam, &dir, serde_json::json!({})).unwrap();
+        model.save(&dir, adam.steps(), serde_json::json!({}), Some(&adam)).unwrap();
         let (loaded, side) = PolicyModel::load(&dir, &Device::Cpu).unwrap();
         assert_eq!(side.step, adam.steps());
         let items: Vec<_> = trajs[0].steps.iter().map(|s| (s, &trajs[0])).collect();

@@ -188,7 +188,7 @@ pub fn train_value(
     curves: &mut CurveWriter,
     on_epoch: &mut dyn FnMut(usize, f64),
 ) -> Result<(ValueModel, Adam, ValueQuality), LearnError> {
-    let device = encoder.varmap.all_vars().first().map_or(Device::Cpu, |v| v.device().clone());
+    let device = encoder.device();
     let cfg = ValueConfig { input: encoder.config.backbone.dim, ..config.model };
     let model = ValueModel::new(cfg, encoder_dir.to_path_buf(), config.seed, &device)?;
     let mut adam = Adam::new(&model.varmap, config.adam)?;

@@ -2,7 +2,7 @@
 //! kind, format version, training step, architecture config, free-form training info) and, when
 //! training can resume, `optimizer.safetensors`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use candle_nn::VarMap;
 use serde::{Deserialize, Serialize};
@@ -76,10 +76,6 @@ pub fn load_weights(dir: &Path, varmap: &mut VarMap) -> Result<(), NnError> {
     }
     varmap.load(&path)?;
     Ok(())
-}
-
-pub fn optimizer_path(dir: &Path) -> PathBuf {
-    dir.join(OPTIMIZER)
 }
 
 #[cfg(test)]

@@ -117,10 +117,14 @@ impl PolicyModel {
         Ok(())
     }
 
+    /// The device the weights live on.
+    pub fn device(&self) -> Device {
+        self.varmap.all_vars().first().map_or(Device::Cpu, |v| v.device().clone())
+    }
+
     /// A copy with its own variables (e.g. the frozen reference policy pi_ref).
     pub fn duplicate(&self) -> std::result::Result<Self, NnError> {
-        let device = self.varmap.all_vars().first().map_or(Device::Cpu, |v| v.device().clone());
-        let copy = Self::new(self.config, 0, &device)?;
+        let copy = Self::new(self.config, 0, &self.device())?;
         let src = self.varmap.data().lock().expect("varmap lock");
         for (name, var) in copy.varmap.data().lock().expect("varmap lock").iter() {
             var.set(src[name].as_tensor())?;

@@ -42,7 +42,8 @@ impl Default for BenchOptions {
     }
 }
 
-fn pool(threads: usize) -> rayon::ThreadPool {
+/// A rayon pool of `threads` threads (measurements install their work in one).
+pub fn pool(threads: usize) -> rayon::ThreadPool {
     rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool")
 }
 
