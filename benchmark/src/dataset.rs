@@ -30,11 +30,12 @@ use crate::splits::{Scale, SplitPlan, file_stem, split_plans};
 pub struct DatasetConfig {
     /// Seed of the whole dataset (default 0).
     pub seed: u64,
-    /// Accepted reference path lengths, metres (default 50 to 400).
+    /// Accepted reference path lengths, metres (default 50 to 400; each in (0, 5000], min <= max).
     pub path_length_m: [f64; 2],
-    /// Straight-line distance from the start to the target, metres (default 40 to 330).
+    /// Straight-line distance from the start to the target, metres (default 40 to 330; each in
+    /// (0, 5000], min <= max).
     pub start_distance_m: [f64; 2],
-    /// Draws per episode before generation fails (default 60).
+    /// Draws per episode before generation fails (default 60; 1 to 10000).
     pub max_attempts: u32,
     pub expert: ExpertConfig,
     pub instruction: InstructionConfig,
@@ -53,8 +54,33 @@ impl Default for DatasetConfig {
     }
 }
 
+/// Longest path or start distance a dataset may ask for, metres: a few scene widths.
+pub const MAX_DISTANCE_M: f64 = 5000.0;
+/// Most draws per episode: beyond this a generation that cannot succeed would run for hours.
+pub const MAX_ATTEMPTS: u32 = 10_000;
+
+impl DatasetConfig {
+    /// Checks every setting, the expert's and the instruction generator's included.
+    pub fn validate(&self) -> Result<(), DatasetError> {
+        let bad = |field: &'static str, reason: String| Err(DatasetError::InvalidConfig { field, reason });
+        for (field, [lo, hi]) in [("path_length_m", self.path_length_m), ("start_distance_m", self.start_distance_m)] {
+            if !(lo > 0.0 && hi <= MAX_DISTANCE_M && lo <= hi) {
+                return bad(field, format!("must be [min, max] with 0 < min <= max <= {MAX_DISTANCE_M} m, got [{lo}, {hi}]"));
+            }
+        }
+        if !(1..=MAX_ATTEMPTS).contains(&self.max_attempts) {
+            return bad("max_attempts", format!("must be in 1..={MAX_ATTEMPTS}, got {}", self.max_attempts));
+        }
+        self.expert.validate().map_err(|e| DatasetError::InvalidConfig { field: "expert", reason: e.to_string() })?;
+        self.instruction.validate().map_err(|e| DatasetError::InvalidConfig { field: "instruction", reason: e.to_string() })?;
+        Ok(())
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
+    #[error("invalid dataset setting {field}: {reason}")]
+    InvalidConfig { field: &'static str, reason: String },
     #[error(transparent)]
     Scene(#[from] openvln_simulator::city::CityError),
     #[error("scene {scene}: cannot build the occupancy grid: {message}")]
@@ -83,6 +109,20 @@ pub struct DatasetSummary {
     pub seed: u64,
     pub splits: BTreeMap<String, SplitSummary>,
     pub seconds: f64,
+    /// The data-scarce partition written beside the splits, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub partition: Option<PartitionRecord>,
+    /// Every episode file of the dataset by name, with its count and hash (filled in by
+    /// [`crate::store::write_dataset`]; readers check files against it).
+    #[serde(default)]
+    pub files: BTreeMap<String, crate::store::FileRecord>,
+}
+
+/// How the partition file was drawn from the training split.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PartitionRecord {
+    pub fraction: f64,
+    pub seed: u64,
 }
 
 pub struct Dataset {

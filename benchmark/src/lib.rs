@@ -2,10 +2,13 @@
 //! generation and splits, and the evaluation harness.
 
 pub mod dataset;
+pub mod episodes;
 pub mod eval;
 pub mod expert;
 pub mod instruction;
 pub mod policy;
 pub mod report;
 pub mod partition;
+pub mod results;
 pub mod splits;
+pub mod store;

@@ -5,12 +5,15 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
+/// A partition fraction must lie in (0, 1].
+pub fn check_fraction(fraction: f64) -> Result<(), String> {
+    if fraction > 0.0 && fraction <= 1.0 { Ok(()) } else { Err(format!("fraction {fraction} must be in (0, 1]")) }
+}
+
 /// Picks `fraction` of the episodes of each scene (at least one per scene that has any), with a
 /// fixed seed, keeping the input order. The same inputs always give the same subset.
 pub fn partition(episodes: &[EpisodeSpec], fraction: f64, seed: u64) -> Result<Vec<EpisodeSpec>, String> {
-    if !(fraction > 0.0 && fraction <= 1.0) {
-        return Err(format!("fraction {fraction} must be in (0, 1]"));
-    }
+    check_fraction(fraction)?;
     let mut scenes: Vec<u32> = episodes.iter().map(|e| e.scene).collect();
     scenes.sort_unstable();
     scenes.dedup();

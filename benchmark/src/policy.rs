@@ -9,11 +9,24 @@ use openvln_simulator::scripted::follow_reference;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// Why a policy could not act. The harness ends the episode with
+/// [`openvln_schemas::EndReason::PolicyError`] rather than treating it as a STOP.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct PolicyError(pub String);
+
+impl PolicyError {
+    pub fn new(e: impl std::fmt::Display) -> Self {
+        Self(e.to_string())
+    }
+}
+
 /// A navigation policy: one instance flies one episode at a time.
 pub trait Policy: Send {
     /// Called before each episode; `seed` makes stochastic policies reproducible per episode.
     fn reset(&mut self, spec: &EpisodeSpec, seed: u64);
-    fn act(&mut self, observation: &Observation) -> Action;
+    /// The next action, or why there is none (never a STOP in place of an error).
+    fn act(&mut self, observation: &Observation) -> Result<Action, PolicyError>;
 }
 
 /// Makes one policy per worker thread.
@@ -41,16 +54,16 @@ impl Policy for RandomPolicy {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
 
-    fn act(&mut self, _observation: &Observation) -> Action {
+    fn act(&mut self, _observation: &Observation) -> Result<Action, PolicyError> {
         if self.rng.random_bool(self.stop_probability) {
-            return Action::STOP;
+            return Ok(Action::STOP);
         }
         // Uniform over the disc of horizontal offsets (sqrt for area-uniform radius).
         let r = self.bounds.max_horizontal_m * self.rng.random::<f64>().sqrt();
         let a = self.rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
         let up = self.rng.random_range(-self.bounds.max_vertical_m..=self.bounds.max_vertical_m);
         let yaw = self.bounds.max_yaw_change_deg.to_radians();
-        Action::fly(r * a.cos(), r * a.sin(), up, self.rng.random_range(-yaw..=yaw))
+        Ok(Action::fly(r * a.cos(), r * a.sin(), up, self.rng.random_range(-yaw..=yaw)))
     }
 }
 
@@ -68,8 +81,8 @@ impl Default for FixedPolicy {
 
 impl Policy for FixedPolicy {
     fn reset(&mut self, _spec: &EpisodeSpec, _seed: u64) {}
-    fn act(&mut self, _observation: &Observation) -> Action {
-        self.action
+    fn act(&mut self, _observation: &Observation) -> Result<Action, PolicyError> {
+        Ok(self.action)
     }
 }
 
@@ -90,8 +103,8 @@ impl Policy for Oracle {
     fn reset(&mut self, spec: &EpisodeSpec, _seed: u64) {
         self.path = spec.reference_path.clone();
     }
-    fn act(&mut self, observation: &Observation) -> Action {
-        follow_reference(&observation.state, &self.path, &self.bounds)
+    fn act(&mut self, observation: &Observation) -> Result<Action, PolicyError> {
+        Ok(follow_reference(&observation.state, &self.path, &self.bounds))
     }
 }
 
@@ -159,9 +172,9 @@ mod tests {
         let bounds = EpisodeConfig::default();
         let mut p = RandomPolicy::new(bounds.clone());
         p.reset(&spec(), 3);
-        let a: Vec<Action> = (0..200).map(|_| p.act(&obs())).collect();
+        let a: Vec<Action> = (0..200).map(|_| p.act(&obs()).unwrap()).collect();
         p.reset(&spec(), 3);
-        let b: Vec<Action> = (0..200).map(|_| p.act(&obs())).collect();
+        let b: Vec<Action> = (0..200).map(|_| p.act(&obs()).unwrap()).collect();
         assert_eq!(a, b);
         for x in a.iter().filter(|x| !x.stop) {
             assert!(x.forward.hypot(x.left) <= bounds.max_horizontal_m && x.up.abs() <= bounds.max_vertical_m);
@@ -173,7 +186,7 @@ mod tests {
     fn oracle_heads_along_the_reference_path() {
         let mut p = Oracle::new(EpisodeConfig::default());
         p.reset(&spec(), 0);
-        let a = p.act(&obs());
+        let a = p.act(&obs()).unwrap();
         assert!(!a.stop && a.forward > 0.0 && a.up > 0.0);
         assert_eq!("ORACLE".parse::<Builtin>(), Ok(Builtin::Oracle));
         assert!("cma".parse::<Builtin>().is_err());

@@ -1,14 +1,18 @@
 //! `openvln dataset ...`
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::Subcommand;
-use openvln_benchmark::dataset::{DatasetConfig, generate};
-use openvln_benchmark::partition::partition;
+use openvln_benchmark::dataset::{DatasetConfig, PartitionRecord, generate};
+use openvln_benchmark::episodes::read_episodes;
+use openvln_benchmark::partition::{check_fraction, partition};
 use openvln_benchmark::splits::{Scale, file_stem};
-use openvln_schemas::{EpisodeSpec, Split, jsonl};
+use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR, write_dataset};
+use openvln_schemas::{Split, jsonl};
 use openvln_simulator::config::SimConfig;
+
+use crate::paths::refuse_overlap;
 
 #[derive(Subcommand)]
 pub enum DatasetCommand {
@@ -19,12 +23,14 @@ pub enum DatasetCommand {
         /// full (the paper's counts) or small (about a twentieth).
         #[arg(long, default_value = "small")]
         scale: Scale,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Also write the data-scarce partition of the training split (e.g. 0.25).
+        /// Dataset seed (default: the config file's `seed`, else 0).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Also write the data-scarce partition of the training split, a fraction in (0, 1] (e.g. 0.25).
         #[arg(long)]
         fraction: Option<f64>,
-        /// Dataset settings (TOML, `DatasetConfig`); the simulator's come from --sim-config.
+        /// Dataset settings (TOML, `DatasetConfig`; `OPENVLN_DATASET__*` variables override it);
+        /// the simulator's come from --sim-config.
         #[arg(long)]
         config: Option<PathBuf>,
         #[arg(long)]
@@ -41,7 +47,8 @@ pub enum DatasetCommand {
         #[arg(long, default_value_t = 32)]
         batch: usize,
     },
-    /// Write a fraction of an episode file, per scene, with a fixed seed.
+    /// Write a fraction of an episode file, per scene, with a fixed seed (a stand-alone file;
+    /// training reads the partition that `generate --fraction` writes into the dataset).
     Partition {
         #[arg(long)]
         episodes: PathBuf,
@@ -59,32 +66,43 @@ pub fn partition_file_name(fraction: f64) -> String {
     format!("train_{}pct.jsonl", (fraction * 100.0).round() as u32)
 }
 
+/// The dataset config: a TOML file (or the defaults) with `OPENVLN_DATASET__*` overrides, checked.
+fn dataset_config(path: Option<&Path>) -> Result<DatasetConfig> {
+    let (cfg, origin): (DatasetConfig, String) =
+        openvln_simulator::config::load_toml_with_env(path, "OPENVLN_DATASET__", std::env::vars())?;
+    cfg.validate().with_context(|| format!("invalid dataset config ({origin})"))?;
+    Ok(cfg)
+}
+
 pub fn run(command: DatasetCommand) -> Result<()> {
     match command {
         DatasetCommand::Generate { out, scale, seed, fraction, config, sim_config } => {
-            let mut cfg: DatasetConfig = match &config {
-                Some(p) => toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?)
-                    .with_context(|| format!("invalid dataset config {}", p.display()))?,
-                None => DatasetConfig::default(),
-            };
-            cfg.seed = seed;
+            // Every argument is checked before generation starts.
+            let mut cfg = dataset_config(config.as_deref())?;
+            if let Some(seed) = seed {
+                cfg.seed = seed;
+            }
+            if let Some(f) = fraction {
+                check_fraction(f).map_err(|e| anyhow::anyhow!("--fraction: {e}"))?;
+            }
             let sim = SimConfig::load(sim_config.as_deref())?;
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let inputs: Vec<(&str, &Path)> =
+                [("--config", &config), ("--sim-config", &sim_config)].into_iter().filter_map(|(n, p)| p.as_deref().map(|p| (n, p))).collect();
+            refuse_overlap("--out", &out, &inputs)?;
             let total: usize = openvln_benchmark::splits::split_plans(scale).iter().map(|p| p.episodes).sum();
             let bar = indicatif::ProgressBar::new(total as u64);
             bar.set_style(indicatif::ProgressStyle::with_template("generating [{bar:30}] {pos}/{len} episodes, {per_sec}, eta {eta}")?);
-            let dataset = generate(&cfg, &sim, scale, &|| bar.inc(1))?;
+            let mut dataset = generate(&cfg, &sim, scale, &|| bar.inc(1))?;
             bar.finish_and_clear();
-            for (split, episodes) in &dataset.splits {
-                jsonl::write(&out.join(format!("{}.jsonl", file_stem(*split))), episodes)?;
-            }
+            let mut files: Vec<(String, Vec<_>)> = dataset.splits.iter().map(|(s, e)| (file_stem(*s).to_string(), e.clone())).collect();
             if let Some(f) = fraction {
-                let train = &dataset.splits.iter().find(|(s, _)| *s == Split::Train).expect("train split").1;
-                let part = partition(train, f, seed).map_err(anyhow::Error::msg)?;
-                jsonl::write(&out.join(partition_file_name(f)), &part)?;
+                let train = &dataset.splits.iter().find(|(s, _)| *s == Split::Train).context("the dataset has no training split")?.1;
+                let part = partition(train, f, cfg.seed).map_err(anyhow::Error::msg)?;
                 println!("partition {}: {} of {} training episodes", partition_file_name(f), part.len(), train.len());
+                files.push((partition_file_name(f).trim_end_matches(".jsonl").to_string(), part));
+                dataset.summary.partition = Some(PartitionRecord { fraction: f, seed: cfg.seed });
             }
-            std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&dataset.summary)?)?;
+            write_dataset(&out, &files, dataset.summary.clone())?;
             println!("| split | episodes | easy | hard | mean length (m) | rejected draws |");
             println!("|---|---:|---:|---:|---:|---:|");
             for (name, s) in &dataset.summary.splits {
@@ -98,24 +116,27 @@ pub fn run(command: DatasetCommand) -> Result<()> {
             Ok(())
         }
         DatasetCommand::Embed { data, model_dir, batch } => {
-            let dir = openvln_text_encoder::resolve_model_dir(model_dir.as_deref())?;
-            let encoder = openvln_text_encoder::TextEncoder::load(&dir)?;
+            if batch == 0 {
+                bail!("--batch must be at least 1");
+            }
+            let dataset = DatasetDir::open(&data)?;
+            let sim = SimConfig::load(None)?;
             let mut texts: Vec<String> = Vec::new();
             for split in [Split::Train, Split::TestSeen, Split::TestUnseenMap, Split::TestUnseenObject] {
-                let path = data.join(format!("{}.jsonl", file_stem(split)));
-                if path.exists() {
-                    let episodes: Vec<EpisodeSpec> = jsonl::read(&path, "episode")?;
-                    texts.extend(episodes.into_iter().map(|e| e.instruction));
+                if dataset.has(file_stem(split)) {
+                    texts.extend(dataset.read(file_stem(split), &sim, "")?.into_iter().map(|e| e.instruction));
                 }
             }
-            anyhow::ensure!(!texts.is_empty(), "no episode files under {} (run `openvln dataset generate` first)", data.display());
+            anyhow::ensure!(!texts.is_empty(), "the dataset in {} lists no episode files", data.display());
+            let dir = openvln_text_encoder::resolve_model_dir(model_dir.as_deref())?;
+            let encoder = openvln_text_encoder::TextEncoder::load(&dir)?;
             texts.sort();
             texts.dedup();
-            let mut cache = openvln_text_encoder::EmbeddingCache::open(data.join("embeddings"))?;
+            let mut cache = openvln_text_encoder::EmbeddingCache::open(data.join(EMBEDDINGS_DIR))?;
             let bar = indicatif::ProgressBar::new(texts.len() as u64);
             bar.set_style(indicatif::ProgressStyle::with_template("embedding [{bar:30}] {pos}/{len} instructions, eta {eta}")?);
             let start = std::time::Instant::now();
-            for chunk in texts.chunks(batch.max(1)) {
+            for chunk in texts.chunks(batch) {
                 let refs: Vec<&str> = chunk.iter().map(String::as_str).collect();
                 cache.get_or_compute(&encoder, &refs)?;
                 bar.inc(chunk.len() as u64);
@@ -132,7 +153,9 @@ pub fn run(command: DatasetCommand) -> Result<()> {
             Ok(())
         }
         DatasetCommand::Partition { episodes, fraction, seed, out } => {
-            let all: Vec<EpisodeSpec> = jsonl::read(&episodes, "episode")?;
+            check_fraction(fraction).map_err(|e| anyhow::anyhow!("--fraction: {e}"))?;
+            refuse_overlap("--out", &out, &[("--episodes", &episodes)])?;
+            let all = read_episodes(&episodes, &SimConfig::load(None)?)?;
             let part = partition(&all, fraction, seed).map_err(anyhow::Error::msg)?;
             jsonl::write(&out, &part)?;
             println!("wrote {} of {} episodes to {}", part.len(), all.len(), out.display());

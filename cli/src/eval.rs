@@ -1,14 +1,18 @@
 //! `openvln eval` and `openvln metrics`.
 
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use openvln_benchmark::eval::evaluate;
 use openvln_benchmark::policy::{Builtin, BuiltinFactory, PolicyFactory};
 use openvln_benchmark::report::{TableRow, markdown, split_name};
+use openvln_benchmark::results::{Existing, ResultLog, read_results};
 use openvln_benchmark::splits::{file_stem, parse_split};
-use openvln_schemas::{AssistanceLevel, EpisodeResult, EpisodeSpec, Split, jsonl};
+use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
+use openvln_schemas::{AssistanceLevel, EpisodeResult, EpisodeSpec, Split, check_name, jsonl};
 use openvln_learning::cma::CmaFactory;
 use openvln_learning::instructions::InstructionBank;
 use openvln_learning::learned::{GuidanceConfig, LearnedFactory, checkpoint_kind};
@@ -16,21 +20,24 @@ use openvln_learning::samples::action_scale;
 use openvln_simulator::config::SimConfig;
 use std::sync::Arc;
 
+use crate::paths::refuse_overlap;
+
 #[derive(Args)]
 pub struct EvalArgs {
     /// random, fixed, oracle, or checkpoint:PATH (a policy or CMA checkpoint directory).
     #[arg(long)]
     policy: String,
     /// Method name in the table and in result file names (default: the policy's name; for a
-    /// checkpoint, its directory name). No underscores.
+    /// checkpoint, its directory name). ASCII letters, digits, '-' and '.'; no '_' (result file
+    /// names are split on it).
     #[arg(long)]
     name: Option<String>,
     /// Value-model checkpoint: turns on value-guided waypoint selection for a policy checkpoint.
     #[arg(long)]
     value: Option<PathBuf>,
-    /// Candidates per step for value-guided selection.
-    #[arg(long, default_value_t = 8)]
-    candidates: usize,
+    /// Candidates per step for value-guided selection (1 to 256).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(1..=256))]
+    candidates: u16,
     /// MiniLM model directory for checkpoint policies (default: $OPENVLN_MINILM_DIR or the wheel).
     #[arg(long)]
     model_dir: Option<PathBuf>,
@@ -40,15 +47,21 @@ pub struct EvalArgs {
     /// L1, L2, L3 or all.
     #[arg(long, default_value = "L1")]
     level: String,
-    /// Evaluate only the first N episodes of each split.
-    #[arg(long)]
-    episodes: Option<usize>,
+    /// Evaluate only the first N episodes of each split (N >= 1).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    episodes: Option<u64>,
     /// Directory written by `openvln dataset generate`.
     #[arg(long, default_value = "data/openvln-city")]
     data: PathBuf,
-    /// Where per-episode lines and the summary go.
+    /// Where per-episode lines and the summary go. Result lines are appended as episodes finish.
     #[arg(long, default_value = "out/eval")]
     out: PathBuf,
+    /// Keep the results already in the output files and fly only the episodes they lack.
+    #[arg(long, conflicts_with = "overwrite")]
+    resume: bool,
+    /// Replace result files that already hold results (without this or --resume, they are refused).
+    #[arg(long)]
+    overwrite: bool,
     /// Seed for stochastic policies.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -90,14 +103,14 @@ fn level_name(l: AssistanceLevel) -> &'static str {
 
 fn checkpoint_factory(dir: &Path, args: &EvalArgs, config: &SimConfig, specs: &[EpisodeSpec]) -> Result<Box<dyn PolicyFactory>> {
     let texts: Vec<&str> = specs.iter().map(|e| e.instruction.as_str()).collect();
-    let bank = Arc::new(InstructionBank::encode(&texts, args.model_dir.as_deref(), &args.data.join("embeddings"))?);
+    let bank = Arc::new(InstructionBank::encode(&texts, args.model_dir.as_deref(), &args.data.join(EMBEDDINGS_DIR))?);
     let scale = action_scale(&config.episode);
     let kind = checkpoint_kind(dir).with_context(|| format!("reading checkpoint {}", dir.display()))?;
     Ok(match kind.as_str() {
         "policy" => {
             let f = LearnedFactory::load(dir, bank, scale)?;
             match &args.value {
-                Some(v) => Box::new(f.with_guidance(v, GuidanceConfig { candidates: args.candidates, ..Default::default() })?),
+                Some(v) => Box::new(f.with_guidance(v, GuidanceConfig { candidates: usize::from(args.candidates), ..Default::default() })?),
                 None => Box::new(f),
             }
         }
@@ -111,68 +124,135 @@ fn checkpoint_factory(dir: &Path, args: &EvalArgs, config: &SimConfig, specs: &[
     })
 }
 
+/// The method name: `--name`, else the policy's (a checkpoint's directory name). It names files.
+fn method_name(args: &EvalArgs) -> Result<String> {
+    let name = match (&args.name, args.policy.strip_prefix("checkpoint:")) {
+        (Some(n), _) => n.clone(),
+        (None, Some(dir)) => Path::new(dir).file_name().map_or("checkpoint".into(), |n| n.to_string_lossy().replace('_', "-")),
+        (None, None) => {
+            let kind: Builtin = args.policy.parse().map_err(anyhow::Error::msg)?;
+            format!("{kind:?}")
+        }
+    };
+    check_name("method name (--name)", &name).map_err(anyhow::Error::msg)?;
+    if name.contains('_') {
+        bail!("method name '{name}' must not contain '_' (result file names are split on it)");
+    }
+    Ok(name)
+}
+
 pub fn run_eval(args: EvalArgs) -> Result<()> {
+    // Everything is checked before anything flies: config, names, paths, every episode, every
+    // output file.
     let config = SimConfig::load(args.config.as_deref())?;
     let splits = parse_splits(&args.split)?;
     let levels = parse_levels(&args.level)?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let name = method_name(&args)?;
+    let checkpoint = args.policy.strip_prefix("checkpoint:").map(PathBuf::from);
+    let mut inputs: Vec<(&str, &Path)> = vec![("--data", &args.data)];
+    if let Some(c) = &checkpoint {
+        inputs.push(("the checkpoint", c));
+    }
+    if let Some(v) = &args.value {
+        inputs.push(("--value", v));
+    }
+    if let Some(c) = &args.config {
+        inputs.push(("--config", c));
+    }
+    refuse_overlap("--out", &args.out, &inputs)?;
+    let dataset = DatasetDir::open(&args.data)?;
     let mut per_split = Vec::new();
     for &split in &splits {
-        let path = args.data.join(format!("{}.jsonl", file_stem(split)));
-        if !path.exists() {
-            bail!("no episode file for {} at {} (run `openvln dataset generate --out {}` first)", split_name(Some(split)), path.display(), args.data.display());
-        }
-        let mut specs: Vec<EpisodeSpec> = jsonl::read(&path, "episode")?;
+        let hint = format!("the dataset has no {} split", split_name(Some(split)));
+        let mut specs = dataset.read(file_stem(split), &config, &hint)?;
         if let Some(n) = args.episodes {
-            specs.truncate(n);
+            specs.truncate(usize::try_from(n).unwrap_or(usize::MAX));
         }
         per_split.push((split, specs));
     }
-    let (factory, default_name): (Box<dyn PolicyFactory>, String) = match args.policy.strip_prefix("checkpoint:") {
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let existing = match (args.resume, args.overwrite) {
+        (true, _) => Existing::Resume,
+        (_, true) => Existing::Overwrite,
+        _ => Existing::Refuse,
+    };
+    let mut jobs = Vec::new();
+    for (split, specs) in &per_split {
+        let ids: Vec<&str> = specs.iter().map(|e| e.id.as_str()).collect();
+        for &level in &levels {
+            let file = args.out.join(format!("{}_{}_{}.jsonl", name.to_lowercase(), file_stem(*split), level_name(level)));
+            let log = ResultLog::open(&file, existing, &ids, level, Some(*split))?;
+            jobs.push((*split, specs, level, log));
+        }
+    }
+    let factory: Box<dyn PolicyFactory> = match &checkpoint {
         Some(dir) => {
-            let dir = PathBuf::from(dir);
             let all: Vec<EpisodeSpec> = per_split.iter().flat_map(|(_, s)| s.iter().cloned()).collect();
-            let name = dir.file_name().map_or("checkpoint".into(), |n| n.to_string_lossy().replace('_', "-"));
-            (checkpoint_factory(&dir, &args, &config, &all)?, name)
+            checkpoint_factory(dir, &args, &config, &all)?
         }
         None => {
             if args.value.is_some() {
                 bail!("--value guides checkpoint policies only, not '{}'", args.policy);
             }
             let kind: Builtin = args.policy.parse().map_err(anyhow::Error::msg)?;
-            let f = BuiltinFactory { kind, bounds: config.episode.clone() };
-            let name = f.name();
-            (Box::new(f), name)
+            Box::new(BuiltinFactory { kind, bounds: config.episode.clone() })
         }
     };
-    let name = args.name.clone().unwrap_or(default_name);
-    if name.contains('_') {
-        bail!("method name '{name}' must not contain '_' (result file names are split on it)");
-    }
     let mut rows = Vec::new();
-    for (split, specs) in &per_split {
-        let split = *split;
-        for &level in &levels {
-            let bar = indicatif::ProgressBar::new(specs.len() as u64).with_message(format!("{name} {} {:?}", split_name(Some(split)), level));
-            bar.set_style(indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} episodes, {per_sec}, eta {eta}")?);
-            let start = std::time::Instant::now();
-            let results = evaluate(&config, specs, factory.as_ref(), level, args.seed, &|_| bar.inc(1))?;
-            bar.finish_and_clear();
-            let secs = start.elapsed().as_secs_f64();
-            tracing::info!(
-                "{name} {} {:?}: {} episodes in {:.1} s ({:.1} episodes/min)",
-                split_name(Some(split)), level, results.len(), secs, results.len() as f64 * 60.0 / secs
-            );
-            let file = args.out.join(format!("{}_{}_{}.jsonl", name.to_lowercase(), file_stem(split), level_name(level)));
-            jsonl::write(&file, &results)?;
-            rows.push(TableRow::from_results(&name, level, Some(split), &results));
+    let mut failures = Vec::new();
+    for (split, specs, level, log) in jobs {
+        let done: HashSet<String> = log.done().iter().map(|r| r.episode_id.clone()).collect();
+        let todo: Vec<EpisodeSpec> = specs.iter().filter(|e| !done.contains(&e.id)).cloned().collect();
+        let label = format!("{name} {} {level:?}", split_name(Some(split)));
+        if !done.is_empty() {
+            tracing::info!("{label}: resuming, {} of {} episodes already done", done.len(), specs.len());
         }
+        let bar = indicatif::ProgressBar::new(specs.len() as u64).with_message(label.clone());
+        bar.set_style(indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} episodes, {per_sec}, eta {eta}")?);
+        bar.set_position(done.len() as u64);
+        let start = std::time::Instant::now();
+        let log = Mutex::new(log);
+        let evaluation = evaluate(&config, &todo, factory.as_ref(), level, args.seed, &|r| {
+            bar.inc(1);
+            log.lock().expect("log lock").append(r).map_err(|e| e.to_string())
+        });
+        bar.finish_and_clear();
+        let log = log.into_inner().expect("log lock");
+        let secs = start.elapsed().as_secs_f64();
+        tracing::info!("{label}: {} episodes in {secs:.1} s ({:.1} episodes/min)", evaluation.results.len(), evaluation.results.len() as f64 * 60.0 / secs);
+        // Results in episode order, old and new together.
+        let mut by_id: HashMap<String, EpisodeResult> =
+            log.done().iter().cloned().chain(evaluation.results).map(|r| (r.episode_id.clone(), r)).collect();
+        let results: Vec<EpisodeResult> = specs.iter().filter_map(|e| by_id.remove(&e.id)).collect();
+        if evaluation.failures.is_empty() {
+            log.finish(&results)?;
+        }
+        failures.extend(evaluation.failures.into_iter().map(|e| format!("{label}: {e}")));
+        rows.push(TableRow::from_results(&name, level, Some(split), &results));
     }
     let table = markdown(&rows);
     println!("{table}");
-    std::fs::write(args.out.join("summary.md"), &table)?;
-    std::fs::write(args.out.join("summary.json"), serde_json::to_string_pretty(&rows)?)?;
+    let write = |file: &str, text: &str| {
+        let path = args.out.join(file);
+        jsonl::write_atomic(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+    };
+    write("summary.md", &table)?;
+    write("summary.json", &serde_json::to_string_pretty(&rows)?)?;
     println!("per-episode lines and summary in {}", args.out.display());
+    if !failures.is_empty() {
+        bail!(
+            "{} episode(s) could not be flown; the others are recorded (rerun with --resume to retry them):\n  {}",
+            failures.len(),
+            failures.join("\n  ")
+        );
+    }
+    let policy_errors: usize = rows.iter().map(|r| r.policy_errors).sum();
+    if policy_errors > 0 {
+        bail!(
+            "the policy failed in {policy_errors} episode(s) (end reason policy_error, the error is in each result line); \
+             the table counts them as failures but does not score a working policy"
+        );
+    }
     Ok(())
 }
 
@@ -182,13 +262,32 @@ fn method_of(path: &Path) -> String {
     stem.split('_').next().unwrap_or("results").to_string()
 }
 
+type GroupKey = (String, AssistanceLevel, Option<Split>);
+
 pub fn run_metrics(args: MetricsArgs) -> Result<()> {
-    let mut groups: Vec<((String, AssistanceLevel, Option<Split>), Vec<EpisodeResult>)> = Vec::new();
+    if let Some(json) = &args.json {
+        let inputs: Vec<(&str, &Path)> = args.episodes.iter().map(|p| ("--episodes", p.as_path())).collect();
+        refuse_overlap("--json", json, &inputs)?;
+    }
+    let mut seen_files: HashMap<PathBuf, &Path> = HashMap::new();
+    let mut groups: Vec<(GroupKey, Vec<EpisodeResult>)> = Vec::new();
+    // Where each (group, episode) came from, so a repeat names both files.
+    let mut origin: HashMap<(GroupKey, String), &Path> = HashMap::new();
     for path in &args.episodes {
-        let results: Vec<EpisodeResult> = jsonl::read(path, "episode result")?;
+        let canonical = path.canonicalize().with_context(|| format!("cannot open {}", path.display()))?;
+        if let Some(first) = seen_files.insert(canonical, path) {
+            bail!("{} is given twice (also as {}); each result file counts once", path.display(), first.display());
+        }
+        let results = read_results(path)?;
         let method = method_of(path);
         for r in results {
             let key = (method.clone(), r.level, r.split);
+            if let Some(first) = origin.insert((key.clone(), r.episode_id.clone()), path) {
+                bail!(
+                    "episode {} ({} {:?} {}) has results in both {} and {}; a group counts each episode once",
+                    r.episode_id, method, r.level, split_name(r.split), first.display(), path.display()
+                );
+            }
             match groups.iter_mut().find(|(k, _)| *k == key) {
                 Some((_, v)) => v.push(r),
                 None => groups.push((key, vec![r])),
@@ -201,7 +300,7 @@ pub fn run_metrics(args: MetricsArgs) -> Result<()> {
         .collect();
     println!("{}", markdown(&rows));
     if let Some(json) = args.json {
-        std::fs::write(&json, serde_json::to_string_pretty(&rows)?)?;
+        jsonl::write_atomic(&json, serde_json::to_string_pretty(&rows)?.as_bytes()).with_context(|| format!("writing {}", json.display()))?;
     }
     Ok(())
 }

@@ -3,12 +3,13 @@
 mod bench;
 mod dataset;
 mod eval;
+mod paths;
 mod report;
 mod sim;
 mod train;
 
 use anyhow::Result;
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(name = "openvln", version, about = "Aerial vision-language navigation: simulate, benchmark, train")]
@@ -39,12 +40,35 @@ enum Command {
     Train(train::TrainCommand),
 }
 
-fn main() -> Result<()> {
+/// Errors print once, as `error: ...` with their causes, and exit 1; never a backtrace (even with
+/// RUST_BACKTRACE set) and no colour codes unless stderr is a terminal.
+fn main() -> std::process::ExitCode {
+    use std::io::IsTerminal;
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .init();
-    match Cli::parse().command {
+    let matches = allow_negative_numbers(Cli::command()).get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    match run(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// On every subcommand: `--seed -1` reaches the value parser, which says what is wrong with the
+/// value, instead of clap reading `-1` as an unknown flag.
+fn allow_negative_numbers(cmd: clap::Command) -> clap::Command {
+    let names: Vec<String> = cmd.get_subcommands().map(|s| s.get_name().to_string()).collect();
+    names.into_iter().fold(cmd.allow_negative_numbers(true), |cmd, name| cmd.mut_subcommand(name, allow_negative_numbers))
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
         Command::Sim(c) => sim::run(c),
         Command::Bench(c) => bench::run(c),
         Command::Dataset(c) => dataset::run(c),

@@ -107,7 +107,7 @@ pub fn run(command: SimCommand) -> Result<()> {
         SimCommand::Fly { scene, target, episodes, level, out, all_frames, config } => {
             let config = SimConfig::load(config.as_deref())?;
             let specs = match episodes {
-                Some(path) => jsonl::read(&path, "episode")?,
+                Some(path) => openvln_benchmark::episodes::read_episodes(&path, &config)?,
                 None => vec![demo_episode(scene, target, &config)?],
             };
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -116,8 +116,7 @@ pub fn run(command: SimCommand) -> Result<()> {
             for spec in specs {
                 results.push(fly_one(&mut env, spec, level, &out, all_frames)?);
             }
-            let lines: Vec<String> = results.iter().map(serde_json::to_string).collect::<Result<_, _>>()?;
-            std::fs::write(out.join("results.jsonl"), lines.join("\n") + "\n")?;
+            jsonl::write(&out.join("results.jsonl"), &results)?;
             println!("| episode | end | steps | success | oracle | NE (m) | SPL | path (m) | reference (m) |");
             println!("|---|---|---:|---|---|---:|---:|---:|---:|");
             for r in &results {

@@ -6,20 +6,20 @@ use serde::{Deserialize, Serialize};
 
 /// Means over a set of episodes, in the units TravelUAV reports (rates and SPL as percentages).
 ///
-/// An empty set gives `count = 0` and every value 0.0 rather than NaN, so tables serialise as
-/// plain JSON numbers; read the values only together with `count`.
+/// An empty set has no means: every value is `None` (JSON `null`), never a 0 that would read as
+/// a perfect NE or a measured 0% SR.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 pub struct Summary {
     /// Number of episodes aggregated.
     pub count: usize,
     /// SR: percentage of successful episodes, 0-100.
-    pub success_rate_pct: f64,
+    pub success_rate_pct: Option<f64>,
     /// OSR: percentage of oracle-successful episodes, 0-100.
-    pub oracle_success_rate_pct: f64,
+    pub oracle_success_rate_pct: Option<f64>,
     /// NE: mean navigation error, metres.
-    pub navigation_error_m: f64,
+    pub navigation_error_m: Option<f64>,
     /// Mean SPL times 100, 0-100.
-    pub spl_pct: f64,
+    pub spl_pct: Option<f64>,
 }
 
 impl Summary {
@@ -41,10 +41,10 @@ impl Summary {
         let pct = |k: f64| 100.0 * k / n;
         Self {
             count,
-            success_rate_pct: pct(successes as f64),
-            oracle_success_rate_pct: pct(oracle_successes as f64),
-            navigation_error_m: ne_sum / n,
-            spl_pct: pct(spl_sum),
+            success_rate_pct: Some(pct(successes as f64)),
+            oracle_success_rate_pct: Some(pct(oracle_successes as f64)),
+            navigation_error_m: Some(ne_sum / n),
+            spl_pct: Some(pct(spl_sum)),
         }
     }
 }
@@ -105,33 +105,34 @@ mod tests {
             t.full,
             Summary {
                 count: 4,
-                success_rate_pct: 50.0,
-                oracle_success_rate_pct: 75.0,
-                navigation_error_m: 24.0,
-                spl_pct: 37.5,
+                success_rate_pct: Some(50.0),
+                oracle_success_rate_pct: Some(75.0),
+                navigation_error_m: Some(24.0),
+                spl_pct: Some(37.5),
             }
         );
         assert_eq!(
             t.easy,
             Summary {
                 count: 2,
-                success_rate_pct: 50.0,
-                oracle_success_rate_pct: 100.0,
-                navigation_error_m: 20.0,
-                spl_pct: 25.0,
+                success_rate_pct: Some(50.0),
+                oracle_success_rate_pct: Some(100.0),
+                navigation_error_m: Some(20.0),
+                spl_pct: Some(25.0),
             }
         );
         assert_eq!(t.hard.count, 2);
-        assert_eq!(t.hard.spl_pct, 50.0);
-        assert_eq!(t.hard.navigation_error_m, 28.0);
+        assert_eq!(t.hard.spl_pct, Some(50.0));
+        assert_eq!(t.hard.navigation_error_m, Some(28.0));
     }
 
     #[test]
-    fn empty_subsets_are_zero_not_nan() {
+    fn empty_subsets_have_no_values_not_zeros() {
         let t = SummaryTable::from_metrics(&[episode(true, true, 3.0, 1.0, Difficulty::Easy)]);
-        assert_eq!(t.hard, Summary::default());
+        assert_eq!(t.hard, Summary { count: 0, success_rate_pct: None, oracle_success_rate_pct: None, navigation_error_m: None, spl_pct: None });
         assert_eq!(SummaryTable::from_metrics(&[]), SummaryTable::default());
         let json = serde_json::to_string(&t).unwrap();
+        assert!(json.contains("\"hard\":{\"count\":0,\"success_rate_pct\":null"), "{json}");
         assert_eq!(serde_json::from_str::<SummaryTable>(&json).unwrap(), t);
     }
 
@@ -166,10 +167,12 @@ mod tests {
             prop_assert_eq!(t.full.count, ms.len());
             prop_assert_eq!(t.full.count, t.easy.count + t.hard.count);
             for s in [t.full, t.easy, t.hard] {
-                prop_assert!((0.0..=100.0).contains(&s.success_rate_pct));
-                prop_assert!((0.0..=100.0).contains(&s.oracle_success_rate_pct));
-                prop_assert!((0.0..=100.0).contains(&s.spl_pct));
-                prop_assert!(s.success_rate_pct <= s.oracle_success_rate_pct);
+                prop_assert_eq!(s.count == 0, s.success_rate_pct.is_none());
+                let (Some(sr), Some(osr), Some(spl)) = (s.success_rate_pct, s.oracle_success_rate_pct, s.spl_pct) else { continue };
+                prop_assert!((0.0..=100.0).contains(&sr));
+                prop_assert!((0.0..=100.0).contains(&osr));
+                prop_assert!((0.0..=100.0).contains(&spl));
+                prop_assert!(sr <= osr);
             }
         }
     }

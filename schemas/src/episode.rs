@@ -53,6 +53,9 @@ pub enum EndReason {
     Stuck,
     /// The decision-step limit was reached.
     StepLimit,
+    /// The policy could not produce a valid action (non-finite output, unusable input, a failed
+    /// model call); the result's `error` says why. Never a success, never counted as a stop.
+    PolicyError,
 }
 
 /// TravelUAV's split of episodes by reference path length (Easy under 250 m).
@@ -125,4 +128,7 @@ pub struct EpisodeResult {
     /// Hints given, one per decision step (None where the level gave none).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub hints: Vec<Option<Hint>>,
+    /// Why the policy failed, when `end_reason` is `policy_error`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }

@@ -23,6 +23,11 @@ pub enum JsonlError {
 /// Reads every line of `path` as a `T` (`what` names it in errors, e.g. "episode"). Blank lines are
 /// skipped; anything else must parse, and the error names the file and line.
 pub fn read<T: DeserializeOwned>(path: &Path, what: &'static str) -> Result<Vec<T>, JsonlError> {
+    Ok(read_numbered(path, what)?.into_iter().map(|(_, v)| v).collect())
+}
+
+/// [`read`], keeping each value's 1-based line number for later checks to cite.
+pub fn read_numbered<T: DeserializeOwned>(path: &Path, what: &'static str) -> Result<Vec<(usize, T)>, JsonlError> {
     let name = path.display().to_string();
     let file = std::fs::File::open(path).map_err(|source| JsonlError::Open { path: name.clone(), source })?;
     let mut out = Vec::new();
@@ -33,7 +38,7 @@ pub fn read<T: DeserializeOwned>(path: &Path, what: &'static str) -> Result<Vec<
         }
         let value = serde_json::from_str(&line)
             .map_err(|e| JsonlError::Malformed { path: name.clone(), line: k + 1, what, message: e.to_string() })?;
-        out.push(value);
+        out.push((k + 1, value));
     }
     if out.is_empty() {
         return Err(JsonlError::Empty { path: name, what });
@@ -41,15 +46,65 @@ pub fn read<T: DeserializeOwned>(path: &Path, what: &'static str) -> Result<Vec<
     Ok(out)
 }
 
-/// Writes one line per value.
+/// Writes one line per value, atomically: into a temporary file beside `path`, then renamed over
+/// it, so a reader never sees half a file and a failed write leaves the old one.
 pub fn write<T: Serialize>(path: &Path, values: &[T]) -> Result<(), JsonlError> {
-    let err = |source| JsonlError::Write { path: path.display().to_string(), source };
-    let mut out = std::io::BufWriter::new(std::fs::File::create(path).map_err(err)?);
+    let mut text = Vec::new();
     for v in values {
-        serde_json::to_writer(&mut out, v).map_err(|e| err(e.into()))?;
-        out.write_all(b"\n").map_err(err)?;
+        serde_json::to_writer(&mut text, v).map_err(|e| JsonlError::Write { path: path.display().to_string(), source: e.into() })?;
+        text.push(b'\n');
     }
-    out.flush().map_err(err)
+    write_atomic(path, &text).map_err(|source| JsonlError::Write { path: path.display().to_string(), source })
+}
+
+/// Writes `bytes` to `path` through a temporary sibling and a rename (synced first).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let name = path.file_name().ok_or_else(|| std::io::Error::other("not a file path"))?;
+    let tmp = path.with_file_name(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Appends values to a JSON Lines file one at a time, each line flushed as it is written, so an
+/// interrupted run keeps every value it reported.
+pub struct Appender {
+    path: String,
+    file: std::fs::File,
+}
+
+impl Appender {
+    /// Opens (creating) `path` for appending. A file whose last line is cut off (a crash mid-write)
+    /// is first truncated to its last complete line.
+    pub fn open(path: &Path) -> Result<Self, JsonlError> {
+        let name = path.display().to_string();
+        let err = |source| JsonlError::Write { path: name.clone(), source };
+        let mut file = std::fs::OpenOptions::new().create(true).read(true).append(true).open(path).map_err(err)?;
+        let bytes = std::fs::read(path).map_err(err)?;
+        if let Some(&last) = bytes.last()
+            && last != b'\n'
+        {
+            let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |k| k + 1);
+            file.set_len(keep as u64).map_err(err)?;
+        }
+        file.flush().map_err(err)?;
+        Ok(Self { path: name, file })
+    }
+
+    pub fn append<T: Serialize>(&mut self, value: &T) -> Result<(), JsonlError> {
+        let err = |source| JsonlError::Write { path: self.path.clone(), source };
+        let mut line = serde_json::to_vec(value).map_err(|e| err(e.into()))?;
+        line.push(b'\n');
+        self.file.write_all(&line).map_err(err)?;
+        self.file.flush().map_err(err)
+    }
 }
 
 #[cfg(test)]
@@ -87,5 +142,24 @@ mod tests {
         std::fs::write(&bad, "\n\n").unwrap();
         assert!(matches!(read::<EpisodeSpec>(&bad, "episode"), Err(JsonlError::Empty { .. })));
         assert!(read::<EpisodeSpec>(&dir.join("missing.jsonl"), "episode").unwrap_err().to_string().contains("missing.jsonl"));
+        std::fs::write(&bad, b"\xff\xfe\n").unwrap();
+        assert!(read::<EpisodeSpec>(&bad, "episode").unwrap_err().to_string().contains("bad.jsonl:1"));
+    }
+
+    #[test]
+    fn appender_keeps_complete_lines_and_drops_a_cut_one() {
+        let dir = std::env::temp_dir().join(format!("openvln-append-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("a.jsonl");
+        let _ = std::fs::remove_file(&path);
+        let mut a = Appender::open(&path).unwrap();
+        a.append(&spec()).unwrap();
+        drop(a);
+        let mut text = std::fs::read_to_string(&path).unwrap();
+        text.push_str("{\"id\": \"cut");
+        std::fs::write(&path, text).unwrap();
+        let mut a = Appender::open(&path).unwrap();
+        a.append(&spec()).unwrap();
+        assert_eq!(read::<EpisodeSpec>(&path, "episode").unwrap(), vec![spec(), spec()]);
     }
 }

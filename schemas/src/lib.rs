@@ -15,11 +15,13 @@
 
 mod episode;
 pub mod jsonl;
+mod name;
 mod observation;
 mod pose;
 mod schema_export;
 
 pub use episode::*;
+pub use name::{MAX_NAME_LEN, check_name};
 pub use observation::*;
 pub use pose::*;
 pub use schema_export::json_schemas;

@@ -1,0 +1,331 @@
+//! Result files as every reader takes them, and the log `openvln eval` writes as episodes finish.
+//!
+//! A result is checked for the invariants the simulator's metrics always satisfy: a trajectory of
+//! `steps + 1` finite positions whose length is `path_length_m`, SPL in [0, 1] and non-zero only on
+//! success, success only with oracle success and only after a STOP, non-negative finite distances,
+//! a positive reference length, and an `error` exactly when the policy failed. A file is refused
+//! at the first result that breaks one, or that repeats an episode of its group (same episode,
+//! level and split), so a file given twice cannot double a table's `n`.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use openvln_measures::PathLength;
+use openvln_schemas::{AssistanceLevel, EndReason, EpisodeResult, Split, check_name, jsonl};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ResultFileError {
+    #[error(transparent)]
+    Jsonl(#[from] jsonl::JsonlError),
+    #[error("{path}:{line}: result of episode {id:?}: {reason}")]
+    Invalid { path: String, line: usize, id: String, reason: String },
+    #[error("{path}:{line}: episode {id:?} ({level:?}, {split:?}) already has a result on line {first}")]
+    Duplicate { path: String, line: usize, id: String, level: AssistanceLevel, split: Option<Split>, first: usize },
+}
+
+/// Checks one result (see the module docs); the error is the broken invariant.
+pub fn check_result(r: &EpisodeResult) -> Result<(), String> {
+    check_name("episode id", &r.episode_id)?;
+    let m = &r.metrics;
+    if r.trajectory.is_empty() {
+        return Err("trajectory is empty; it holds at least the start position".into());
+    }
+    if let Some(k) = r.trajectory.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+        return Err(format!("trajectory point {k} {:?} is not finite", r.trajectory[k]));
+    }
+    if r.trajectory.len() != r.steps as usize + 1 {
+        return Err(format!("{} steps but {} trajectory points (one per step plus the start)", r.steps, r.trajectory.len()));
+    }
+    if !r.hints.is_empty() && r.hints.len() != r.trajectory.len() {
+        return Err(format!("{} hints for {} observations", r.hints.len(), r.trajectory.len()));
+    }
+    for (name, v) in [("navigation_error_m", m.navigation_error_m), ("path_length_m", m.path_length_m)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(format!("{name} is {v}; it is a finite distance >= 0"));
+        }
+    }
+    if !(m.reference_length_m.is_finite() && m.reference_length_m > 0.0) {
+        return Err(format!("reference_length_m is {}; it is a finite length > 0", m.reference_length_m));
+    }
+    let flown = PathLength::compute(&r.trajectory);
+    if (flown - m.path_length_m).abs() > 1e-6 * flown.max(1.0) {
+        return Err(format!("path_length_m is {} but the trajectory is {flown} m long", m.path_length_m));
+    }
+    if !(0.0..=1.0).contains(&m.spl) {
+        return Err(format!("spl is {}; it lies in [0, 1]", m.spl));
+    }
+    if m.spl > 0.0 && !m.success {
+        return Err(format!("spl is {} without success", m.spl));
+    }
+    if m.success && !m.oracle_success {
+        return Err("success without oracle success (the final position is on the trajectory)".into());
+    }
+    if m.success && r.end_reason != EndReason::Stop {
+        return Err(format!("success although the episode ended by {:?}, not STOP", r.end_reason));
+    }
+    match (r.end_reason == EndReason::PolicyError, &r.error) {
+        (true, None) => return Err("ended by a policy error but gives no error".into()),
+        (false, Some(e)) => return Err(format!("has an error ({e}) but ended by {:?}", r.end_reason)),
+        _ => {}
+    }
+    Ok(())
+}
+
+/// Reads a result file, checking every result and refusing repeats within a group.
+pub fn read_results(path: &Path) -> Result<Vec<EpisodeResult>, ResultFileError> {
+    Ok(read_numbered(path)?.into_iter().map(|(_, r)| r).collect())
+}
+
+fn read_numbered(path: &Path) -> Result<Vec<(usize, EpisodeResult)>, ResultFileError> {
+    let lines: Vec<(usize, EpisodeResult)> = jsonl::read_numbered(path, "episode result")?;
+    let name = || path.display().to_string();
+    let mut seen: HashMap<(&str, AssistanceLevel, Option<Split>), usize> = HashMap::new();
+    for (line, r) in &lines {
+        check_result(r).map_err(|reason| ResultFileError::Invalid { path: name(), line: *line, id: r.episode_id.clone(), reason })?;
+        if let Some(&first) = seen.get(&(r.episode_id.as_str(), r.level, r.split)) {
+            return Err(ResultFileError::Duplicate {
+                path: name(),
+                line: *line,
+                id: r.episode_id.clone(),
+                level: r.level,
+                split: r.split,
+                first,
+            });
+        }
+        seen.insert((&r.episode_id, r.level, r.split), *line);
+    }
+    Ok(lines)
+}
+
+/// How an evaluation treats a result file that already holds results.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Existing {
+    /// Refuse to touch it (the default: results are never silently replaced).
+    Refuse,
+    /// Keep its results and fly only the episodes it lacks.
+    Resume,
+    /// Start it again from empty.
+    Overwrite,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ResultLogError {
+    #[error(transparent)]
+    File(#[from] ResultFileError),
+    #[error(transparent)]
+    Jsonl(#[from] jsonl::JsonlError),
+    #[error("{path} already holds {n} results; pass --resume to continue it or --overwrite to start again")]
+    Exists { path: String, n: usize },
+    #[error("{path}: result of episode {id:?} is for {found:?}, not this evaluation's {want:?}")]
+    Mismatch { path: String, id: String, found: (AssistanceLevel, Option<Split>), want: (AssistanceLevel, Option<Split>) },
+    #[error("{path}: holds a result for episode {id:?}, which is not among the episodes being evaluated")]
+    Unknown { path: String, id: String },
+}
+
+/// The per-episode result file of one (method, split, level) evaluation: results are appended and
+/// flushed as episodes finish, and on completion the file is rewritten in episode order.
+pub struct ResultLog {
+    path: std::path::PathBuf,
+    appender: jsonl::Appender,
+    done: Vec<EpisodeResult>,
+}
+
+impl ResultLog {
+    /// Opens the log for an evaluation of `episode_ids` at (`level`, `split`). With
+    /// [`Existing::Resume`], the results already there are checked against this evaluation and
+    /// kept ([`ResultLog::done`]).
+    pub fn open(
+        path: &Path,
+        existing: Existing,
+        episode_ids: &[&str],
+        level: AssistanceLevel,
+        split: Option<Split>,
+    ) -> Result<Self, ResultLogError> {
+        let name = || path.display().to_string();
+        let has_content = std::fs::metadata(path).is_ok_and(|m| m.len() > 0);
+        let mut done = Vec::new();
+        if has_content {
+            match existing {
+                Existing::Overwrite => jsonl::write_atomic(path, b"").map_err(|source| jsonl::JsonlError::Write { path: name(), source })?,
+                Existing::Refuse | Existing::Resume => {
+                    // A cut last line (a crash mid-write) is dropped by the appender, not an error.
+                    let text = std::fs::read(path).map_err(|source| jsonl::JsonlError::Open { path: name(), source })?;
+                    if text.last() != Some(&b'\n') {
+                        drop(jsonl::Appender::open(path)?);
+                    }
+                    done = match read_results(path) {
+                        Ok(d) => d,
+                        Err(ResultFileError::Jsonl(jsonl::JsonlError::Empty { .. })) => Vec::new(),
+                        Err(e) => return Err(e.into()),
+                    };
+                    if existing == Existing::Refuse && !done.is_empty() {
+                        return Err(ResultLogError::Exists { path: name(), n: done.len() });
+                    }
+                }
+            }
+        }
+        for r in &done {
+            if (r.level, r.split) != (level, split) {
+                return Err(ResultLogError::Mismatch { path: name(), id: r.episode_id.clone(), found: (r.level, r.split), want: (level, split) });
+            }
+            if !episode_ids.contains(&r.episode_id.as_str()) {
+                return Err(ResultLogError::Unknown { path: name(), id: r.episode_id.clone() });
+            }
+        }
+        let appender = jsonl::Appender::open(path)?;
+        Ok(Self { path: path.to_path_buf(), appender, done })
+    }
+
+    /// Results that were already in the file when it was opened.
+    pub fn done(&self) -> &[EpisodeResult] {
+        &self.done
+    }
+
+    /// Appends one finished episode (flushed).
+    pub fn append(&mut self, result: &EpisodeResult) -> Result<(), ResultLogError> {
+        Ok(self.appender.append(result)?)
+    }
+
+    /// Rewrites the file with `results` in the given order (atomically), once all are in.
+    pub fn finish(self, results: &[EpisodeResult]) -> Result<(), ResultLogError> {
+        Ok(jsonl::write(&self.path, results)?)
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use openvln_schemas::{Difficulty, EpisodeMetrics};
+    use proptest::prelude::*;
+
+    pub(crate) fn result(id: &str) -> EpisodeResult {
+        EpisodeResult {
+            episode_id: id.into(),
+            scene: 0,
+            split: Some(Split::TestSeen),
+            level: AssistanceLevel::L1,
+            steps: 2,
+            end_reason: EndReason::Stop,
+            metrics: EpisodeMetrics {
+                success: true,
+                oracle_success: true,
+                navigation_error_m: 3.0,
+                spl: 0.5,
+                path_length_m: 20.0,
+                reference_length_m: 30.0,
+                difficulty: Difficulty::Easy,
+            },
+            trajectory: vec![[0.0, 0.0, 1.0], [10.0, 0.0, 1.0], [20.0, 0.0, 1.0]],
+            hints: vec![],
+            error: None,
+        }
+    }
+
+    fn dir(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("openvln-results-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn impossible_results_are_refused() {
+        check_result(&result("e0")).unwrap();
+        let cases: Vec<(&str, Box<dyn Fn(&mut EpisodeResult)>)> = vec![
+            ("spl is 5", Box::new(|r| r.metrics.spl = 5.0)),
+            ("navigation_error_m is -1", Box::new(|r| r.metrics.navigation_error_m = -1.0)),
+            ("navigation_error_m is inf", Box::new(|r| r.metrics.navigation_error_m = f64::INFINITY)),
+            ("without oracle success", Box::new(|r| r.metrics.oracle_success = false)),
+            ("trajectory is empty", Box::new(|r| r.trajectory.clear())),
+            ("trajectory points", Box::new(|r| r.steps = 7)),
+            ("path_length_m is 99", Box::new(|r| r.metrics.path_length_m = 99.0)),
+            ("reference_length_m is 0", Box::new(|r| r.metrics.reference_length_m = 0.0)),
+            ("not STOP", Box::new(|r| r.end_reason = EndReason::Collision)),
+            ("without success", Box::new(|r| r.metrics.success = false)),
+            ("gives no error", Box::new(|r| {
+                r.metrics.success = false;
+                r.metrics.spl = 0.0;
+                r.end_reason = EndReason::PolicyError;
+            })),
+            ("has an error", Box::new(|r| r.error = Some("x".into()))),
+            ("contains '/'", Box::new(|r| r.episode_id = "../x".into())),
+        ];
+        for (want, edit) in cases {
+            let mut r = result("e0");
+            edit(&mut r);
+            let err = check_result(&r).unwrap_err();
+            assert!(err.contains(want), "want {want:?}, got {err}");
+        }
+    }
+
+    #[test]
+    fn repeated_episodes_are_refused() {
+        let path = dir("dup").join("r.jsonl");
+        jsonl::write(&path, &[result("e0"), result("e1"), result("e0")]).unwrap();
+        let e = read_results(&path).unwrap_err().to_string();
+        assert!(e.contains("r.jsonl:3") && e.contains("line 1"), "{e}");
+        let mut other_level = result("e0");
+        other_level.level = AssistanceLevel::L2;
+        jsonl::write(&path, &[result("e0"), other_level]).unwrap();
+        assert_eq!(read_results(&path).unwrap().len(), 2);
+    }
+
+    #[test]
+    fn a_log_refuses_resumes_or_overwrites_what_is_there() {
+        let path = dir("log").join("r.jsonl");
+        let _ = std::fs::remove_file(&path);
+        let ids = ["e0", "e1", "e2"];
+        let open = |mode| ResultLog::open(&path, mode, &ids, AssistanceLevel::L1, Some(Split::TestSeen));
+        let mut log = open(Existing::Refuse).unwrap();
+        log.append(&result("e1")).unwrap();
+        drop(log);
+        // Interrupted mid-line: the cut line goes, the finished result stays.
+        let mut text = std::fs::read_to_string(&path).unwrap();
+        text.push_str("{\"episode_id\":\"e0\",");
+        std::fs::write(&path, text).unwrap();
+        assert!(matches!(open(Existing::Refuse), Err(ResultLogError::Exists { n: 1, .. })));
+        let mut log = open(Existing::Resume).unwrap();
+        assert_eq!(log.done().len(), 1);
+        log.append(&result("e0")).unwrap();
+        log.finish(&[result("e0"), result("e1")]).unwrap();
+        assert_eq!(read_results(&path).unwrap().iter().map(|r| r.episode_id.as_str()).collect::<Vec<_>>(), ["e0", "e1"]);
+        let e = ResultLog::open(&path, Existing::Resume, &ids, AssistanceLevel::L2, Some(Split::TestSeen)).err().unwrap();
+        assert!(matches!(e, ResultLogError::Mismatch { .. }), "{e}");
+        let e = ResultLog::open(&path, Existing::Resume, &["e9"], AssistanceLevel::L1, Some(Split::TestSeen)).err().unwrap();
+        assert!(matches!(e, ResultLogError::Unknown { .. }), "{e}");
+        assert!(open(Existing::Overwrite).unwrap().done().is_empty());
+        assert_eq!(std::fs::metadata(&path).unwrap().len(), 0);
+    }
+
+    proptest! {
+        /// Random and corrupted result files never panic the reader; whatever it accepts holds
+        /// every invariant.
+        #[test]
+        fn corrupted_result_files_give_an_error_or_valid_results(
+            cut in 0usize..800,
+            flips in proptest::collection::vec((0usize..800, any::<u8>()), 0..4),
+            spl in prop_oneof![Just(f64::NAN), Just(5.0), 0.0..1.0f64],
+            ne in prop_oneof![Just(-1.0), Just(f64::INFINITY), 0.0..500.0f64],
+            success in any::<bool>(),
+        ) {
+            let path = dir("prop").join(format!("p{cut}.jsonl"));
+            let mut r = result("e0");
+            r.metrics.spl = spl;
+            r.metrics.navigation_error_m = ne;
+            r.metrics.success = success;
+            let text = serde_json::to_string(&r).unwrap_or_default();
+            let mut bytes = text.into_bytes();
+            for (at, b) in flips {
+                let n = bytes.len().max(1);
+                if let Some(x) = bytes.get_mut(at % n) { *x = b; }
+            }
+            bytes.truncate(cut.max(1).min(bytes.len()));
+            std::fs::write(&path, &bytes).unwrap();
+            if let Ok(results) = read_results(&path) {
+                for r in &results {
+                    prop_assert!(check_result(r).is_ok());
+                    prop_assert!(r.metrics.spl <= 1.0 && r.metrics.navigation_error_m >= 0.0);
+                }
+            }
+        }
+    }
+}
