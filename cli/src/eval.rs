@@ -36,8 +36,8 @@ pub struct EvalArgs {
     #[arg(long)]
     value: Option<PathBuf>,
     /// Candidates per step for value-guided selection (1 to 256).
-    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(1..=256))]
-    candidates: u16,
+    #[arg(long, default_value_t = 8, value_parser = candidates)]
+    candidates: usize,
     /// MiniLM model directory for checkpoint policies (default: $OPENVLN_MINILM_DIR or the wheel).
     #[arg(long)]
     model_dir: Option<PathBuf>,
@@ -48,8 +48,8 @@ pub struct EvalArgs {
     #[arg(long, default_value = "L1")]
     level: String,
     /// Evaluate only the first N episodes of each split (N >= 1).
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
-    episodes: Option<u64>,
+    #[arg(long, value_parser = at_least_one)]
+    episodes: Option<usize>,
     /// Directory written by `openvln dataset generate`.
     #[arg(long, default_value = "data/openvln-city")]
     data: PathBuf,
@@ -77,6 +77,20 @@ pub struct MetricsArgs {
     /// Also write the summary rows as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+}
+
+fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err(format!("must be at least 1, got {s}")),
+    }
+}
+
+fn candidates(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if (1..=256).contains(&n) => Ok(n),
+        _ => Err(format!("must be in 1..=256, got {s}")),
+    }
 }
 
 fn parse_splits(s: &str) -> Result<Vec<Split>> {
@@ -110,7 +124,7 @@ fn checkpoint_factory(dir: &Path, args: &EvalArgs, config: &SimConfig, specs: &[
         "policy" => {
             let f = LearnedFactory::load(dir, bank, scale)?;
             match &args.value {
-                Some(v) => Box::new(f.with_guidance(v, GuidanceConfig { candidates: usize::from(args.candidates), ..Default::default() })?),
+                Some(v) => Box::new(f.with_guidance(v, GuidanceConfig { candidates: args.candidates, ..Default::default() })?),
                 None => Box::new(f),
             }
         }
@@ -166,7 +180,7 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
         let hint = format!("the dataset has no {} split", split_name(Some(split)));
         let mut specs = dataset.read(file_stem(split), &config, &hint)?;
         if let Some(n) = args.episodes {
-            specs.truncate(usize::try_from(n).unwrap_or(usize::MAX));
+            specs.truncate(n);
         }
         per_split.push((split, specs));
     }

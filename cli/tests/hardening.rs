@@ -24,12 +24,11 @@ fn openvln(args: &[&str], env: &[(&str, &str)]) -> Output {
 /// The error text of a failed run, checked for the general rules.
 fn error_of(out: &Output) -> String {
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert_eq!(out.status.code(), Some(if stderr.contains("Usage:") { 2 } else { 1 }), "{stderr}");
+    // clap's own argument errors exit 2, every other error 1.
+    assert!(matches!(out.status.code(), Some(1 | 2)), "{:?} {stderr}", out.status);
     assert!(!stderr.contains("stack backtrace") && !stderr.contains("Stack backtrace"), "{stderr}");
     assert!(!stderr.contains('\u{1b}'), "no colour codes when stderr is not a terminal: {stderr:?}");
-    if stderr.contains("error: ") && !stderr.contains("Usage:") {
-        assert_eq!(stderr.matches("error: ").count(), 1, "printed once: {stderr}");
-    }
+    assert_eq!(stderr.matches("error: ").count(), 1, "printed once: {stderr}");
     stderr
 }
 
@@ -70,7 +69,10 @@ fn evaluation_keeps_resumes_and_refuses() {
     let data = dataset(&d, episodes().to_vec());
     let out = d.join("eval");
     let eval = |extra: &[&str]| {
-        let mut a = vec!["eval", "--policy", "oracle", "--data", s(&data), "--out", s(&out), "--episodes", "2"];
+        let mut a = vec!["eval", "--policy", "oracle", "--data", s(&data), "--out", s(&out)];
+        if !extra.contains(&"--episodes") {
+            a.extend(["--episodes", "2"]);
+        }
         a.extend_from_slice(extra);
         openvln(&a, &[])
     };
@@ -118,7 +120,7 @@ fn bad_inputs_are_refused_before_anything_flies() {
         (vec!["eval", "--policy", "oracle", "--data", s(&good), "--out", s(good.parent().unwrap())], "contains --data"),
         (vec!["eval", "--policy", "oracle", "--data", s(&good), "--name", "../../escaped"], "contains '/'"),
         (vec!["eval", "--policy", "oracle", "--data", s(&good), "--name", ""], "is empty"),
-        (vec!["eval", "--policy", "oracle", "--data", s(&good), "--episodes", "0"], "--episodes"),
+        (vec!["eval", "--policy", "oracle", "--data", s(&good), "--episodes", "0"], "--episodes <EPISODES>': must be at least 1"),
         (vec!["eval", "--policy", "oracle", "--data", s(&good), "--seed", "-1"], "invalid value '-1'"),
         (vec!["dataset", "generate", "--out", s(&d.join("new")), "--fraction", "1.5"], "--fraction"),
         (vec!["dataset", "generate", "--out", s(&d.join("new")), "--seed", "-1"], "invalid value '-1'"),
