@@ -42,14 +42,49 @@ pub const SUCCESS_RADIUS_M: f64 = 20.0;
 pub const EASY_MAX_LENGTH_M: f64 = 250.0;
 
 /// Thresholds the metrics depend on; [`Default`] gives TravelUAV's values so results stay
-/// comparable with the paper, while ablations can change them explicitly.
+/// comparable with the paper, while ablations can change them explicitly. Unknown fields are
+/// rejected, so a misspelt threshold cannot silently leave the default in force.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct MeasureConfig {
     /// Distance to the target object's centre within which a stop counts as success, metres.
+    /// Default 20 (TravelUAV's); range [0, 1000].
     pub success_radius_m: f64,
-    /// Reference path lengths strictly below this are [`Difficulty::Easy`], metres.
+    /// Reference path lengths strictly below this are [`Difficulty::Easy`], metres. Default 250
+    /// (TravelUAV's); range [0, 100000].
     pub easy_max_length_m: f64,
+}
+
+/// Largest success radius, metres: a kilometre already covers a whole TravelUAV map.
+pub const MAX_SUCCESS_RADIUS_M: f64 = 1_000.0;
+/// Largest Easy/Hard boundary, metres.
+pub const MAX_EASY_LENGTH_M: f64 = 100_000.0;
+
+impl MeasureConfig {
+    /// Checks both thresholds against their documented ranges (which NaN and infinities fail).
+    pub fn validate(&self) -> Result<(), MeasureError> {
+        let checks = [
+            (
+                "success_radius_m",
+                self.success_radius_m,
+                MAX_SUCCESS_RADIUS_M,
+            ),
+            (
+                "easy_max_length_m",
+                self.easy_max_length_m,
+                MAX_EASY_LENGTH_M,
+            ),
+        ];
+        for (field, value, max) in checks {
+            if !(0.0..=max).contains(&value) {
+                return Err(MeasureError::InvalidConfig {
+                    field,
+                    reason: format!("= {value} is outside its range [0, {max}] m"),
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for MeasureConfig {
@@ -71,8 +106,9 @@ pub enum MeasureError {
     /// `what` names the offending input, e.g. `trajectory[3]`, `reference_path[0]` or `target`.
     #[error("{what} has a non-finite coordinate: {value:?}")]
     NonFinite { what: String, value: Vec3 },
-    #[error("invalid measure config: {0}")]
-    InvalidConfig(&'static str),
+    /// `field` names the offending [`MeasureConfig`] field.
+    #[error("invalid measure config: {field} {reason}")]
+    InvalidConfig { field: &'static str, reason: String },
 }
 
 /// Computes every [`EpisodeMetrics`] field for one episode.
@@ -91,16 +127,7 @@ pub fn measure_episode(
     target: Vec3,
     reference_path: &[Vec3],
 ) -> Result<EpisodeMetrics, MeasureError> {
-    if !(cfg.success_radius_m.is_finite() && cfg.success_radius_m >= 0.0) {
-        return Err(MeasureError::InvalidConfig(
-            "success_radius_m must be finite and >= 0",
-        ));
-    }
-    if !cfg.easy_max_length_m.is_finite() {
-        return Err(MeasureError::InvalidConfig(
-            "easy_max_length_m must be finite",
-        ));
-    }
+    cfg.validate()?;
     let (Some(&final_pos), Some(&reference_end)) = (trajectory.last(), reference_path.last())
     else {
         return Err(if trajectory.is_empty() {
@@ -218,8 +245,41 @@ mod tests {
         };
         assert!(matches!(
             measure_episode(&neg, &ok, true, TARGET, &ok),
-            Err(MeasureError::InvalidConfig(_))
+            Err(MeasureError::InvalidConfig {
+                field: "success_radius_m",
+                ..
+            })
         ));
+    }
+
+    #[test]
+    fn config_ranges_are_checked_and_unknown_fields_rejected() {
+        MeasureConfig::default().validate().unwrap();
+        let edges = MeasureConfig {
+            success_radius_m: 0.0,
+            easy_max_length_m: MAX_EASY_LENGTH_M,
+        };
+        edges.validate().unwrap();
+        for (radius, length, field) in [
+            (-1.0, 250.0, "success_radius_m"),
+            (f64::NAN, 250.0, "success_radius_m"),
+            (1e9, 250.0, "success_radius_m"),
+            (20.0, f64::INFINITY, "easy_max_length_m"),
+            (20.0, -1.0, "easy_max_length_m"),
+        ] {
+            let cfg = MeasureConfig {
+                success_radius_m: radius,
+                easy_max_length_m: length,
+            };
+            let err = cfg.validate().unwrap_err();
+            assert!(
+                matches!(&err, MeasureError::InvalidConfig { field: f, .. } if *f == field),
+                "{err}"
+            );
+            assert!(err.to_string().contains("range"), "{err}");
+        }
+        let typo = serde_json::from_str::<MeasureConfig>(r#"{"sucess_radius_m": 5.0}"#);
+        assert!(typo.unwrap_err().to_string().contains("sucess_radius_m"));
     }
 
     #[test]

@@ -10,6 +10,7 @@
 //!   2. *drifting*: the UAV is more than `drift_m` (15 m) from the nearest reference-path point;
 //!   3. *target in view*: at least `target_min_pixels` (4) pixels of any view show the target's
 //!      instance id (our ground-truth stand-in for TravelUAV's GroundingDINO detection).
+//!
 //!   TravelUAV's `forced_help` rule (which, read literally, forces help on 9 of 10 steps) is not
 //!   reproduced: L2 would otherwise be almost L1.
 //! - **L3**: never.
@@ -18,29 +19,37 @@ use nalgebra::Vector3;
 use openvln_schemas::{AssistanceLevel, CameraFrame, CameraView, Hint, UavState, Vec3, wrap_angle};
 use serde::{Deserialize, Serialize};
 
-/// Thresholds of the assistant (defaults from TravelUAV, documented per field).
+use crate::camera::MAX_SIDE;
+use crate::settings::{Interval, SettingError, check, check_int};
+
+/// Thresholds of the assistant (defaults from TravelUAV; defaults and ranges documented per
+/// field). The ranges only rule out nonsense (negative or non-finite distances); they cost
+/// nothing at run time.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct AssistanceConfig {
-    /// How far ahead along the reference path the hint looks, metres (default 3, TravelUAV's).
+    /// How far ahead along the reference path the hint looks, metres. Default 3 (TravelUAV's);
+    /// range [0, 100].
     pub lookahead_m: f64,
-    /// Heading change that counts as a turn, degrees (default 20).
+    /// Heading change that counts as a turn, degrees. Default 20; range [0, 180].
     pub turn_deg: f64,
-    /// Vertical offset that counts as ascend / descend, metres (default 3).
+    /// Vertical offset that counts as ascend / descend, metres. Default 3; range [0, 100].
     pub vertical_m: f64,
-    /// Horizontal distance to the path end below which a lower end means "land", metres (default 10).
+    /// Horizontal distance to the path end below which a lower end means "land", metres.
+    /// Default 10; range [0, 1000].
     pub land_radius_m: f64,
-    /// Altitude above the surface below which climbing is "take off", metres (default 2).
+    /// Altitude above the surface below which climbing is "take off", metres. Default 2; range
+    /// [0, 100].
     pub take_off_altitude_m: f64,
-    /// L2 trigger: front-view obstacle distance, metres (default 10).
+    /// L2 trigger: front-view obstacle distance, metres. Default 10; range [0, 10000].
     pub front_obstacle_m: f32,
-    /// L2 trigger: left / right view obstacle distance, metres (default 7).
+    /// L2 trigger: left / right view obstacle distance, metres. Default 7; range [0, 10000].
     pub side_obstacle_m: f32,
-    /// L2 trigger: down-view obstacle distance, metres (default 7).
+    /// L2 trigger: down-view obstacle distance, metres. Default 7; range [0, 10000].
     pub down_obstacle_m: f32,
-    /// L2 trigger: distance from the reference path, metres (default 15).
+    /// L2 trigger: distance from the reference path, metres. Default 15; range [0, 100000].
     pub drift_m: f64,
-    /// L2 trigger: target pixels in any view (default 4).
+    /// L2 trigger: target pixels in any view. Default 4; range 1..=4194304 (a 2048 x 2048 view).
     pub target_min_pixels: usize,
 }
 
@@ -58,6 +67,51 @@ impl Default for AssistanceConfig {
             drift_m: 15.0,
             target_min_pixels: 4,
         }
+    }
+}
+
+impl AssistanceConfig {
+    /// Checks every field against its documented range.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        let metres = |hi| Interval::closed(0.0, hi).unit("m");
+        check("assistance.lookahead_m", self.lookahead_m, metres(100.0))?;
+        check(
+            "assistance.turn_deg",
+            self.turn_deg,
+            Interval::closed(0.0, 180.0).unit("degrees"),
+        )?;
+        check("assistance.vertical_m", self.vertical_m, metres(100.0))?;
+        check(
+            "assistance.land_radius_m",
+            self.land_radius_m,
+            metres(1000.0),
+        )?;
+        check(
+            "assistance.take_off_altitude_m",
+            self.take_off_altitude_m,
+            metres(100.0),
+        )?;
+        check(
+            "assistance.front_obstacle_m",
+            self.front_obstacle_m,
+            metres(10_000.0),
+        )?;
+        check(
+            "assistance.side_obstacle_m",
+            self.side_obstacle_m,
+            metres(10_000.0),
+        )?;
+        check(
+            "assistance.down_obstacle_m",
+            self.down_obstacle_m,
+            metres(10_000.0),
+        )?;
+        check("assistance.drift_m", self.drift_m, metres(100_000.0))?;
+        check_int(
+            "assistance.target_min_pixels",
+            self.target_min_pixels,
+            1..=(MAX_SIDE as usize).pow(2),
+        )
     }
 }
 

@@ -47,19 +47,36 @@ pub fn pool(threads: usize) -> rayon::ThreadPool {
     rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool")
 }
 
+/// Draws allowed per wanted pose: most of a city is open air, so running out means the scene is
+/// solid, not unlucky.
+const DRAWS_PER_POSE: usize = 1000;
+
 /// Free camera poses spread over the scene, 10 to 60 m up.
-fn sample_poses(world: &World, n: usize) -> Vec<Pose> {
+fn sample_poses(world: &World, n: usize) -> Result<Vec<Pose>, SimError> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let [w, h] = world.scene().size;
     let obstacles = Obstacles { world, uav: None, pad: None, radius: 0.3 };
     let mut poses = Vec::with_capacity(n);
+    let budget = n.saturating_mul(DRAWS_PER_POSE);
+    let mut draws = 0;
     while poses.len() < n {
+        if draws == budget {
+            return Err(SimError::GaveUp {
+                what: format!(
+                    "camera pose sampling (found {} of {n} free poses)",
+                    poses.len()
+                ),
+                tries: draws as u64,
+                budget: format!("{DRAWS_PER_POSE} draws per pose"),
+            });
+        }
+        draws += 1;
         let p = Vector3::new(rng.random_range(0.0..w as f64), rng.random_range(0.0..h as f64), rng.random_range(10.0..60.0));
         if obstacles.point_is_free(&p, 1.0) {
             poses.push(Pose::level(p.into(), rng.random_range(-std::f64::consts::PI..std::f64::consts::PI)));
         }
     }
-    poses
+    Ok(poses)
 }
 
 /// Bare rapier queries: the renderer's rays (same kind, range and row-parallel layout), nothing else.
@@ -123,7 +140,7 @@ pub fn run(options: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<Vec
     let config = SimConfig::default();
     let scene = crate::city::generate_scene(options.scene, &config.city)?;
     let world = World::new(scene.clone());
-    let poses = sample_poses(&world, options.poses);
+    let poses = sample_poses(&world, options.poses)?;
     let all = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut threads = vec![1];
     if all > 1 {

@@ -14,23 +14,28 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::scene::SKY_INSTANCE;
+use crate::settings::{Interval, SettingError, check, check_int};
 use crate::flight::glam_quat;
 use crate::world::{SurfaceTag, World, glam_vec, surface_normal};
 
-/// Camera settings. Defaults follow TravelUAV's cameras at a lower resolution.
+/// Camera settings. Defaults follow TravelUAV's cameras at a lower resolution; ranges are
+/// documented per field.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct CameraConfig {
-    /// Image width in pixels (default 64; 256 is supported).
+    /// Image width in pixels. Default 64 (256 is supported); range 1..=2048.
     pub width: u32,
-    /// Image height in pixels (default 64).
+    /// Image height in pixels. Default 64; range 1..=2048.
     pub height: u32,
-    /// Horizontal field of view in degrees (default 90); the vertical one follows the aspect.
+    /// Horizontal field of view in degrees (the vertical one follows the aspect). Default 90;
+    /// range (0, 170): the projection diverges at 180.
     pub hfov_deg: f64,
-    /// Depth range in metres (default 100): farther hits read as this value and as sky.
+    /// Depth range in metres: farther hits read as this value and as sky. Default 100; range
+    /// (0, 10000].
     pub max_range_m: f64,
-    /// Distance at which fog hides half of a surface's colour (default 250 m); fog grows as
-    /// `d / (d + fog_distance)`, which is cheaper than an exponential and looks the same here.
+    /// Distance at which fog hides half of a surface's colour, metres. Default 250; range
+    /// (0, 100000]. Fog grows as `d / (d + fog_distance)`, which is cheaper than an exponential
+    /// and looks the same here.
     pub fog_distance_m: f64,
 }
 
@@ -40,30 +45,35 @@ impl Default for CameraConfig {
     }
 }
 
+/// Largest image side, pixels: five 2048 x 2048 views already take seconds per observation.
+pub const MAX_SIDE: u32 = 2048;
+
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum CameraError {
-    #[error("camera resolution {0}x{1} is invalid: width and height must be between 1 and 2048")]
-    Resolution(u32, u32),
-    #[error("camera field of view {0} degrees is invalid: it must be in (0, 170)")]
-    Fov(f64),
-    #[error("camera range {0} m is invalid: it must be positive and finite")]
-    Range(f64),
+    #[error(transparent)]
+    Setting(#[from] SettingError),
 }
 
 impl CameraConfig {
+    /// Checks every field against its documented range.
     pub fn validate(&self) -> Result<(), CameraError> {
-        if !(1..=2048).contains(&self.width) || !(1..=2048).contains(&self.height) {
-            return Err(CameraError::Resolution(self.width, self.height));
-        }
-        if !(self.hfov_deg > 0.0 && self.hfov_deg < 170.0) {
-            return Err(CameraError::Fov(self.hfov_deg));
-        }
-        if !(self.max_range_m.is_finite() && self.max_range_m > 0.0) {
-            return Err(CameraError::Range(self.max_range_m));
-        }
-        if !(self.fog_distance_m.is_finite() && self.fog_distance_m > 0.0) {
-            return Err(CameraError::Range(self.fog_distance_m));
-        }
+        check_int("camera.width", self.width, 1..=MAX_SIDE)?;
+        check_int("camera.height", self.height, 1..=MAX_SIDE)?;
+        check(
+            "camera.hfov_deg",
+            self.hfov_deg,
+            Interval::open(0.0, 170.0).unit("degrees"),
+        )?;
+        check(
+            "camera.max_range_m",
+            self.max_range_m,
+            Interval::above(0.0, 10_000.0).unit("m"),
+        )?;
+        check(
+            "camera.fog_distance_m",
+            self.fog_distance_m,
+            Interval::above(0.0, 100_000.0).unit("m"),
+        )?;
         Ok(())
     }
 }
@@ -350,7 +360,22 @@ mod tests {
 
     #[test]
     fn bad_camera_config_is_rejected() {
-        assert_eq!(Camera::new(CameraConfig { width: 0, ..Default::default() }).err(), Some(CameraError::Resolution(0, 64)));
-        assert!(Camera::new(CameraConfig { hfov_deg: f64::NAN, ..Default::default() }).is_err());
+        let e = Camera::new(CameraConfig {
+            width: 0,
+            ..Default::default()
+        })
+        .err()
+        .unwrap();
+        assert_eq!(
+            e.to_string(),
+            "camera.width = 0 is outside its range 1..=2048"
+        );
+        assert!(
+            Camera::new(CameraConfig {
+                hfov_deg: f64::NAN,
+                ..Default::default()
+            })
+            .is_err()
+        );
     }
 }

@@ -24,6 +24,7 @@ use crate::config::SimConfig;
 use crate::flight::{Airframe, Controller, Reference};
 use crate::planner::{Obstacles, PlanError, plan};
 use crate::scene::{InstanceKind, Scene};
+use crate::settings::SettingError;
 use crate::trajectory::{BoundaryState, yaw_at};
 use crate::world::World;
 
@@ -45,6 +46,25 @@ pub enum SimError {
     EpisodeOver(String, EndReason),
     #[error(transparent)]
     Measure(#[from] MeasureError),
+    #[error("invalid simulator config: {0}")]
+    Config(#[from] SettingError),
+    /// A bounded search or retry loop ran out of its budget.
+    #[error("{what} gave up after {tries} tries (budget: {budget})")]
+    GaveUp {
+        what: String,
+        tries: u64,
+        budget: String,
+    },
+    #[error(
+        "decision step would need {needed:.0} physics steps ({flight_s:.1} s of trajectory plus {settle_s} s to \
+         settle at airframe.physics_dt = {dt} s), over the budget of {MAX_PHYSICS_STEPS_PER_DECISION} per decision step"
+    )]
+    PhysicsBudget {
+        needed: f64,
+        flight_s: f64,
+        settle_s: f64,
+        dt: f64,
+    },
 }
 
 /// What one decision step returns.
@@ -66,6 +86,33 @@ struct Episode {
     hints: Vec<Option<Hint>>,
     end: Option<EndReason>,
     collided_with: Option<u32>,
+    /// Why the policy failed, when the episode ended with [`EndReason::PolicyError`].
+    error: Option<String>,
+}
+
+/// Most physics steps one decision step may take. Two million is over nine hours of flight at the
+/// default 1/60 s step and 1000 s at the finest; the action, planner and airframe ranges keep
+/// every real hop (minutes of trajectory at the slowest speed, plus at most 60 s of settling)
+/// well inside it, so only a degenerate trajectory reaches it, and then the step fails instead of
+/// running for ever.
+pub const MAX_PHYSICS_STEPS_PER_DECISION: u64 = 2_000_000;
+
+/// Physics steps to fly a trajectory of `flight_s` seconds and then settle for up to `settle_s`
+/// seconds: (flight steps, total steps), or [`SimError::PhysicsBudget`] when the total is over
+/// the budget (or not a number).
+fn physics_steps(flight_s: f64, settle_s: f64, dt: f64) -> Result<(u32, u32), SimError> {
+    let flight = (flight_s / dt).ceil();
+    let needed = flight + (settle_s / dt).ceil();
+    if !(needed >= 0.0 && needed <= MAX_PHYSICS_STEPS_PER_DECISION as f64) {
+        return Err(SimError::PhysicsBudget {
+            needed,
+            flight_s,
+            settle_s,
+            dt,
+        });
+    }
+    // Both are at most the budget, which fits a u32.
+    Ok((flight as u32, needed as u32))
 }
 
 /// One simulated UAV in one scene at a time (scenes are generated on demand from their id).
@@ -81,7 +128,10 @@ pub struct Env {
 }
 
 impl Env {
+    /// Checks `config` ([`SimConfig::validate`]) so that a config built in code is held to the
+    /// same ranges as a loaded one.
     pub fn new(config: SimConfig) -> Result<Self, SimError> {
+        config.validate()?;
         let camera = Camera::new(config.camera.clone())?;
         let controller = Controller::new(config.airframe.clone(), config.controller.clone());
         let (collision_tx, events) = channel();
@@ -177,6 +227,7 @@ impl Env {
             hints: Vec::new(),
             end: None,
             collided_with: None,
+            error: None,
         });
         let state = uav.state(self.world.as_ref().expect("scene loaded"), false);
         Ok(self.observe(&state))
@@ -245,11 +296,12 @@ impl Env {
             info.plan = outcome;
             if let Some(traj) = trajectory {
                 let dt = self.config.airframe.physics_dt;
-                let settle = (self.config.episode.settle_time_s / dt).ceil() as u32;
-                let flight = (traj.duration() / dt).ceil() as u32;
+                // Checked before flying, so a step over budget leaves the world untouched.
+                let (flight, total) =
+                    physics_steps(traj.duration(), self.config.episode.settle_time_s, dt)?;
                 let goal = traj.position(traj.duration());
                 let mut last = p0;
-                for k in 1..=flight + settle {
+                for k in 1..=total {
                     let t = k as f64 * dt;
                     let reference = Reference {
                         position: traj.position(t),
@@ -345,7 +397,20 @@ impl Env {
             metrics,
             trajectory: ep.trajectory.clone(),
             hints: ep.hints.clone(),
+            error: ep.error.clone(),
         })
+    }
+
+    /// Ends the running episode because its policy could not act: the result carries
+    /// [`EndReason::PolicyError`] and `error`, so a failure never scores as a voluntary stop.
+    pub fn end_with_policy_error(&mut self, error: String) -> Result<EpisodeResult, SimError> {
+        let episode = self.episode.as_mut().ok_or(SimError::NoEpisode)?;
+        if let Some(end) = episode.end {
+            return Err(SimError::EpisodeOver(episode.spec.id.clone(), end));
+        }
+        episode.end = Some(EndReason::PolicyError);
+        episode.error = Some(error);
+        self.result()
     }
 
     /// Whether the current episode has ended, and why.
@@ -512,6 +577,48 @@ mod tests {
         e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L2).unwrap();
         let ends: Vec<_> = (0..3).map(|_| e.step(Action::fly(5.0, 0.0, 0.0, 0.0)).unwrap().end_reason).collect();
         assert_eq!(ends, vec![None, None, Some(EndReason::StepLimit)]);
+    }
+
+    #[test]
+    fn a_decision_step_has_a_physics_step_budget() {
+        assert_eq!(physics_steps(1.0, 0.5, 0.25).unwrap(), (4, 6));
+        for (flight, settle) in [(1e9, 1.0), (f64::NAN, 1.0), (1.0, f64::INFINITY)] {
+            let e = physics_steps(flight, settle, 1.0 / 60.0)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("budget of 2000000"), "{e}");
+        }
+        // The longest hop the ranges allow stays far inside the budget: the largest action plus
+        // the largest climb, at the slowest speed and finest step, with the longest settle.
+        let slow = crate::trajectory::TrajectoryLimits {
+            max_speed: 1.0,
+            max_accel: 0.5,
+        };
+        let start = BoundaryState::at_rest(Vector3::zeros());
+        let (rise, end) = (
+            Vector3::new(0.0, 0.0, 50.0),
+            Vector3::new(50.0, 50.0, 100.0),
+        );
+        let traj = crate::trajectory::Trajectory::plan(
+            &start,
+            &[rise],
+            &BoundaryState::at_rest(end),
+            &slow,
+        )
+        .unwrap();
+        let (_, total) = physics_steps(traj.duration(), 60.0, 1.0 / 2000.0).unwrap();
+        assert!(
+            u64::from(total) < MAX_PHYSICS_STEPS_PER_DECISION / 2,
+            "{total} steps"
+        );
+    }
+
+    #[test]
+    fn env_new_holds_code_built_configs_to_the_ranges() {
+        let mut config = SimConfig::default();
+        config.airframe.physics_dt = 1e-7;
+        let e = Env::new(config).err().expect("out of range").to_string();
+        assert!(e.contains("airframe.physics_dt"), "{e}");
     }
 
     #[test]

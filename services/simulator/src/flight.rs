@@ -13,25 +13,29 @@ use rapier3d::glamx::{Quat, Vec3};
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::settings::{Interval, SettingError, check};
 use crate::world::{UAV_USER_DATA, World, glam_vec, na_vec};
 
-/// Airframe and physics settings (defaults documented per field).
+/// Airframe and physics settings (defaults and ranges documented per field).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct AirframeConfig {
-    /// Mass in kg (default 1.5).
+    /// Mass in kg. Default 1.5; range [0.05, 50] (a toy to a heavy-lift drone).
     pub mass_kg: f64,
-    /// Collider radius in metres (default 0.3, i.e. 0.6 m across).
+    /// Collider radius in metres. Default 0.3 (0.6 m across); range [0.05, 5].
     pub radius_m: f64,
-    /// Gravitational acceleration, m/s^2 (default 9.81).
+    /// Gravitational acceleration, m/s^2. Default 9.81; range [0.1, 50].
     pub gravity: f64,
-    /// Linear drag coefficient in N per m/s (default 0.3).
+    /// Linear drag coefficient in N per m/s. Default 0.3; range [0, 100].
     pub drag_coefficient: f64,
-    /// Maximum collective thrust as a multiple of the weight (default 2.5).
+    /// Maximum collective thrust as a multiple of the weight. Default 2.5; range (1, 10]: at 1 or
+    /// less the UAV cannot climb.
     pub max_thrust_to_weight: f64,
-    /// Maximum tilt from vertical in degrees (default 35).
+    /// Maximum tilt from vertical in degrees. Default 35; range [1, 80] (the tilt limit divides
+    /// by its cosine).
     pub max_tilt_deg: f64,
-    /// Physics time step in seconds (default 1/60).
+    /// Physics time step in seconds. Default 1/60; range [1/2000, 1/60]: coarser steps make the
+    /// controller unstable, finer ones make a decision step cost thousands of physics steps.
     pub physics_dt: f64,
 }
 
@@ -49,50 +53,93 @@ impl Default for AirframeConfig {
     }
 }
 
+/// Finest and coarsest physics step, seconds.
+pub const PHYSICS_DT_RANGE: Interval = Interval::closed(1.0 / 2000.0, 1.0 / 60.0 + 1e-12)
+    .shown("[1/2000, 1/60]")
+    .unit("s");
+
 impl AirframeConfig {
-    /// Every quantity must be positive and finite, and the physics step no coarser than 1/60 s.
-    pub fn validate(&self) -> Result<(), String> {
-        let fields = [
-            ("mass_kg", self.mass_kg),
-            ("radius_m", self.radius_m),
-            ("gravity", self.gravity),
-            ("max_thrust_to_weight", self.max_thrust_to_weight),
-            ("max_tilt_deg", self.max_tilt_deg),
-            ("physics_dt", self.physics_dt),
-        ];
-        if let Some((name, v)) = fields.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
-            return Err(format!("airframe.{name} = {v} must be positive and finite"));
-        }
-        if !(self.drag_coefficient.is_finite() && self.drag_coefficient >= 0.0) {
-            return Err(format!("airframe.drag_coefficient = {} must be non-negative", self.drag_coefficient));
-        }
-        if self.physics_dt > 1.0 / 60.0 + 1e-12 {
-            return Err(format!("airframe.physics_dt = {} s is coarser than 1/60 s", self.physics_dt));
-        }
-        if self.max_thrust_to_weight <= 1.0 {
-            return Err(format!("airframe.max_thrust_to_weight = {} cannot lift the UAV", self.max_thrust_to_weight));
-        }
-        Ok(())
+    /// Checks every field against its documented range.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        check(
+            "airframe.mass_kg",
+            self.mass_kg,
+            Interval::closed(0.05, 50.0).unit("kg"),
+        )?;
+        check(
+            "airframe.radius_m",
+            self.radius_m,
+            Interval::closed(0.05, 5.0).unit("m"),
+        )?;
+        check(
+            "airframe.gravity",
+            self.gravity,
+            Interval::closed(0.1, 50.0).unit("m/s^2"),
+        )?;
+        check(
+            "airframe.drag_coefficient",
+            self.drag_coefficient,
+            Interval::closed(0.0, 100.0).unit("N s/m"),
+        )?;
+        check(
+            "airframe.max_thrust_to_weight",
+            self.max_thrust_to_weight,
+            Interval::above(1.0, 10.0),
+        )?;
+        check(
+            "airframe.max_tilt_deg",
+            self.max_tilt_deg,
+            Interval::closed(1.0, 80.0).unit("degrees"),
+        )?;
+        check("airframe.physics_dt", self.physics_dt, PHYSICS_DT_RANGE)
     }
 }
 
-/// Controller gains (defaults documented per field).
+/// Controller gains (defaults and ranges documented per field). The upper ends keep each loop
+/// stable under the explicit integration of the coarsest physics step (1/60 s): a rate-type gain
+/// `k` needs `k dt <= 1` and a stiffness-type gain `k dt^2 <= 1`; finer steps only add margin.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct ControllerGains {
-    /// Position gain, 1/s^2 (default 6).
+    /// Position gain, 1/s^2. Default 6; range (0, 100].
     pub position: f64,
-    /// Velocity gain, 1/s (default 4.5).
+    /// Velocity gain, 1/s. Default 4.5; range (0, 60].
     pub velocity: f64,
-    /// Attitude gain, 1/s^2 (default 120).
+    /// Attitude gain, 1/s^2. Default 120; range (0, 3600].
     pub attitude: f64,
-    /// Angular-rate gain, 1/s (default 18).
+    /// Angular-rate gain, 1/s. Default 18; range (0, 60].
     pub rate: f64,
 }
 
 impl Default for ControllerGains {
     fn default() -> Self {
         Self { position: 6.0, velocity: 4.5, attitude: 120.0, rate: 18.0 }
+    }
+}
+
+impl ControllerGains {
+    /// Checks every gain against its documented range.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        check(
+            "controller.position",
+            self.position,
+            Interval::above(0.0, 100.0).unit("1/s^2"),
+        )?;
+        check(
+            "controller.velocity",
+            self.velocity,
+            Interval::above(0.0, 60.0).unit("1/s"),
+        )?;
+        check(
+            "controller.attitude",
+            self.attitude,
+            Interval::above(0.0, 3600.0).unit("1/s^2"),
+        )?;
+        check(
+            "controller.rate",
+            self.rate,
+            Interval::above(0.0, 60.0).unit("1/s"),
+        )
     }
 }
 

@@ -13,24 +13,32 @@ use rapier3d::parry::query::ShapeCastOptions;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::settings::{Interval, SettingError, check, check_list};
 use crate::trajectory::{BoundaryState, Trajectory, TrajectoryError, TrajectoryLimits};
 use crate::world::{World, glam_vec};
 
-/// Planner settings (defaults documented per field).
+/// Planner settings (defaults and ranges documented per field).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlannerConfig {
-    /// Speed and acceleration limits (default 10 m/s, 6 m/s^2).
+    /// Speed and acceleration limits. Default 10 m/s and 6 m/s^2; ranges `max_speed` [1, 30] m/s
+    /// and `max_accel` [0.5, 20] m/s^2 (the lower ends bound how long one hop takes). A partial
+    /// table keeps these defaults for the field it leaves out.
+    #[serde(deserialize_with = "partial_limits")]
     pub limits: TrajectoryLimits,
-    /// Extra distance kept from obstacles on top of the UAV's radius (default 0.5 m).
+    /// Extra distance kept from obstacles on top of the UAV's radius. Default 0.5 m; range [0, 5].
     pub clearance_m: f64,
-    /// Climb heights tried when the direct path is blocked (default 3 and 6 m).
+    /// Climb heights tried when the direct path is blocked. Default 3 and 6 m; at most
+    /// [`MAX_CANDIDATES`] entries, each in (0, 50] m.
     pub climb_m: Vec<f64>,
-    /// Fractions of the hop tried when shortening (default 0.6 and 0.3).
+    /// Fractions of the hop tried when shortening. Default 0.6 and 0.3; at most
+    /// [`MAX_CANDIDATES`] entries, each in (0, 1).
     pub shorten: Vec<f64>,
-    /// Sideways offsets tried, each to both sides (default 3 and 6 m).
+    /// Sideways offsets tried, each to both sides. Default 3 and 6 m; at most [`MAX_CANDIDATES`]
+    /// entries, each in (0, 50] m.
     pub side_step_m: Vec<f64>,
-    /// Longest straight piece between swept-shape checks (default 1 m).
+    /// Longest straight piece between swept-shape checks. Default 1 m; range [0.05, 10] (a sweep
+    /// is capped at [`MAX_SWEEP_PIECES`] pieces whatever the step).
     pub check_step_m: f64,
     /// Check trajectories against the world and re-plan (default true). With false the commanded
     /// waypoint is flown blindly, for ablations and collision tests.
@@ -51,6 +59,78 @@ impl Default for PlannerConfig {
     }
 }
 
+/// Most entries in each re-plan candidate list: each one costs a swept check per decision step.
+pub const MAX_CANDIDATES: usize = 8;
+/// Most pieces one swept-shape check is split into.
+pub const MAX_SWEEP_PIECES: usize = 2000;
+
+impl PlannerConfig {
+    /// Checks every field against its documented range.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        check(
+            "planner.limits.max_speed",
+            self.limits.max_speed,
+            Interval::closed(1.0, 30.0).unit("m/s"),
+        )?;
+        check(
+            "planner.limits.max_accel",
+            self.limits.max_accel,
+            Interval::closed(0.5, 20.0).unit("m/s^2"),
+        )?;
+        check(
+            "planner.clearance_m",
+            self.clearance_m,
+            Interval::closed(0.0, 5.0).unit("m"),
+        )?;
+        check_list(
+            "planner.climb_m",
+            &self.climb_m,
+            MAX_CANDIDATES,
+            Interval::above(0.0, 50.0).unit("m"),
+        )?;
+        check_list(
+            "planner.shorten",
+            &self.shorten,
+            MAX_CANDIDATES,
+            Interval::open(0.0, 1.0),
+        )?;
+        check_list(
+            "planner.side_step_m",
+            &self.side_step_m,
+            MAX_CANDIDATES,
+            Interval::above(0.0, 50.0).unit("m"),
+        )?;
+        check(
+            "planner.check_step_m",
+            self.check_step_m,
+            Interval::closed(0.05, 10.0).unit("m"),
+        )
+    }
+
+    /// How many candidate trajectories one [`plan`] call may try.
+    pub fn candidate_budget(&self) -> usize {
+        1 + self.climb_m.len() + self.shorten.len() + 2 * self.side_step_m.len()
+    }
+}
+
+/// `[planner.limits]` with either field left out takes that field from [`PlannerConfig`]'s
+/// default, not from [`TrajectoryLimits`]'s (which differs): a default never replaces a given
+/// value, and the planner's documented default is what a missing field means.
+fn partial_limits<'de, D: serde::Deserializer<'de>>(d: D) -> Result<TrajectoryLimits, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Partial {
+        max_speed: Option<f64>,
+        max_accel: Option<f64>,
+    }
+    let p = Partial::deserialize(d)?;
+    let default = PlannerConfig::default().limits;
+    Ok(TrajectoryLimits {
+        max_speed: p.max_speed.unwrap_or(default.max_speed),
+        max_accel: p.max_accel.unwrap_or(default.max_accel),
+    })
+}
+
 /// A collision-checked trajectory and how it was found.
 #[derive(Debug, Clone)]
 pub struct Plan {
@@ -62,8 +142,11 @@ pub struct Plan {
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum PlanError {
-    #[error("no collision-free trajectory to the waypoint (tried climbing, shortening and side-stepping)")]
-    Blocked,
+    #[error(
+        "no collision-free trajectory to the waypoint: re-planning gave up after {tried} candidates \
+         (budget: the direct path plus planner.climb_m, planner.shorten and both sides of planner.side_step_m)"
+    )]
+    Blocked { tried: usize },
     #[error(transparent)]
     Trajectory(#[from] TrajectoryError),
 }
@@ -95,7 +178,9 @@ impl Obstacles<'_> {
         let ball = Ball::new((self.radius + clearance) as f32);
         let query = self.query();
         let length_estimate = traj.max_speed() * traj.duration();
-        let n = ((length_estimate / step).ceil() as usize).clamp(4 * traj.segment_count(), 2000);
+        // Float-to-int casts saturate (NaN gives 0), so the clamp always yields a bounded count.
+        let n = ((length_estimate / step).ceil() as usize)
+            .clamp(4 * traj.segment_count(), MAX_SWEEP_PIECES);
         let options = ShapeCastOptions {
             max_time_of_impact: 1.0,
             target_distance: 0.0,
@@ -149,10 +234,10 @@ pub fn plan(
     for &h in &cfg.climb_m {
         // Rise first, then fly over at the higher altitude.
         let (rise, high_goal) = (p0 + up * h, goal + up * h);
-        if obstacles.point_is_free(&high_goal, cfg.clearance_m) {
-            if let Some(t) = attempt(&[rise], high_goal)? {
-                return replanned(t, high_goal);
-            }
+        if obstacles.point_is_free(&high_goal, cfg.clearance_m)
+            && let Some(t) = attempt(&[rise], high_goal)?
+        {
+            return replanned(t, high_goal);
         }
     }
     for &f in &cfg.shorten {
@@ -172,7 +257,9 @@ pub fn plan(
             }
         }
     }
-    Err(PlanError::Blocked)
+    Err(PlanError::Blocked {
+        tried: cfg.candidate_budget(),
+    })
 }
 
 #[cfg(test)]
@@ -248,6 +335,6 @@ mod tests {
         let world = World::new(box_scene(&walls));
         let start = BoundaryState::at_rest(Vector3::from(c.map(|v| v as f64)));
         let r = plan(&obstacles(&world), &start, Vector3::new(110.0, 100.0, 20.0), &[], &PlannerConfig::default());
-        assert_eq!(r.unwrap_err(), PlanError::Blocked);
+        assert_eq!(r.unwrap_err(), PlanError::Blocked { tried: 9 });
     }
 }

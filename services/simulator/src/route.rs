@@ -51,6 +51,50 @@ pub fn climb_cruise_descend(world: &World, start: Vec3, target: &Instance, spaci
     densify(&corners, spacing)
 }
 
+/// Bearings tried for a scripted episode's start before giving up on a target.
+pub const START_DRAWS: usize = 64;
+
+/// A scripted episode towards `target`: start on the ground `distance` metres away (bearing chosen
+/// by `seed`, redrawn until the spot is open ground), instruction naming the target, and the
+/// climb-cruise-descend reference path. `None` when all [`START_DRAWS`] bearings are blocked.
+pub fn scripted_episode(
+    world: &World,
+    target: &Instance,
+    distance: f64,
+    seed: u64,
+) -> Option<openvln_schemas::EpisodeSpec> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ u64::from(target.id) << 20);
+    let t = Vector3::new(target.position[0] as f64, target.position[1] as f64, 0.0);
+    for _ in 0..START_DRAWS {
+        let bearing: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+        let p = t + Vector3::new(bearing.cos(), bearing.sin(), 0.0) * distance;
+        if !world.in_bounds(&p, -20.0) || max_height_along(world, &p, &p) > 0.5 {
+            continue;
+        }
+        let start: Vec3 = [p.x, p.y, 0.5];
+        let yaw = (t - p).y.atan2((t - p).x) + rng.random_range(-1.0..1.0);
+        let reference_path = climb_cruise_descend(world, start, target, 2.0);
+        return Some(openvln_schemas::EpisodeSpec {
+            id: format!("scene{}-object{}-{seed}", world.scene().id, target.id),
+            scene: world.scene().id,
+            split: None,
+            start: openvln_schemas::Pose::level(start, yaw),
+            instruction: format!(
+                "Take off and fly to the {} {}.",
+                target.colour, target.category
+            ),
+            target: openvln_schemas::TargetObject {
+                instance_id: target.id,
+                category: target.category.clone(),
+                position: target.position.map(|v| v as f64),
+            },
+            reference_path,
+        });
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -84,37 +128,4 @@ mod tests {
         assert!((top - 90.0).abs() < 1e-6, "cruise at {top}");
         assert_eq!(path.last(), Some(&[200.0, 100.0, 10.0]));
     }
-}
-
-/// A scripted episode towards `target`: start on the ground `distance` metres away (bearing chosen
-/// by `seed`, retried until the spot is open ground), instruction naming the target, and the
-/// climb-cruise-descend reference path.
-pub fn scripted_episode(world: &World, target: &Instance, distance: f64, seed: u64) -> Option<openvln_schemas::EpisodeSpec> {
-    use rand::{Rng, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ u64::from(target.id) << 20);
-    let t = Vector3::new(target.position[0] as f64, target.position[1] as f64, 0.0);
-    for _ in 0..64 {
-        let bearing: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-        let p = t + Vector3::new(bearing.cos(), bearing.sin(), 0.0) * distance;
-        if !world.in_bounds(&p, -20.0) || max_height_along(world, &p, &p) > 0.5 {
-            continue;
-        }
-        let start: Vec3 = [p.x, p.y, 0.5];
-        let yaw = (t - p).y.atan2((t - p).x) + rng.random_range(-1.0..1.0);
-        let reference_path = climb_cruise_descend(world, start, target, 2.0);
-        return Some(openvln_schemas::EpisodeSpec {
-            id: format!("scene{}-object{}-{seed}", world.scene().id, target.id),
-            scene: world.scene().id,
-            split: None,
-            start: openvln_schemas::Pose::level(start, yaw),
-            instruction: format!("Take off and fly to the {} {}.", target.colour, target.category),
-            target: openvln_schemas::TargetObject {
-                instance_id: target.id,
-                category: target.category.clone(),
-                position: target.position.map(|v| v as f64),
-            },
-            reference_path,
-        });
-    }
-    None
 }

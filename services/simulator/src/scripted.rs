@@ -19,14 +19,17 @@ pub fn fly_scripted<E: From<SimError>>(
     let bounds = env.config().episode.clone();
     let mut obs = env.reset(spec, level)?;
     on_observation(&obs, false)?;
-    loop {
+    // Every step counts towards `max_steps`, where the environment ends the episode, so the
+    // loop ends by then; the bound only makes that explicit.
+    for _ in 0..bounds.max_steps {
         let outcome = env.step(follow_reference(&obs.state, &path, &bounds))?;
         on_observation(&outcome.observation, outcome.done)?;
         if outcome.done {
-            return Ok(env.result()?);
+            break;
         }
         obs = outcome.observation;
     }
+    Ok(env.result()?)
 }
 
 /// Distance to the path end at which the pilot stops, metres.

@@ -53,9 +53,15 @@ pub fn lots(block: Rect, frontage: [f32; 2], whole_block_share: f32, rng: &mut C
         vec![(0.0, depth)]
     };
     let mut out = Vec::new();
+    // Each lot but the last is at least `frontage[0]` long, so a row holds at most this many; the
+    // bound also stops a degenerate frontage (or float rounding on a huge block) from looping.
+    let max_lots = (len / frontage[0].max(1.0)).ceil() as usize + 1;
     for (d0, d1) in rows {
         let mut s = 0.0;
-        while len - s > 1e-3 {
+        for _ in 0..max_lots {
+            if len - s <= 1e-3 {
+                break;
+            }
             let mut f = rng.random_range(frontage[0]..=frontage[1]);
             if len - s - f < frontage[0] * 0.6 {
                 f = len - s;

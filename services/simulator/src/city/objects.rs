@@ -93,14 +93,29 @@ pub fn populate(
         })
         .collect();
     let target = p.object_count as usize;
+    // The draw budget bounds the pass however crowded the areas get: a full scene makes every
+    // draw fail, and without it an unreachable count would draw for ever.
+    let draws = target.saturating_mul(FILL_TRIES);
     let mut tries = 0;
-    while placed < target && tries < target * FILL_TRIES {
+    while placed < target && tries < draws {
+        if out.primitive_count() >= budget.max_primitives {
+            tracing::debug!(
+                "object placement stopped at {placed} of {target} objects: primitive budget full"
+            );
+            return placed;
+        }
         tries += 1;
         let Some(&k) = weighted(&by_placement, rng) else { break };
         let Some(&ci) = weighted(&pools[k], rng) else { continue };
         if try_place(&cats[ci], PLACEMENTS[k], areas, occ, out, budget, rng) {
             placed += 1;
         }
+    }
+    if placed < target && tries == draws {
+        tracing::debug!(
+            "object placement gave up after {tries} draws (budget {FILL_TRIES} per requested object): \
+             placed {placed} of {target}"
+        );
     }
     placed
 }

@@ -171,7 +171,9 @@ pub fn map_params(id: u32, cfg: &CityConfig) -> Result<MapParams, CityError> {
             square_fraction: cfg.square_fraction * 0.7,
             sea_fraction: 0.28,
             // Quays and piers are large: more objects keep them from looking empty.
-            object_count: cfg.object_count + cfg.object_count / 2,
+            // Saturating: validation caps the count far below overflow, but generation must not
+            // trust that it ran.
+            object_count: cfg.object_count.saturating_add(cfg.object_count / 2),
             placement_weights: [0.15, 0.25, 0.08, 0.1, 0.42],
             facades: pick(&mut rng, colours::WAREHOUSE_FACADES, 3)
                 .into_iter()
@@ -194,7 +196,7 @@ pub fn map_params(id: u32, cfg: &CityConfig) -> Result<MapParams, CityError> {
             garden_tree_density_per_ha: cfg.park_tree_density_per_ha * 0.6,
             placement_weights: [0.08, 0.3, 0.4, 0.12, 0.1],
             // Leave primitive budget for the trees that make this style.
-            object_count: cfg.object_count * 3 / 4,
+            object_count: (u64::from(cfg.object_count) * 3 / 4) as u32,
             facades: colours::HOUSE_FACADES.to_vec(),
             glass: Vec::new(),
             ..base

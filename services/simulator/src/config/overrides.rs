@@ -1,0 +1,228 @@
+//! Reading a TOML config and applying `<PREFIX>SECTION__FIELD=value` environment overrides
+//! (see the parent module for the rules), keeping track of where each value came from so that
+//! errors can name the file or the environment variable.
+
+use std::fmt;
+use std::path::Path;
+
+use serde::de::DeserializeOwned;
+
+use super::ConfigError;
+
+/// Longest override value quoted in an error; the rest is elided.
+const QUOTE_CHARS: usize = 60;
+
+/// One environment override.
+#[derive(Debug, Clone)]
+struct Override {
+    key: String,
+    /// The field path, lower-cased, e.g. `["airframe", "physics_dt"]`.
+    path: Vec<String>,
+    raw: String,
+}
+
+impl Override {
+    fn describe(&self) -> String {
+        let mut quoted: String = self.raw.chars().take(QUOTE_CHARS).collect();
+        if quoted.len() < self.raw.len() {
+            quoted.push_str("...");
+        }
+        format!("environment variable {}={quoted:?}", self.key)
+    }
+}
+
+/// Where a loaded config came from: the file (or the defaults) and the overrides applied to it.
+#[derive(Debug, Clone)]
+pub(crate) struct Origin {
+    base: String,
+    /// The file's own table, to tell a value from the file from a default.
+    file: toml::Table,
+    overrides: Vec<Override>,
+}
+
+impl Origin {
+    /// Where the value of `field` (a dotted path such as `airframe.physics_dt` or
+    /// `planner.climb_m[2]`) came from: the override that set it (or a section above it), else
+    /// the file if it has the field, else the whole description (a check across fields).
+    pub(crate) fn of(&self, field: &str) -> String {
+        let field: Vec<&str> = field
+            .split('[')
+            .next()
+            .unwrap_or(field)
+            .split('.')
+            .collect();
+        let sets = |o: &&Override| {
+            o.path.len() <= field.len() && o.path.iter().zip(&field).all(|(a, b)| a == b)
+        };
+        if let Some(o) = self.overrides.iter().rfind(sets) {
+            return o.describe();
+        }
+        let mut table = Some(&self.file);
+        for (i, key) in field.iter().enumerate() {
+            match table.and_then(|t| t.get(*key)) {
+                Some(toml::Value::Table(inner)) => table = Some(inner),
+                Some(_) if i + 1 == field.len() => return self.base.clone(),
+                _ => break,
+            }
+        }
+        self.to_string()
+    }
+}
+
+impl fmt::Display for Origin {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.base)?;
+        if !self.overrides.is_empty() {
+            let keys: Vec<&str> = self.overrides.iter().map(|o| o.key.as_str()).collect();
+            write!(f, " with {}", keys.join(", "))?;
+        }
+        Ok(())
+    }
+}
+
+/// Reads a TOML config of type `T` from `path` (or the defaults) and applies overrides from `env`
+/// named `<prefix>SECTION__FIELD` (see the module docs). Returns the config and a description of
+/// where it came from, for error messages.
+pub fn load_toml_with_env<T: DeserializeOwned>(
+    path: Option<&Path>,
+    prefix: &str,
+    env: impl IntoIterator<Item = (String, String)>,
+) -> Result<(T, String), ConfigError> {
+    load(path, prefix, env).map(|(config, origin)| (config, origin.to_string()))
+}
+
+pub(crate) fn load<T: DeserializeOwned>(
+    path: Option<&Path>,
+    prefix: &str,
+    env: impl IntoIterator<Item = (String, String)>,
+) -> Result<(T, Origin), ConfigError> {
+    let (base_table, base) = match path {
+        Some(p) => {
+            let name = p.display().to_string();
+            let text = std::fs::read_to_string(p).map_err(|source| ConfigError::Read {
+                path: name.clone(),
+                source,
+            })?;
+            let table: toml::Table =
+                text.parse()
+                    .map_err(|e: toml::de::Error| ConfigError::Parse {
+                        path: name.clone(),
+                        message: e.to_string(),
+                    })?;
+            (table, name)
+        }
+        None => (toml::Table::new(), "defaults".to_string()),
+    };
+    let mut overrides: Vec<Override> = env
+        .into_iter()
+        .filter_map(|(key, raw)| {
+            let path = key
+                .strip_prefix(prefix)?
+                .split("__")
+                .map(|s| s.to_ascii_lowercase())
+                .collect();
+            Some(Override { key, path, raw })
+        })
+        .collect();
+    // The environment's order is unspecified; sorting makes "which of two spellings of one
+    // field wins" reproducible.
+    overrides.sort_by(|a, b| a.key.cmp(&b.key));
+    let origin = Origin {
+        base,
+        file: base_table.clone(),
+        overrides,
+    };
+    let with = |overrides: &[Override]| {
+        let mut table = base_table.clone();
+        for o in overrides {
+            apply(&mut table, &o.path, parse_value(&o.raw));
+        }
+        deserialize::<T>(table)
+    };
+    let message = match with(&origin.overrides) {
+        Ok(config) => return Ok((config, origin)),
+        Err(message) => message,
+    };
+    // Blame precisely: the file alone, else the first override that breaks it on its own.
+    if let Err(message) = with(&[]) {
+        return Err(ConfigError::Invalid {
+            origin: origin.base,
+            message,
+        });
+    }
+    for o in &origin.overrides {
+        if let Err(message) = with(std::slice::from_ref(o)) {
+            return Err(ConfigError::Invalid {
+                origin: o.describe(),
+                message,
+            });
+        }
+    }
+    Err(ConfigError::Invalid {
+        origin: origin.to_string(),
+        message,
+    })
+}
+
+fn deserialize<T: DeserializeOwned>(table: toml::Table) -> Result<T, String> {
+    // toml puts the field path on a second line; one line reads better after "error: ".
+    toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| {
+            e.to_string()
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect::<Vec<_>>()
+                .join(" ")
+        })
+}
+
+/// An override's value: exactly one TOML value, else the raw text as a string (so
+/// `OPENVLN_SIM__X=abc` is the string "abc", and `5\nother = 1` is not silently half-read).
+fn parse_value(raw: &str) -> toml::Value {
+    match format!("v = {raw}").parse::<toml::Table>() {
+        Ok(mut table) if table.len() == 1 => table
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(raw.to_string())),
+        _ => toml::Value::String(raw.to_string()),
+    }
+}
+
+/// Sets `path` in `table` to `value`; a table value is merged into an existing table, so an
+/// override of a whole section keeps the section's other fields.
+fn apply(table: &mut toml::Table, path: &[String], value: toml::Value) {
+    match path {
+        [] => {}
+        [last] => match (table.get_mut(last), value) {
+            (Some(toml::Value::Table(existing)), toml::Value::Table(new)) => merge(existing, new),
+            (_, value) => {
+                table.insert(last.clone(), value);
+            }
+        },
+        [first, rest @ ..] => {
+            let entry = table
+                .entry(first.clone())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            if !entry.is_table() {
+                // A plain value where the path needs a table: the override wins, and the type
+                // error that follows names it.
+                *entry = toml::Value::Table(toml::Table::new());
+            }
+            if let toml::Value::Table(inner) = entry {
+                apply(inner, rest, value);
+            }
+        }
+    }
+}
+
+fn merge(into: &mut toml::Table, from: toml::Table) {
+    for (key, value) in from {
+        match (into.get_mut(&key), value) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+            (_, value) => {
+                into.insert(key, value);
+            }
+        }
+    }
+}
