@@ -17,7 +17,8 @@ pub struct Common {
     /// Directory written by `openvln dataset generate`.
     #[arg(long, default_value = "data/openvln-city")]
     data: PathBuf,
-    /// Training config (TOML); defaults apply to everything it leaves out.
+    /// Training config (TOML); defaults apply to everything it leaves out. Every setting is
+    /// checked against its documented range before any work starts.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Simulator config (TOML).

@@ -27,7 +27,9 @@ use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
+use crate::config::{Checks, LOG_STD, MAX_BATCH, MAX_EPOCHS, MAX_STEPS, MAX_WIDTH};
 use crate::curves::CurveWriter;
+use crate::guard::{TrainStep, optimise};
 use crate::imitation::{ImitationConfig, imitation_loss, label_tensors};
 use crate::instructions::InstructionBank;
 use crate::samples::Trajectory;
@@ -39,22 +41,23 @@ pub const KIND: &str = "cma";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CmaTrainConfig {
-    /// The architecture (default [`CmaConfig::default`]: width 64).
+    /// The architecture (default [`CmaConfig::default`]: width 64): `dim` even, in [2, 4096];
+    /// `init_log_std` in [-10, 2].
     pub model: CmaConfig,
     /// The optimiser (default lr 1e-3 and gradient norm clipped to 1.0: a small recurrent model
-    /// trained from scratch wants a larger step than the paper's fine-tuning lr of 1e-4). A
-    /// partial `[cma.adam]` table fills its missing keys from `AdamConfig`'s own defaults (lr
-    /// 1e-4, clip 0.5), so set `lr` and `max_grad_norm` there explicitly.
+    /// trained from scratch wants a larger step than the paper's fine-tuning lr of 1e-4; ranges
+    /// on [`AdamConfig`], lr in (0, 1]). Loaded through [`crate::config::TrainConfig`], a partial
+    /// `[cma.adam]` table keeps these defaults for the keys it leaves out.
     pub adam: AdamConfig,
-    /// Passes over the trajectories (default 8).
+    /// Passes over the trajectories (default 8). Range [1, 100000].
     pub epochs: usize,
-    /// Episodes unrolled side by side per batch (default 8).
+    /// Episodes unrolled side by side per batch (default 8). Range [1, 65536].
     pub episodes_per_batch: usize,
     /// Truncated-BPTT window: decision steps per optimiser step (default 25, an eighth of the
-    /// 200-step limit).
+    /// 200-step limit). Range [1, 10000].
     pub truncate: usize,
-    /// Loss weights (default [`ImitationConfig::default`]; its grounding terms are unused: CMA has
-    /// no grounding map).
+    /// Loss weights (default [`ImitationConfig::default`], each finite and >= 0; its grounding
+    /// terms are unused: CMA has no grounding map).
     pub imitation: ImitationConfig,
     /// Seeds the initial weights and the episode order (default 0).
     pub seed: u64,
@@ -71,6 +74,24 @@ impl Default for CmaTrainConfig {
             imitation: ImitationConfig::default(),
             seed: 0,
         }
+    }
+}
+
+impl CmaTrainConfig {
+    /// The ranges documented on the fields (see [`crate::config`]).
+    pub fn check(&self, c: &mut Checks) {
+        c.section("model", |c| {
+            let dim = self.model.dim;
+            if dim % 2 == 1 || !(2..=MAX_WIDTH).contains(&dim) {
+                c.fail("dim", dim, format!("even, in [2, {MAX_WIDTH}]"));
+            }
+            c.real("init_log_std", self.model.init_log_std, LOG_STD);
+        });
+        c.adam("adam", &self.adam);
+        c.count("epochs", self.epochs, 1, MAX_EPOCHS);
+        c.count("episodes_per_batch", self.episodes_per_batch, 1, MAX_BATCH);
+        c.count("truncate", self.truncate, 1, MAX_STEPS);
+        c.imitation("imitation", &self.imitation);
     }
 }
 
@@ -107,7 +128,9 @@ impl Totals {
 
 /// Trains the CMA baseline on `trajectories` by imitation and saves it (weights, sidecar of kind
 /// [`KIND`], optimizer state) into `out`, with the per-epoch curves in `out/curves.csv`.
-/// `on_epoch(epoch, loss)` is called after each epoch (1-based).
+/// `on_epoch(epoch, loss)` is called after each epoch (1-based). Stops with
+/// [`LearnError::NonFinite`] (stage `cma`, epoch, batch, window) at the first non-finite loss,
+/// gradient or parameter, before any checkpoint is written.
 pub fn train_cma(
     trajectories: &[Trajectory],
     scale: &ActionScale,
@@ -138,9 +161,9 @@ pub fn train_cma(
         let epoch_start = Instant::now();
         order.shuffle(&mut rng);
         let mut totals = Totals::default();
-        for chunk in order.chunks(config.episodes_per_batch) {
+        for (b, chunk) in order.chunks(config.episodes_per_batch).enumerate() {
             let batch: Vec<&Trajectory> = chunk.iter().map(|&i| episodes[i]).collect();
-            train_batch(&net, &mut adam, &batch, scale, config, &device, &mut totals)?;
+            train_batch(&net, &mut adam, &batch, scale, config, &device, &mut totals).map_err(|e| e.within("batch", b + 1).within("epoch", epoch))?;
         }
         final_loss = totals.mean(totals.loss);
         let rate = totals.samples as f64 / epoch_start.elapsed().as_secs_f64().max(1e-9);
@@ -178,7 +201,8 @@ pub fn train_cma(
     })
 }
 
-/// Unrolls one batch of episodes with truncated BPTT, one Adam step per window.
+/// Unrolls one batch of episodes with truncated BPTT, one Adam step per window (a non-finite
+/// error names the window; the caller adds epoch and batch).
 fn train_batch(
     net: &CmaNet,
     adam: &mut Adam,
@@ -190,7 +214,7 @@ fn train_batch(
 ) -> Result<(), LearnError> {
     let longest = episodes.iter().map(|e| e.steps.len()).max().unwrap_or(0);
     let mut h = net.initial_state(episodes.len(), device)?;
-    for start in (0..longest).step_by(config.truncate) {
+    for (w, start) in (0..longest).step_by(config.truncate).enumerate() {
         let end = (start + config.truncate).min(longest);
         // The text is re-encoded per window: the previous window's Adam step changed the encoder.
         let mut text: Option<TextMemory> = None;
@@ -212,11 +236,11 @@ fn train_batch(
         let dist = concat(&dists)?;
         let (u, stop) = label_tensors(&labels, device)?;
         let loss = imitation_loss(&dist, &u, &stop, None, scale, &config.imitation)?;
-        adam.step(&loss.total.backward()?)?;
+        let stepped = optimise(adam, &loss.total, "imitation", || TrainStep::new("cma", &[("window", w + 1)]))?;
         h = h.detach();
         let n = labels.len() as f64;
         totals.samples += labels.len();
-        totals.loss += n * loss.total.to_scalar::<f32>()? as f64;
+        totals.loss += n * stepped.loss;
         totals.distance += n * loss.distance;
         totals.direction += n * loss.direction;
         totals.yaw += n * loss.yaw;
@@ -464,5 +488,27 @@ mod tests {
         assert!(toml::from_str::<CmaTrainConfig>("epoch = 3").is_err());
         let round: CmaTrainConfig = toml::from_str(&toml::to_string(&CmaTrainConfig::default()).unwrap()).unwrap();
         assert_eq!(round, CmaTrainConfig::default());
+    }
+
+    #[test]
+    fn a_blown_up_run_stops_and_writes_no_checkpoint() {
+        let bank = InstructionBank::hashed(&TEXTS);
+        let data = trajectories(&bank);
+        let config = CmaTrainConfig {
+            model: CmaConfig { dim: 16, ..Default::default() },
+            adam: AdamConfig { lr: 1e30, max_grad_norm: 1.0, ..Default::default() },
+            epochs: 4,
+            episodes_per_batch: 2,
+            truncate: 4,
+            ..Default::default()
+        };
+        let dir = std::env::temp_dir().join(format!("openvln-cma-nan-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let e = train_cma(&data, &ActionScale::default(), &config, &dir, &mut |_, _| {}).unwrap_err().to_string();
+        assert!(e.contains("cma") && e.contains("epoch ") && e.contains("window ") && e.contains('`'), "{e}");
+        assert!(!dir.join(checkpoint::WEIGHTS).exists() && !dir.join(checkpoint::SIDECAR).exists(), "no checkpoint");
+        let csv = std::fs::read_to_string(dir.join("curves.csv")).unwrap();
+        assert!(!csv.to_lowercase().contains("nan") && !csv.contains("inf"), "{csv}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -26,10 +26,14 @@ impl CurveWriter {
     }
 
     /// Writes one row; metrics not named in `values` are left empty. Unknown names are an error
-    /// (a typo would otherwise silently drop a curve).
+    /// (a typo would otherwise silently drop a curve), and so is a non-finite value: the row is
+    /// not written (the training stages stop before that; this is the last line of defence).
     pub fn row(&mut self, step: u64, values: &[(&str, f64)]) -> Result<(), LearnError> {
         let mut cells = vec![String::new(); self.columns.len()];
         for (name, v) in values {
+            if !v.is_finite() {
+                return Err(LearnError::Data(format!("{}: step {step}: {name} = {v} is not finite; row not written", self.path)));
+            }
             let k = self
                 .columns
                 .iter()
@@ -55,5 +59,17 @@ mod tests {
         assert!(w.row(3, &[("lost", 1.0)]).is_err());
         drop(w);
         assert_eq!(std::fs::read_to_string(&p).unwrap(), "step,loss,val_sr\n1,0.5,\n2,0.25,10\n");
+    }
+
+    #[test]
+    fn non_finite_values_are_refused() {
+        let p = std::env::temp_dir().join(format!("openvln-curves-nan-{}/curves.csv", std::process::id()));
+        let mut w = CurveWriter::create(&p, &["loss"]).unwrap();
+        for v in [f64::NAN, f64::INFINITY] {
+            let e = w.row(1, &[("loss", v)]).unwrap_err().to_string();
+            assert!(e.contains("loss") && e.contains("step 1"), "{e}");
+        }
+        drop(w);
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "step,loss\n");
     }
 }

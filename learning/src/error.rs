@@ -12,6 +12,12 @@ pub enum LearnError {
     Io { path: String, source: std::io::Error },
     #[error("invalid training config ({origin}): {message}")]
     Config { origin: String, message: String },
+    /// Settings outside their ranges (all of them, each with its key, value, range and origin).
+    #[error("invalid training config:{}", .0.iter().map(|s| format!("\n  {s}")).collect::<String>())]
+    Settings(Vec<crate::config::InvalidSetting>),
+    /// A training stage met a non-finite loss, gradient or parameter and stopped (see `guard`).
+    #[error("{} training stopped at {}: {source}; no checkpoint written", .at.stage, .at.counters())]
+    NonFinite { at: crate::guard::TrainStep, source: openvln_nn::NnError },
     #[error("{0}")]
     Data(String),
 }

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 
+/// The loss weights; every one must be finite and >= 0 (checked with the stage's config).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ImitationConfig {

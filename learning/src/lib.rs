@@ -13,7 +13,8 @@
 //! - [`learned`]: saved policies as harness policies (`checkpoint:PATH`), with optional
 //!   value-guided waypoint selection.
 //! - [`pipeline`]: the stages as runs (what `openvln train ...` calls).
-//! - [`config`]: the TOML config of all stages; [`curves`]: training curves as CSV.
+//! - [`config`]: the TOML config of all stages, checked at load; [`curves`]: training curves as CSV.
+//! - [`guard`]: the non-finite guard of every optimiser step.
 //! - [`bench`]: `openvln bench learn`; [`synthetic`]: generated data for tests and the bench.
 
 pub mod bench;
@@ -21,6 +22,7 @@ pub mod cma;
 pub mod config;
 pub mod curves;
 mod error;
+pub mod guard;
 pub mod imitation;
 pub mod instructions;
 pub mod learned;

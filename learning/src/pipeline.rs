@@ -1,5 +1,9 @@
 //! The stages as runs: each reads episodes and checkpoints, writes a checkpoint directory with
 //! `curves.csv` and `summary.json`. The CLI's `openvln train ...` calls these.
+//!
+//! Each run first checks its config section against the documented ranges (also for configs
+//! built in code), and stops with [`LearnError::NonFinite`] at the first non-finite loss,
+//! gradient or parameter (see [`crate::guard`]): no checkpoint is then written.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -19,6 +23,7 @@ use serde::Serialize;
 
 use crate::LearnError;
 use crate::cma::{CmaTrainConfig, train_cma};
+use crate::config::check_section;
 use crate::curves::CurveWriter;
 use crate::instructions::InstructionBank;
 use crate::learned::{LearnedFactory, policy_row};
@@ -66,9 +71,7 @@ pub struct SftSummary {
 
 /// Stage 1: SFT with optional DAgger rounds; writes the policy checkpoint to `out`.
 pub fn run_sft(data: &RunData, config: &SftConfig, out: &Path, progress: Progress) -> Result<SftSummary, LearnError> {
-    if !(0.0..=1.0).contains(&config.dagger_beta) {
-        return Err(LearnError::Config { origin: "sft".into(), message: format!("dagger_beta {} is not a probability", config.dagger_beta) });
-    }
+    check_section("sft", |c| config.check(c))?;
     let t0 = Instant::now();
     let scale = action_scale(&data.sim.episode);
     let trajs = expert_trajectories(data, config.level, config.seed, progress)?;
@@ -119,6 +122,7 @@ pub struct ValueSummary {
 
 /// Stage 2: the value model on the frozen features of the policy in `encoder_dir`.
 pub fn run_value(data: &RunData, encoder_dir: &Path, config: &ValueTrainConfig, level: openvln_schemas::AssistanceLevel, out: &Path, progress: Progress) -> Result<ValueSummary, LearnError> {
+    check_section("value", |c| config.check(c))?;
     let t0 = Instant::now();
     let (encoder, _) = PolicyModel::load(encoder_dir, &default_device())?;
     let trajs = expert_trajectories(data, level, config.seed, progress)?;
@@ -161,8 +165,15 @@ pub fn validate(data: &RunData, policy: &PolicyModel, level: openvln_schemas::As
     Ok((table.full.success_rate_pct, table.full.spl_pct))
 }
 
+/// The measured entries of a curve row: a NaN from `validate` means "not measured" (an empty
+/// cell), never a value.
+fn measured<'a>(values: &[(&'a str, f64)]) -> Vec<(&'a str, f64)> {
+    values.iter().copied().filter(|(_, v)| !v.is_nan()).collect()
+}
+
 /// Stage 4: PPO + KL fine-tuning of the SFT policy in `sft_dir` with the value model in `value_dir`.
 pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfig, out: &Path, progress: Progress) -> Result<RlSummary, LearnError> {
+    check_section("rl", |c| config.check(c))?;
     let t0 = Instant::now();
     let device = default_device();
     let (policy, _) = PolicyModel::load(sft_dir, &device)?;
@@ -188,9 +199,11 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
     let scale = action_scale(&data.sim.episode);
     let (mut env_steps, mut rollout_s, mut update_s, mut val) = (0usize, 0.0, 0.0, Vec::new());
     let mut timing = crate::rollout::RolloutTiming::default();
-    let (sr0, spl0) = if config.eval_every > 0 { validate(data, &policy, config.level)? } else { (f64::NAN, f64::NAN) };
-    if config.eval_every > 0 {
-        curves.row(0, &[("val_sr", sr0), ("val_spl", spl0)])?;
+    // Without validation episodes nothing is measured (no empty or NaN rows).
+    let validating = config.eval_every > 0 && !data.validation.is_empty();
+    if validating {
+        let (sr0, spl0) = validate(data, &policy, config.level)?;
+        curves.row(0, &measured(&[("val_sr", sr0), ("val_spl", spl0)]))?;
         val.push((0, sr0));
     }
     for it in 1..=config.iterations {
@@ -207,7 +220,8 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
         }
         let tu = Instant::now();
         let critic_only = it <= config.critic_warmup_iterations;
-        let stats = update(&policy, &reference, &mut adam, &rollouts, config, critic_only, config.seed + it as u64)?;
+        let stats =
+            update(&policy, &reference, &mut adam, &rollouts, config, critic_only, config.seed + it as u64).map_err(|e| e.within("iteration", it))?;
         update_s += tu.elapsed().as_secs_f64();
         let steps: usize = rollouts.iter().map(|r| r.steps.len()).sum();
         env_steps += steps;
@@ -231,9 +245,9 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
             ("value_loss", stats.value_loss),
             ("grad_norm", stats.grad_norm),
         ];
-        if config.eval_every > 0 && (it % config.eval_every == 0 || it == config.iterations) {
+        if validating && (it % config.eval_every == 0 || it == config.iterations) {
             let (sr, spl) = validate(data, &policy, config.level)?;
-            row.extend([("val_sr", sr), ("val_spl", spl)]);
+            row.extend(measured(&[("val_sr", sr), ("val_spl", spl)]));
             val.push((it, sr));
         }
         curves.row(it as u64, &row)?;
@@ -260,6 +274,7 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
 
 /// The CMA baseline: imitation on every training episode given in `data.train`.
 pub fn run_cma(data: &RunData, config: &CmaTrainConfig, out: &Path, progress: Progress) -> Result<serde_json::Value, LearnError> {
+    check_section("cma", |c| config.check(c))?;
     let t0 = Instant::now();
     let trajs = expert_trajectories(data, openvln_schemas::AssistanceLevel::L1, config.seed, progress)?;
     let collect_seconds = t0.elapsed().as_secs_f64();

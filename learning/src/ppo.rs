@@ -4,6 +4,7 @@
 
 use candle_core::{Device, Tensor};
 use openvln_nn::distribution::ActionDist;
+use openvln_nn::NonFiniteKind;
 use openvln_nn::features::Batch;
 use openvln_nn::optim::{Adam, AdamConfig};
 use openvln_nn::policy::PolicyModel;
@@ -13,6 +14,8 @@ use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
+use crate::config::{CAP, CLIP, Checks, LOG_STD, MAX_BATCH, MAX_EPISODES, MAX_EPOCHS, MAX_STEPS, NON_NEGATIVE, UNIT};
+use crate::guard::{TrainStep, check_value, optimise};
 use crate::rollout::Rollout;
 use crate::verifier::RewardConfig;
 
@@ -28,50 +31,55 @@ pub enum Objective {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RlConfig {
-    /// Adam (default lr 1e-4, the paper's; global gradient norm clipped at 0.5).
+    /// Adam (default lr 1e-4, the paper's; global gradient norm clipped at 0.5; ranges on
+    /// [`AdamConfig`], lr in (0, 1]). A partial `[rl.adam]` table keeps these defaults for the
+    /// keys it leaves out.
     pub adam: AdamConfig,
-    /// KL(pi || pi_ref) weight beta (default 0.1, the paper's).
+    /// KL(pi || pi_ref) weight beta (default 0.1, the paper's). Finite and >= 0.
     pub beta: f64,
-    /// PPO clip range epsilon (default 0.2).
+    /// PPO clip range epsilon (default 0.2). Range (0, 1].
     pub clip: f64,
-    /// Discount (default 0.99).
+    /// Discount (default 0.99). Range [0, 1].
     pub gamma: f64,
-    /// GAE lambda (default 0.95).
+    /// GAE lambda (default 0.95). Range [0, 1].
     pub gae_lambda: f64,
     /// `gae` (default) or `literal`.
     pub objective: Objective,
     /// Normalise GAE advantages over each iteration's batch (default true; never applied to the
     /// literal objective, whose R_t enter as they are).
     pub normalize_advantages: bool,
-    /// Critic loss weight (default 0.5).
+    /// Critic loss weight (default 0.5). Finite and >= 0.
     pub value_coef: f64,
-    /// Entropy bonus weight (default 0).
+    /// Entropy bonus weight (default 0). Finite and >= 0.
     pub entropy_coef: f64,
-    /// Optimisation passes over each iteration's rollouts (default 4).
+    /// Optimisation passes over each iteration's rollouts (default 4). Range [1, 1000].
     pub update_epochs: usize,
-    /// Steps per minibatch (default 64).
+    /// Steps per minibatch (default 64). Range [2, 65536].
     pub minibatch: usize,
-    /// Iterations of rollouts + update (default 20).
+    /// Iterations of rollouts + update (default 20). Range [1, 100000].
     pub iterations: usize,
     /// First iterations that train only the critic head (default 0). SFT leaves the critic
     /// untrained, so the first advantages are noise; warming it up keeps them from moving the
-    /// policy.
+    /// policy. Range [0, `iterations`].
     pub critic_warmup_iterations: usize,
-    /// Episodes flown per iteration (default 16).
+    /// Episodes flown per iteration (default 16). Range [1, 10000].
     pub episodes_per_iteration: usize,
     /// Decision steps after which a rollout is cut (bootstrapped), default 60 (expert paths take
-    /// about 25 at small scale).
+    /// about 25 at small scale). Range [1, 10000].
     pub max_steps: usize,
     /// Exploration noise: sets the log-std of both the policy and pi_ref at the start of RL
     /// (default none: keep SFT's, about -1.4, i.e. 2.5 m of horizontal noise per waypoint).
+    /// Range [-10, 2] when set.
     pub exploration_log_std: Option<f64>,
     /// Assistance level of the rollouts (default L1).
     pub level: AssistanceLevel,
+    /// Reward terms (defaults and ranges on [`RewardConfig`]).
     pub rewards: RewardConfig,
     /// Validate (deterministic policy, SR) every this many iterations (default 5; 0 = never).
+    /// Range [0, 100000]; without validation episodes nothing is validated.
     pub eval_every: usize,
     /// Episodes of the validation slice (default 24), taken from the training split outside the
-    /// 25% partition, never from a test split.
+    /// 25% partition, never from a test split. Range [0, 100000].
     pub validation_episodes: usize,
     /// Seed of episode sampling and action sampling (default 0).
     pub seed: u64,
@@ -102,6 +110,40 @@ impl Default for RlConfig {
             validation_episodes: 24,
             seed: 0,
         }
+    }
+}
+
+impl RlConfig {
+    /// The ranges documented on the fields (see [`crate::config`]).
+    pub fn check(&self, c: &mut Checks) {
+        c.adam("adam", &self.adam);
+        c.real("beta", self.beta, NON_NEGATIVE);
+        c.real("clip", self.clip, CLIP);
+        c.real("gamma", self.gamma, UNIT);
+        c.real("gae_lambda", self.gae_lambda, UNIT);
+        c.real("value_coef", self.value_coef, NON_NEGATIVE);
+        c.real("entropy_coef", self.entropy_coef, NON_NEGATIVE);
+        c.count("update_epochs", self.update_epochs, 1, 1000);
+        c.count("minibatch", self.minibatch, 2, MAX_BATCH);
+        c.count("iterations", self.iterations, 1, MAX_EPOCHS);
+        if self.critic_warmup_iterations > self.iterations {
+            c.fail("critic_warmup_iterations", self.critic_warmup_iterations, format!("<= rl.iterations ({})", self.iterations));
+        }
+        c.count("episodes_per_iteration", self.episodes_per_iteration, 1, 10_000);
+        c.count("max_steps", self.max_steps, 1, MAX_STEPS);
+        if let Some(s) = self.exploration_log_std {
+            c.real("exploration_log_std", s, LOG_STD);
+        }
+        c.section("rewards", |c| {
+            let r = &self.rewards;
+            c.real("r_level", r.r_level, CAP);
+            c.real("verifier_weight", r.verifier_weight, NON_NEGATIVE);
+            c.real("value_weight", r.value_weight, NON_NEGATIVE);
+            c.real("success_bonus", r.success_bonus, NON_NEGATIVE);
+            c.real("collision_penalty", r.collision_penalty, NON_NEGATIVE);
+        });
+        c.count("eval_every", self.eval_every, 0, MAX_EPOCHS);
+        c.count("validation_episodes", self.validation_episodes, 0, MAX_EPISODES);
     }
 }
 
@@ -153,6 +195,9 @@ struct Flat<'a> {
 
 /// One PPO update of `policy` on `rollouts`, with the KL term toward the frozen `reference`
 /// (the whole algorithm, top to bottom). With `critic_only`, only the critic's loss is applied.
+/// Stops with [`LearnError::NonFinite`] (stage `rl`: rollout and step for a reward, update epoch
+/// and minibatch for a loss, gradient or parameter) at the first non-finite value; the caller
+/// adds the iteration with [`LearnError::within`].
 pub fn update(
     policy: &PolicyModel,
     reference: &PolicyModel,
@@ -168,7 +213,10 @@ pub fn update(
     let device: Device = policy.device();
     // 1. Advantages and returns per rollout.
     let mut flat = Vec::new();
-    for r in rollouts {
+    for (k, r) in rollouts.iter().enumerate() {
+        for (t, s) in r.steps.iter().enumerate() {
+            check_value(s.reward, NonFiniteKind::Value, "reward", || TrainStep::new("rl", &[("rollout", k + 1), ("step", t + 1)]))?;
+        }
         let rewards: Vec<f64> = r.steps.iter().map(|s| s.reward).collect();
         let values: Vec<f64> = r.steps.iter().map(|s| s.critic as f64).collect();
         let terminal = r.steps.last().is_some_and(|s| s.terminal);
@@ -192,9 +240,9 @@ pub fn update(
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut order: Vec<usize> = (0..flat.len()).collect();
     let (mut stats, mut n) = (UpdateStats::default(), 0.0);
-    for _ in 0..config.update_epochs {
+    for epoch in 1..=config.update_epochs {
         order.shuffle(&mut rng);
-        for chunk in order.chunks(config.minibatch.max(2)) {
+        for (minibatch, chunk) in order.chunks(config.minibatch.max(2)).enumerate() {
             let mb: Vec<&Flat> = chunk.iter().map(|&i| &flat[i]).collect();
             let steps: Vec<_> = mb.iter().map(|f| &f.rollout.steps[f.step]).collect();
             let items: Vec<_> = mb.iter().map(|f| (&f.rollout.steps[f.step].obs, f.rollout.instruction.as_ref())).collect();
@@ -222,8 +270,9 @@ pub fn update(
             } else {
                 (((&policy_loss + (&kl_ref * config.beta)?)? + critic_loss)? - (&entropy * config.entropy_coef)?)?
             };
-            // 4. One clipped Adam step.
-            let grad_norm = adam.step(&loss.backward()?)?;
+            // 4. One clipped Adam step (refused when anything is non-finite).
+            let at = || TrainStep::new("rl", &[("epoch", epoch), ("minibatch", minibatch + 1)]);
+            let grad_norm = optimise(adam, &loss, if critic_only { "critic" } else { "ppo" }, at)?.grad_norm;
             // Diagnostics: approx KL(old || new) = E[(r - 1) - log r] (Schulman's k3).
             let approx_kl = ((log_ratio.exp()? - 1.0)? - &log_ratio)?.mean_all()?.to_scalar::<f32>()? as f64;
             let s = |t: &Tensor| -> Result<f64, LearnError> { Ok(t.to_scalar::<f32>()? as f64) };
@@ -384,5 +433,25 @@ mod tests {
         let rewards: Vec<f64> = data.iter().flat_map(|r| r.steps.iter().map(|s| s.reward)).collect();
         let want = -rewards.iter().sum::<f64>() / rewards.len() as f64;
         assert!((s.policy_loss - want).abs() < 1e-5, "{} vs {want}", s.policy_loss);
+    }
+
+    #[test]
+    fn a_non_finite_loss_stops_the_update_naming_stage_step_and_tensor() {
+        let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
+        let data = rollouts(&policy);
+        let reference = policy.duplicate().unwrap();
+        let var = policy.varmap.data().lock().unwrap()["log_std"].clone();
+        var.set(&(var.as_tensor() * f64::NAN).unwrap()).unwrap();
+        let mut adam = Adam::new(&policy.varmap, AdamConfig::default()).unwrap();
+        let e = update(&policy, &reference, &mut adam, &data, &RlConfig::default(), false, 0).unwrap_err().to_string();
+        assert!(e.contains("rl") && e.contains("epoch 1, minibatch 1") && e.contains("loss `ppo`"), "{e}");
+        assert_eq!(adam.steps(), 0);
+        // An infinite reward (r_level = inf on identical features) is named before any update.
+        let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
+        let mut data = rollouts(&policy);
+        data[1].steps[2].reward = f64::INFINITY;
+        let mut adam = Adam::new(&policy.varmap, AdamConfig::default()).unwrap();
+        let e = update(&policy, &reference, &mut adam, &data, &RlConfig::default(), false, 0).unwrap_err().within("iteration", 7).to_string();
+        assert!(e.starts_with("rl training stopped at iteration 7, rollout 2, step 3: value `reward` is not finite (inf)"), "{e}");
     }
 }

@@ -5,6 +5,7 @@
 use std::time::Instant;
 
 use candle_core::{Device, Tensor};
+use openvln_nn::NonFiniteKind;
 use openvln_nn::action::ActionScale;
 use openvln_nn::features::{Batch, PATCHES};
 use openvln_nn::optim::{Adam, AdamConfig};
@@ -15,32 +16,38 @@ use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
+use crate::config::{Checks, HELD_OUT, MAX_BATCH, MAX_EPOCHS, UNIT};
 use crate::curves::CurveWriter;
+use crate::guard::{TrainStep, check_value, optimise};
 use crate::imitation::{ImitationConfig, imitation_loss, label_tensors};
 use crate::samples::{Step, Trajectory};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SftConfig {
+    /// The policy's architecture: `backbone.dim` in [1, 4096] (default 64), `init_log_std` in
+    /// [-10, 2] (default -1.6).
     pub model: PolicyConfig,
-    /// Adam for SFT (default lr 1e-3, gradient norm clipped at 1).
+    /// Adam for SFT (default lr 1e-3, gradient norm clipped at 1; ranges on [`AdamConfig`], lr
+    /// in (0, 1]). A partial `[sft.adam]` table keeps these defaults for the keys it leaves out.
     pub adam: AdamConfig,
+    /// Loss weights (defaults on [`ImitationConfig`]); each finite and >= 0.
     pub imitation: ImitationConfig,
-    /// Passes over the expert data (default 12).
+    /// Passes over the expert data (default 12). Range [1, 100000].
     pub epochs: usize,
-    /// Samples per optimiser step (default 64).
+    /// Samples per optimiser step (default 64). Range [1, 65536].
     pub batch_size: usize,
     /// DAgger rounds after the first fit (default 1; 0 = pure behaviour cloning). Each round
     /// flies the training episodes with the learner mixed in, adds the expert-labelled steps,
-    /// and trains `dagger_epochs` more epochs on everything.
+    /// and trains `dagger_epochs` more epochs on everything. Range [0, 100].
     pub dagger_rounds: usize,
-    /// Probability that a DAgger step flies the learner's action (default 0.5).
+    /// Probability that a DAgger step flies the learner's action (default 0.5). Range [0, 1].
     pub dagger_beta: f64,
-    /// Epochs after each DAgger round (default 4).
+    /// Epochs after each DAgger round (default 4). Range [1, 100000].
     pub dagger_epochs: usize,
     /// Assistance level the data is collected at (default L1: the hint is part of the input).
     pub level: AssistanceLevel,
-    /// Share of trajectories held out to report a validation loss (default 0.1).
+    /// Share of trajectories held out to report a validation loss (default 0.1). Range [0, 1).
     pub validation_fraction: f64,
     /// Seed of initialisation, shuffling and DAgger mixing (default 0).
     pub seed: u64,
@@ -61,6 +68,21 @@ impl Default for SftConfig {
             validation_fraction: 0.1,
             seed: 0,
         }
+    }
+}
+
+impl SftConfig {
+    /// The ranges documented on the fields (see [`crate::config`]).
+    pub fn check(&self, c: &mut Checks) {
+        c.policy_model("model", &self.model);
+        c.adam("adam", &self.adam);
+        c.imitation("imitation", &self.imitation);
+        c.count("epochs", self.epochs, 1, MAX_EPOCHS);
+        c.count("batch_size", self.batch_size, 1, MAX_BATCH);
+        c.count("dagger_rounds", self.dagger_rounds, 0, 100);
+        c.real("dagger_beta", self.dagger_beta, UNIT);
+        c.count("dagger_epochs", self.dagger_epochs, 1, MAX_EPOCHS);
+        c.real("validation_fraction", self.validation_fraction, HELD_OUT);
     }
 }
 
@@ -94,7 +116,9 @@ pub struct FitReport {
     pub samples_per_second: f64,
 }
 
-/// Trains `model` on the steps of `train` for `epochs` epochs, logging to `curves`.
+/// Trains `model` on the steps of `train` for `epochs` epochs, logging to `curves`. Stops with
+/// [`LearnError::NonFinite`] (stage `sft`, epoch counted from `epoch_offset`, minibatch) at the
+/// first non-finite loss, gradient or parameter.
 #[allow(clippy::too_many_arguments)]
 pub fn fit(
     model: &PolicyModel,
@@ -121,7 +145,8 @@ pub fn fit(
     for epoch in 0..epochs {
         order.shuffle(&mut rng);
         let (mut sum, mut parts, mut n) = (0.0, [0.0f64; 5], 0usize);
-        for chunk in order.chunks(config.batch_size.max(1)) {
+        let e = epoch_offset + epoch + 1;
+        for (b, chunk) in order.chunks(config.batch_size.max(1)).enumerate() {
             let picked: Vec<_> = chunk.iter().map(|&i| items[i]).collect();
             let lb = labelled_batch(&picked, &device)?;
             let out = model.net.forward(&lb.batch)?;
@@ -133,8 +158,7 @@ pub fn fit(
                 scale,
                 &config.imitation,
             )?;
-            adam.step(&loss.total.backward()?)?;
-            sum += loss.total.to_scalar::<f32>()? as f64;
+            sum += optimise(adam, &loss.total, "imitation", || TrainStep::new("sft", &[("epoch", e), ("minibatch", b + 1)]))?.loss;
             for (p, v) in parts.iter_mut().zip([loss.distance, loss.direction, loss.yaw, loss.stop, loss.grounding]) {
                 *p += v;
             }
@@ -146,15 +170,20 @@ pub fn fit(
             first = mean;
         }
         last = mean;
-        val_loss = if validation.is_empty() { None } else { Some(evaluate_loss(model, validation, scale, config, &device)?) };
-        let e = (epoch_offset + epoch + 1) as u64;
+        val_loss = match validation.is_empty() {
+            true => None,
+            false => {
+                let v = evaluate_loss(model, validation, scale, config, &device)?;
+                Some(check_value(v, NonFiniteKind::Loss, "validation", || TrainStep::new("sft", &[("epoch", e)]))?)
+            }
+        };
         let p = parts.map(|v| v / n as f64);
         let mut row = vec![("loss", mean), ("distance", p[0]), ("direction", p[1]), ("yaw", p[2]), ("stop", p[3]), ("grounding", p[4])];
         if let Some(v) = val_loss {
             row.push(("val_loss", v));
         }
-        curves.row(e, &row)?;
-        on_epoch(epoch_offset + epoch + 1, mean);
+        curves.row(e as u64, &row)?;
+        on_epoch(e, mean);
     }
     Ok(FitReport {
         samples: items.len(),
@@ -222,5 +251,36 @@ mod tests {
         let a = model.net.forward(&lb.batch).unwrap().dist.mean.flatten_all().unwrap().to_vec1::<f32>().unwrap();
         let b = loaded.net.forward(&lb.batch).unwrap().dist.mean.flatten_all().unwrap().to_vec1::<f32>().unwrap();
         assert_eq!(a, b);
+    }
+
+    fn nan_into(model: &PolicyModel, name: &str) {
+        let var = model.varmap.data().lock().unwrap()[name].clone();
+        var.set(&(var.as_tensor() * f64::NAN).unwrap()).unwrap();
+    }
+
+    #[test]
+    fn a_non_finite_loss_stops_the_fit_naming_stage_step_and_tensor() {
+        let trajs = synthetic_trajectories(4, 6, 2);
+        let config = SftConfig { batch_size: 8, ..Default::default() };
+        let dir = std::env::temp_dir().join(format!("openvln-sft-nan-{}", std::process::id()));
+        let run = |model: &PolicyModel, adam: AdamConfig| {
+            let mut adam = Adam::new(&model.varmap, adam).unwrap();
+            let mut curves = CurveWriter::create(&dir.join("curves.csv"), &SFT_COLUMNS).unwrap();
+            let e = fit(model, &mut adam, &trajs, &trajs[..1], &ActionScale::default(), &config, 3, &mut curves, 0, &mut |_, _| {});
+            e.expect_err("a non-finite run fails").to_string()
+        };
+        // An injected NaN: the first loss is NaN, nothing is logged.
+        let model = PolicyModel::new(config.model, 1, &Device::Cpu).unwrap();
+        nan_into(&model, "log_std");
+        let e = run(&model, config.adam);
+        assert!(e.contains("sft") && e.contains("epoch 1, minibatch 1") && e.contains("loss `imitation`"), "{e}");
+        let csv = std::fs::read_to_string(dir.join("curves.csv")).unwrap();
+        assert_eq!(csv.lines().count(), 1, "header only: {csv}");
+        // A learning rate of 1e30 blows up within the first epochs; the error names a tensor.
+        let model = PolicyModel::new(config.model, 1, &Device::Cpu).unwrap();
+        let e = run(&model, AdamConfig { lr: 1e30, ..config.adam });
+        assert!(e.contains("sft") && e.contains("epoch ") && e.contains("minibatch ") && e.contains('`'), "{e}");
+        let csv = std::fs::read_to_string(dir.join("curves.csv")).unwrap();
+        assert!(!csv.to_lowercase().contains("nan") && !csv.contains("inf"), "{csv}");
     }
 }

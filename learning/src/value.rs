@@ -27,7 +27,9 @@ use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
+use crate::config::{Checks, HELD_OUT, MAX_BATCH, MAX_EPOCHS, MAX_WIDTH, NON_NEGATIVE, UNIT};
 use crate::curves::CurveWriter;
+use crate::guard::{TrainStep, optimise};
 use crate::samples::Trajectory;
 
 pub const VALUE_KIND: &str = "value";
@@ -35,24 +37,28 @@ pub const VALUE_KIND: &str = "value";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ValueTrainConfig {
+    /// The head's architecture: `hidden` in [1, 4096] (default 64); `input` in [1, 4096] is
+    /// replaced by the encoder's width when training.
     pub model: ValueConfig,
-    /// Adam for the value head (default lr 1e-3, clip 1).
+    /// Adam for the value head (default lr 1e-3, clip 1; ranges on [`AdamConfig`], lr in
+    /// (0, 1]). A partial `[value.adam]` table keeps these defaults for the keys it leaves out.
     pub adam: AdamConfig,
-    /// Passes over the trajectories (default 60).
+    /// Passes over the trajectories (default 60). Range [1, 100000].
     pub epochs: usize,
-    /// Trajectories per optimiser step (default 16).
+    /// Trajectories per optimiser step (default 16). Range [1, 65536].
     pub episodes_per_batch: usize,
-    /// Discount of Eq. 1 (default 0.99).
+    /// Discount of Eq. 1 (default 0.99). Range [0, 1].
     pub gamma: f64,
     /// Ranking margin per trajectory, spread over its steps (default 0.5: half of [0, 1]).
+    /// Range [0, 1] (values live in [0, 1]).
     pub margin_scale: f64,
-    /// Weight of the ranking term (default 1).
+    /// Weight of the ranking term (default 1). Finite and >= 0.
     pub ranking_weight: f64,
-    /// Weight of the start and success anchors (default 1).
+    /// Weight of the start and success anchors (default 1). Finite and >= 0.
     pub anchor_weight: f64,
-    /// Weight of the literal Eq. 1 term (default 0; see the module docs).
+    /// Weight of the literal Eq. 1 term (default 0; see the module docs). Finite and >= 0.
     pub literal_weight: f64,
-    /// Share of trajectories held out to measure monotonicity (default 0.1).
+    /// Share of trajectories held out to measure monotonicity (default 0.1). Range [0, 1).
     pub validation_fraction: f64,
     /// Seed (default 0).
     pub seed: u64,
@@ -73,6 +79,25 @@ impl Default for ValueTrainConfig {
             validation_fraction: 0.1,
             seed: 0,
         }
+    }
+}
+
+impl ValueTrainConfig {
+    /// The ranges documented on the fields (see [`crate::config`]).
+    pub fn check(&self, c: &mut Checks) {
+        c.section("model", |c| {
+            c.count("input", self.model.input, 1, MAX_WIDTH);
+            c.count("hidden", self.model.hidden, 1, MAX_WIDTH);
+        });
+        c.adam("adam", &self.adam);
+        c.count("epochs", self.epochs, 1, MAX_EPOCHS);
+        c.count("episodes_per_batch", self.episodes_per_batch, 1, MAX_BATCH);
+        c.real("gamma", self.gamma, UNIT);
+        c.real("margin_scale", self.margin_scale, UNIT);
+        c.real("ranking_weight", self.ranking_weight, NON_NEGATIVE);
+        c.real("anchor_weight", self.anchor_weight, NON_NEGATIVE);
+        c.real("literal_weight", self.literal_weight, NON_NEGATIVE);
+        c.real("validation_fraction", self.validation_fraction, HELD_OUT);
     }
 }
 
@@ -178,7 +203,9 @@ pub fn quality(model: &ValueModel, features: &[Tensor]) -> Result<ValueQuality, 
 pub const VALUE_COLUMNS: [&str; 6] = ["value_loss", "ranking", "anchor", "val_monotone_pct", "val_start", "val_end"];
 
 /// Trains a value model on `train` trajectories with features from `encoder`; `encoder_dir` is
-/// recorded so the value model can be loaded with its encoder later.
+/// recorded so the value model can be loaded with its encoder later. Stops with
+/// [`LearnError::NonFinite`] (stage `value`, epoch, minibatch) at the first non-finite loss,
+/// gradient or parameter.
 pub fn train_value(
     encoder: &PolicyModel,
     encoder_dir: &Path,
@@ -201,7 +228,7 @@ pub fn train_value(
     for epoch in 0..config.epochs {
         order.shuffle(&mut rng);
         let (mut sum, mut rank, mut anch, mut n) = (0.0, 0.0, 0.0, 0);
-        for chunk in order.chunks(config.episodes_per_batch.max(1)) {
+        for (b, chunk) in order.chunks(config.episodes_per_batch.max(1)).enumerate() {
             let mut losses = Vec::new();
             for &i in chunk {
                 let (l, r, a) = value_loss(&model.net.forward(&feats[i])?, success[i], config)?;
@@ -211,8 +238,8 @@ pub fn train_value(
                 n += 1;
             }
             let loss = (Tensor::stack(&losses, 0)?.sum_all()? / chunk.len() as f64)?;
-            sum += loss.to_scalar::<f32>()? as f64 * chunk.len() as f64;
-            adam.step(&loss.backward()?)?;
+            let at = || TrainStep::new("value", &[("epoch", epoch + 1), ("minibatch", b + 1)]);
+            sum += optimise(&mut adam, &loss, "value", at)?.loss * chunk.len() as f64;
         }
         let n = n.max(1) as f64;
         let mut row = vec![("value_loss", sum / n), ("ranking", rank / n), ("anchor", anch / n)];
@@ -263,5 +290,19 @@ mod tests {
         let back = ValueModel::load(&dir.join("ckpt"), &Device::Cpu).unwrap();
         let f = trajectory_features(&encoder, &trajs[0], &Device::Cpu).unwrap();
         assert_eq!(model.values(&f).unwrap(), back.values(&f).unwrap());
+    }
+
+    #[test]
+    fn a_blown_up_value_head_stops_training_naming_stage_step_and_tensor() {
+        let trajs = synthetic_trajectories(4, 6, 3);
+        let encoder = PolicyModel::new(Default::default(), 3, &Device::Cpu).unwrap();
+        let dir = std::env::temp_dir().join(format!("openvln-value-nan-{}", std::process::id()));
+        let mut curves = CurveWriter::create(&dir.join("curves.csv"), &VALUE_COLUMNS).unwrap();
+        let mut config = ValueTrainConfig { epochs: 5, episodes_per_batch: 2, ..Default::default() };
+        config.adam.lr = 1e30;
+        let e = train_value(&encoder, &dir, &trajs, &[], &config, &mut curves, &mut |_, _| {}).err().expect("fails").to_string();
+        assert!(e.contains("value") && e.contains("epoch ") && e.contains("minibatch ") && e.contains('`'), "{e}");
+        let csv = std::fs::read_to_string(dir.join("curves.csv")).unwrap();
+        assert!(!csv.to_lowercase().contains("nan") && !csv.contains("inf"), "{csv}");
     }
 }

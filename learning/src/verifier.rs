@@ -14,19 +14,23 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Reward weights and the verifier cap (defaults documented per field).
+/// Reward weights and the verifier cap (defaults and ranges documented per field; checked by
+/// `RlConfig::check`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardConfig {
-    /// Cap of the verifier reward (default 5; the ablation uses 1, 3 and `inf`).
+    /// Cap of the verifier reward (default 5; the ablation uses 1, 3 and `inf`). Range > 0,
+    /// `inf` allowed (no cap).
     pub r_level: f64,
-    /// Weight of the verifier term (default 0.2: one capped step is worth as much as the success bonus / 5).
+    /// Weight of the verifier term (default 0.2: one capped step is worth as much as the success
+    /// bonus / 5). Finite and >= 0.
     pub verifier_weight: f64,
-    /// Weight of the value-progress term (default 5: a full expert trajectory gains about 1 in value).
+    /// Weight of the value-progress term (default 5: a full expert trajectory gains about 1 in
+    /// value). Finite and >= 0.
     pub value_weight: f64,
-    /// Reward at the end of a successful episode (default 5).
+    /// Reward at the end of a successful episode (default 5). Finite and >= 0.
     pub success_bonus: f64,
-    /// Penalty when the UAV collides (default 2).
+    /// Penalty when the UAV collides (default 2). Finite and >= 0.
     pub collision_penalty: f64,
     /// Compare features after removing the mean expert feature (default true; see
     /// `rollout::ExpertReferences`). False is the literal cosine of the raw features.

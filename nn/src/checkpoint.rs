@@ -7,8 +7,8 @@ use std::path::Path;
 use candle_nn::VarMap;
 use serde::{Deserialize, Serialize};
 
-use crate::NnError;
-use crate::optim::Adam;
+use crate::optim::{Adam, check_finite, sorted_vars};
+use crate::{NnError, NonFiniteKind};
 
 pub const FORMAT_VERSION: u32 = 1;
 pub const WEIGHTS: &str = "model.safetensors";
@@ -40,8 +40,16 @@ impl Sidecar {
     }
 }
 
-/// Writes weights, sidecar and (optionally) optimizer state into `dir`, creating it.
+/// Writes weights, sidecar and (optionally) optimizer state into `dir`, creating it. Refuses,
+/// before writing anything, when a weight or an optimizer moment is not finite (the error names
+/// the tensor).
 pub fn save(dir: &Path, varmap: &VarMap, sidecar: &Sidecar, optimizer: Option<&Adam>) -> Result<(), NnError> {
+    for (name, var) in sorted_vars(varmap) {
+        check_finite(NonFiniteKind::Parameter, &name, var.as_tensor())?;
+    }
+    if let Some(opt) = optimizer {
+        opt.check_state()?;
+    }
     std::fs::create_dir_all(dir).map_err(NnError::io(dir))?;
     varmap.save(dir.join(WEIGHTS))?;
     if let Some(opt) = optimizer {
@@ -84,7 +92,7 @@ mod tests {
     use crate::features::Batch;
     use crate::policy::{PolicyConfig, PolicyNet};
     use crate::testing::batch;
-    use candle_core::{DType, Device};
+    use candle_core::{DType, Device, Tensor};
     use candle_nn::VarBuilder;
 
     fn policy() -> (VarMap, PolicyNet) {
@@ -116,5 +124,18 @@ mod tests {
         assert!(err.contains("holds a policy model, expected value"), "{err}");
         let missing = read_sidecar(&dir.join("nope"), "policy").unwrap_err().to_string();
         assert!(missing.contains("model.json"), "{missing}");
+    }
+
+    #[test]
+    fn save_refuses_non_finite_weights_and_writes_nothing() {
+        let dir = std::env::temp_dir().join(format!("openvln-ckpt-nan-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let (vm, _net) = policy();
+        let bad = vm.data().lock().unwrap()["log_std"].clone();
+        bad.set(&Tensor::new(&[0f32, f32::NAN, 0.0, 0.0], &Device::Cpu).unwrap()).unwrap();
+        let side = Sidecar::new("policy", 1, &PolicyConfig::default(), serde_json::json!({}));
+        let err = save(&dir, &vm, &side, None).unwrap_err().to_string();
+        assert!(err.contains("log_std") && err.contains("not finite"), "{err}");
+        assert!(!dir.join(WEIGHTS).exists() && !dir.join(SIDECAR).exists(), "nothing written");
     }
 }

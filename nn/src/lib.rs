@@ -24,7 +24,7 @@ pub mod optim;
 pub mod policy;
 pub mod value;
 
-pub use error::NnError;
+pub use error::{NnError, NonFiniteKind};
 
 /// The device training and inference run on: CUDA 0 when built with the `cuda` feature and a GPU
 /// is present, else the CPU.
