@@ -24,9 +24,19 @@ pub enum EpisodeFileError {
     #[error(transparent)]
     Jsonl(#[from] jsonl::JsonlError),
     #[error("{path}:{line}: episode {id:?}: {reason}")]
-    Invalid { path: String, line: usize, id: String, reason: String },
+    Invalid {
+        path: String,
+        line: usize,
+        id: String,
+        reason: String,
+    },
     #[error("{path}:{line}: episode id {id:?} already appears on line {first}")]
-    Duplicate { path: String, line: usize, id: String, first: usize },
+    Duplicate {
+        path: String,
+        line: usize,
+        id: String,
+        first: usize,
+    },
 }
 
 /// The flight volume episodes must lie in.
@@ -40,7 +50,14 @@ impl Volume {
     pub fn of(config: &SimConfig) -> Self {
         let m = config.episode.bounds_margin_m;
         let [w, h] = config.city.size_m;
-        Self { min: [-m, -m, 0.0], max: [f64::from(w) + m, f64::from(h) + m, config.episode.max_altitude_m] }
+        Self {
+            min: [-m, -m, 0.0],
+            max: [
+                f64::from(w) + m,
+                f64::from(h) + m,
+                config.episode.max_altitude_m,
+            ],
+        }
     }
 
     fn check(&self, what: &str, p: Vec3) -> Result<(), String> {
@@ -48,7 +65,10 @@ impl Volume {
             return Err(format!("{what} {p:?} is not finite"));
         }
         if (0..3).any(|k| p[k] < self.min[k] || p[k] > self.max[k]) {
-            return Err(format!("{what} {p:?} is outside the flight volume {:?}..{:?}", self.min, self.max));
+            return Err(format!(
+                "{what} {p:?} is outside the flight volume {:?}..{:?}",
+                self.min, self.max
+            ));
         }
         Ok(())
     }
@@ -58,7 +78,10 @@ impl Volume {
 pub fn check_episode(spec: &EpisodeSpec, volume: &Volume) -> Result<(), String> {
     check_name("episode id", &spec.id)?;
     if spec.scene >= SCENE_COUNT {
-        return Err(format!("scene {} does not exist (scenes are 0..{SCENE_COUNT})", spec.scene));
+        return Err(format!(
+            "scene {} does not exist (scenes are 0..{SCENE_COUNT})",
+            spec.scene
+        ));
     }
     if !spec.start.is_finite() {
         return Err(format!("start pose {:?} is not finite", spec.start));
@@ -66,14 +89,20 @@ pub fn check_episode(spec: &EpisodeSpec, volume: &Volume) -> Result<(), String> 
     volume.check("start position", spec.start.position)?;
     volume.check("target position", spec.target.position)?;
     if spec.reference_path.len() < 2 {
-        return Err(format!("reference path has {} point(s); it needs at least the start and an end", spec.reference_path.len()));
+        return Err(format!(
+            "reference path has {} point(s); it needs at least the start and an end",
+            spec.reference_path.len()
+        ));
     }
     for (k, &p) in spec.reference_path.iter().enumerate() {
         volume.check(&format!("reference path point {k}"), p)?;
     }
     let length = PathLength::compute(&spec.reference_path);
-    if !(length >= MIN_REFERENCE_LENGTH_M) {
-        return Err(format!("reference path is {length} m long; at least {MIN_REFERENCE_LENGTH_M} m"));
+    // NaN cannot happen (points are finite), but a NaN length must fail too.
+    if length.is_nan() || length < MIN_REFERENCE_LENGTH_M {
+        return Err(format!(
+            "reference path is {length} m long; at least {MIN_REFERENCE_LENGTH_M} m"
+        ));
     }
     if spec.instruction.trim().is_empty() {
         return Err("instruction is empty".into());
@@ -83,20 +112,36 @@ pub fn check_episode(spec: &EpisodeSpec, volume: &Volume) -> Result<(), String> 
 
 /// Reads an episode file and checks every episode in it (ids unique), naming the file and line of
 /// the first problem. Nothing is returned unless every episode is valid.
-pub fn read_episodes(path: &Path, config: &SimConfig) -> Result<Vec<EpisodeSpec>, EpisodeFileError> {
+pub fn read_episodes(
+    path: &Path,
+    config: &SimConfig,
+) -> Result<Vec<EpisodeSpec>, EpisodeFileError> {
     let lines: Vec<(usize, EpisodeSpec)> = jsonl::read_numbered(path, "episode")?;
     check_all(path, &lines, &Volume::of(config))?;
     Ok(lines.into_iter().map(|(_, e)| e).collect())
 }
 
-fn check_all(path: &Path, lines: &[(usize, EpisodeSpec)], volume: &Volume) -> Result<(), EpisodeFileError> {
+fn check_all(
+    path: &Path,
+    lines: &[(usize, EpisodeSpec)],
+    volume: &Volume,
+) -> Result<(), EpisodeFileError> {
     let name = || path.display().to_string();
     let mut seen: HashMap<&str, usize> = HashMap::new();
     for (line, spec) in lines {
-        check_episode(spec, volume)
-            .map_err(|reason| EpisodeFileError::Invalid { path: name(), line: *line, id: spec.id.clone(), reason })?;
+        check_episode(spec, volume).map_err(|reason| EpisodeFileError::Invalid {
+            path: name(),
+            line: *line,
+            id: spec.id.clone(),
+            reason,
+        })?;
         if let Some(&first) = seen.get(spec.id.as_str()) {
-            return Err(EpisodeFileError::Duplicate { path: name(), line: *line, id: spec.id.clone(), first });
+            return Err(EpisodeFileError::Duplicate {
+                path: name(),
+                line: *line,
+                id: spec.id.clone(),
+                first,
+            });
         }
         seen.insert(&spec.id, *line);
     }
@@ -116,13 +161,18 @@ mod tests {
             split: None,
             start: Pose::level([100.0, 100.0, 0.5], 0.0),
             instruction: "fly to the red water tower".into(),
-            target: TargetObject { instance_id: 7, category: "water tower".into(), position: [200.0, 150.0, 5.0] },
+            target: TargetObject {
+                instance_id: 7,
+                category: "water tower".into(),
+                position: [200.0, 150.0, 5.0],
+            },
             reference_path: vec![[100.0, 100.0, 0.5], [190.0, 150.0, 12.0]],
         }
     }
 
     fn dir(name: &str) -> std::path::PathBuf {
-        let d = std::env::temp_dir().join(format!("openvln-episodes-{name}-{}", std::process::id()));
+        let d =
+            std::env::temp_dir().join(format!("openvln-episodes-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         d
     }
@@ -131,20 +181,39 @@ mod tests {
     fn impossible_episodes_are_refused_with_a_reason() {
         let v = Volume::of(&SimConfig::default());
         check_episode(&spec(), &v).unwrap();
-        let cases: Vec<(&str, Box<dyn Fn(&mut EpisodeSpec)>)> = vec![
-            ("outside the flight volume", Box::new(|e| e.reference_path[1] = [1e300, 0.0, 10.0])),
-            ("not finite", Box::new(|e| e.reference_path[0][2] = f64::NAN)),
+        type Edit = Box<dyn Fn(&mut EpisodeSpec)>;
+        let cases: Vec<(&str, Edit)> = vec![
+            (
+                "outside the flight volume",
+                Box::new(|e| e.reference_path[1] = [1e300, 0.0, 10.0]),
+            ),
+            (
+                "not finite",
+                Box::new(|e| e.reference_path[0][2] = f64::NAN),
+            ),
             ("needs at least", Box::new(|e| e.reference_path.truncate(1))),
             ("needs at least", Box::new(|e| e.reference_path.clear())),
-            ("long; at least", Box::new(|e| e.reference_path[1] = e.reference_path[0])),
-            ("target position", Box::new(|e| e.target.position = [500.0, 500.0, -3.0])),
+            (
+                "long; at least",
+                Box::new(|e| e.reference_path[1] = e.reference_path[0]),
+            ),
+            (
+                "target position",
+                Box::new(|e| e.target.position = [500.0, 500.0, -3.0]),
+            ),
             ("start pose", Box::new(|e| e.start.yaw = f64::INFINITY)),
-            ("start position", Box::new(|e| e.start.position = [-400.0, 0.0, 10.0])),
+            (
+                "start position",
+                Box::new(|e| e.start.position = [-400.0, 0.0, 10.0]),
+            ),
             ("does not exist", Box::new(|e| e.scene = 99)),
             ("contains '/'", Box::new(|e| e.id = "../../escaped".into())),
             ("contains '/'", Box::new(|e| e.id = "/abs".into())),
             ("is empty", Box::new(|e| e.id = String::new())),
-            ("instruction is empty", Box::new(|e| e.instruction = " ".into())),
+            (
+                "instruction is empty",
+                Box::new(|e| e.instruction = " ".into()),
+            ),
         ];
         for (want, edit) in cases {
             let mut e = spec();
@@ -162,13 +231,26 @@ mod tests {
         bad.id = "e1".into();
         bad.reference_path[1] = [1e300, 0.0, 0.0];
         jsonl::write(&path, &[spec(), bad]).unwrap();
-        let e = read_episodes(&path, &SimConfig::default()).unwrap_err().to_string();
-        assert!(e.contains("e.jsonl:2") && e.contains("e1") && e.contains("flight volume"), "{e}");
+        let e = read_episodes(&path, &SimConfig::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("e.jsonl:2") && e.contains("e1") && e.contains("flight volume"),
+            "{e}"
+        );
         jsonl::write(&path, &[spec(), spec()]).unwrap();
-        let e = read_episodes(&path, &SimConfig::default()).unwrap_err().to_string();
-        assert!(e.contains("e.jsonl:2") && e.contains("already appears on line 1"), "{e}");
+        let e = read_episodes(&path, &SimConfig::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("e.jsonl:2") && e.contains("already appears on line 1"),
+            "{e}"
+        );
         jsonl::write(&path, &[spec()]).unwrap();
-        assert_eq!(read_episodes(&path, &SimConfig::default()).unwrap(), vec![spec()]);
+        assert_eq!(
+            read_episodes(&path, &SimConfig::default()).unwrap(),
+            vec![spec()]
+        );
     }
 
     proptest! {

@@ -74,7 +74,7 @@ mod tests {
     #[test]
     fn an_empty_group_prints_dashes_not_zeros() {
         let row = TableRow::from_results("Oracle", AssistanceLevel::L1, Some(Split::TestSeen), &[]);
-        let md = markdown(&[row.clone()]);
+        let md = markdown(std::slice::from_ref(&row));
         assert!(md.contains("| Oracle | L1 | 0 | 0 | - | - | - | - | - |"), "{md}");
         let json = serde_json::to_string(&row).unwrap();
         assert!(json.contains("\"navigation_error_m\":null"), "{json}");

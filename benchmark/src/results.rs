@@ -18,9 +18,23 @@ pub enum ResultFileError {
     #[error(transparent)]
     Jsonl(#[from] jsonl::JsonlError),
     #[error("{path}:{line}: result of episode {id:?}: {reason}")]
-    Invalid { path: String, line: usize, id: String, reason: String },
-    #[error("{path}:{line}: episode {id:?} ({level:?}, {split:?}) already has a result on line {first}")]
-    Duplicate { path: String, line: usize, id: String, level: AssistanceLevel, split: Option<Split>, first: usize },
+    Invalid {
+        path: String,
+        line: usize,
+        id: String,
+        reason: String,
+    },
+    #[error(
+        "{path}:{line}: episode {id:?} ({level:?}, {split:?}) already has a result on line {first}"
+    )]
+    Duplicate {
+        path: String,
+        line: usize,
+        id: String,
+        level: AssistanceLevel,
+        split: Option<Split>,
+        first: usize,
+    },
 }
 
 /// Checks one result (see the module docs); the error is the broken invariant.
@@ -30,26 +44,50 @@ pub fn check_result(r: &EpisodeResult) -> Result<(), String> {
     if r.trajectory.is_empty() {
         return Err("trajectory is empty; it holds at least the start position".into());
     }
-    if let Some(k) = r.trajectory.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-        return Err(format!("trajectory point {k} {:?} is not finite", r.trajectory[k]));
+    if let Some(k) = r
+        .trajectory
+        .iter()
+        .position(|p| !p.iter().all(|v| v.is_finite()))
+    {
+        return Err(format!(
+            "trajectory point {k} {:?} is not finite",
+            r.trajectory[k]
+        ));
     }
     if r.trajectory.len() != r.steps as usize + 1 {
-        return Err(format!("{} steps but {} trajectory points (one per step plus the start)", r.steps, r.trajectory.len()));
+        return Err(format!(
+            "{} steps but {} trajectory points (one per step plus the start)",
+            r.steps,
+            r.trajectory.len()
+        ));
     }
     if !r.hints.is_empty() && r.hints.len() != r.trajectory.len() {
-        return Err(format!("{} hints for {} observations", r.hints.len(), r.trajectory.len()));
+        return Err(format!(
+            "{} hints for {} observations",
+            r.hints.len(),
+            r.trajectory.len()
+        ));
     }
-    for (name, v) in [("navigation_error_m", m.navigation_error_m), ("path_length_m", m.path_length_m)] {
+    for (name, v) in [
+        ("navigation_error_m", m.navigation_error_m),
+        ("path_length_m", m.path_length_m),
+    ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(format!("{name} is {v}; it is a finite distance >= 0"));
         }
     }
     if !(m.reference_length_m.is_finite() && m.reference_length_m > 0.0) {
-        return Err(format!("reference_length_m is {}; it is a finite length > 0", m.reference_length_m));
+        return Err(format!(
+            "reference_length_m is {}; it is a finite length > 0",
+            m.reference_length_m
+        ));
     }
     let flown = PathLength::compute(&r.trajectory);
     if (flown - m.path_length_m).abs() > 1e-6 * flown.max(1.0) {
-        return Err(format!("path_length_m is {} but the trajectory is {flown} m long", m.path_length_m));
+        return Err(format!(
+            "path_length_m is {} but the trajectory is {flown} m long",
+            m.path_length_m
+        ));
     }
     if !(0.0..=1.0).contains(&m.spl) {
         return Err(format!("spl is {}; it lies in [0, 1]", m.spl));
@@ -58,14 +96,24 @@ pub fn check_result(r: &EpisodeResult) -> Result<(), String> {
         return Err(format!("spl is {} without success", m.spl));
     }
     if m.success && !m.oracle_success {
-        return Err("success without oracle success (the final position is on the trajectory)".into());
+        return Err(
+            "success without oracle success (the final position is on the trajectory)".into(),
+        );
     }
     if m.success && r.end_reason != EndReason::Stop {
-        return Err(format!("success although the episode ended by {:?}, not STOP", r.end_reason));
+        return Err(format!(
+            "success although the episode ended by {:?}, not STOP",
+            r.end_reason
+        ));
     }
     match (r.end_reason == EndReason::PolicyError, &r.error) {
         (true, None) => return Err("ended by a policy error but gives no error".into()),
-        (false, Some(e)) => return Err(format!("has an error ({e}) but ended by {:?}", r.end_reason)),
+        (false, Some(e)) => {
+            return Err(format!(
+                "has an error ({e}) but ended by {:?}",
+                r.end_reason
+            ));
+        }
         _ => {}
     }
     Ok(())
@@ -81,7 +129,12 @@ fn read_numbered(path: &Path) -> Result<Vec<(usize, EpisodeResult)>, ResultFileE
     let name = || path.display().to_string();
     let mut seen: HashMap<(&str, AssistanceLevel, Option<Split>), usize> = HashMap::new();
     for (line, r) in &lines {
-        check_result(r).map_err(|reason| ResultFileError::Invalid { path: name(), line: *line, id: r.episode_id.clone(), reason })?;
+        check_result(r).map_err(|reason| ResultFileError::Invalid {
+            path: name(),
+            line: *line,
+            id: r.episode_id.clone(),
+            reason,
+        })?;
         if let Some(&first) = seen.get(&(r.episode_id.as_str(), r.level, r.split)) {
             return Err(ResultFileError::Duplicate {
                 path: name(),
@@ -114,11 +167,20 @@ pub enum ResultLogError {
     File(#[from] ResultFileError),
     #[error(transparent)]
     Jsonl(#[from] jsonl::JsonlError),
-    #[error("{path} already holds {n} results; pass --resume to continue it or --overwrite to start again")]
+    #[error(
+        "{path} already holds {n} results; pass --resume to continue it or --overwrite to start again"
+    )]
     Exists { path: String, n: usize },
     #[error("{path}: result of episode {id:?} is for {found:?}, not this evaluation's {want:?}")]
-    Mismatch { path: String, id: String, found: (AssistanceLevel, Option<Split>), want: (AssistanceLevel, Option<Split>) },
-    #[error("{path}: holds a result for episode {id:?}, which is not among the episodes being evaluated")]
+    Mismatch {
+        path: String,
+        id: String,
+        found: (AssistanceLevel, Option<Split>),
+        want: (AssistanceLevel, Option<Split>),
+    },
+    #[error(
+        "{path}: holds a result for episode {id:?}, which is not among the episodes being evaluated"
+    )]
     Unknown { path: String, id: String },
 }
 
@@ -146,10 +208,18 @@ impl ResultLog {
         let mut done = Vec::new();
         if has_content {
             match existing {
-                Existing::Overwrite => jsonl::write_atomic(path, b"").map_err(|source| jsonl::JsonlError::Write { path: name(), source })?,
+                Existing::Overwrite => {
+                    jsonl::write_atomic(path, b"").map_err(|source| jsonl::JsonlError::Write {
+                        path: name(),
+                        source,
+                    })?
+                }
                 Existing::Refuse | Existing::Resume => {
                     // A cut last line (a crash mid-write) is dropped by the appender, not an error.
-                    let text = std::fs::read(path).map_err(|source| jsonl::JsonlError::Open { path: name(), source })?;
+                    let text = std::fs::read(path).map_err(|source| jsonl::JsonlError::Open {
+                        path: name(),
+                        source,
+                    })?;
                     if text.last() != Some(&b'\n') {
                         drop(jsonl::Appender::open(path)?);
                     }
@@ -159,21 +229,36 @@ impl ResultLog {
                         Err(e) => return Err(e.into()),
                     };
                     if existing == Existing::Refuse && !done.is_empty() {
-                        return Err(ResultLogError::Exists { path: name(), n: done.len() });
+                        return Err(ResultLogError::Exists {
+                            path: name(),
+                            n: done.len(),
+                        });
                     }
                 }
             }
         }
         for r in &done {
             if (r.level, r.split) != (level, split) {
-                return Err(ResultLogError::Mismatch { path: name(), id: r.episode_id.clone(), found: (r.level, r.split), want: (level, split) });
+                return Err(ResultLogError::Mismatch {
+                    path: name(),
+                    id: r.episode_id.clone(),
+                    found: (r.level, r.split),
+                    want: (level, split),
+                });
             }
             if !episode_ids.contains(&r.episode_id.as_str()) {
-                return Err(ResultLogError::Unknown { path: name(), id: r.episode_id.clone() });
+                return Err(ResultLogError::Unknown {
+                    path: name(),
+                    id: r.episode_id.clone(),
+                });
             }
         }
         let appender = jsonl::Appender::open(path)?;
-        Ok(Self { path: path.to_path_buf(), appender, done })
+        Ok(Self {
+            path: path.to_path_buf(),
+            appender,
+            done,
+        })
     }
 
     /// Results that were already in the file when it was opened.
@@ -230,22 +315,44 @@ pub(crate) mod tests {
     #[test]
     fn impossible_results_are_refused() {
         check_result(&result("e0")).unwrap();
-        let cases: Vec<(&str, Box<dyn Fn(&mut EpisodeResult)>)> = vec![
+        type Edit = Box<dyn Fn(&mut EpisodeResult)>;
+        let cases: Vec<(&str, Edit)> = vec![
             ("spl is 5", Box::new(|r| r.metrics.spl = 5.0)),
-            ("navigation_error_m is -1", Box::new(|r| r.metrics.navigation_error_m = -1.0)),
-            ("navigation_error_m is inf", Box::new(|r| r.metrics.navigation_error_m = f64::INFINITY)),
-            ("without oracle success", Box::new(|r| r.metrics.oracle_success = false)),
+            (
+                "navigation_error_m is -1",
+                Box::new(|r| r.metrics.navigation_error_m = -1.0),
+            ),
+            (
+                "navigation_error_m is inf",
+                Box::new(|r| r.metrics.navigation_error_m = f64::INFINITY),
+            ),
+            (
+                "without oracle success",
+                Box::new(|r| r.metrics.oracle_success = false),
+            ),
             ("trajectory is empty", Box::new(|r| r.trajectory.clear())),
             ("trajectory points", Box::new(|r| r.steps = 7)),
-            ("path_length_m is 99", Box::new(|r| r.metrics.path_length_m = 99.0)),
-            ("reference_length_m is 0", Box::new(|r| r.metrics.reference_length_m = 0.0)),
-            ("not STOP", Box::new(|r| r.end_reason = EndReason::Collision)),
+            (
+                "path_length_m is 99",
+                Box::new(|r| r.metrics.path_length_m = 99.0),
+            ),
+            (
+                "reference_length_m is 0",
+                Box::new(|r| r.metrics.reference_length_m = 0.0),
+            ),
+            (
+                "not STOP",
+                Box::new(|r| r.end_reason = EndReason::Collision),
+            ),
             ("without success", Box::new(|r| r.metrics.success = false)),
-            ("gives no error", Box::new(|r| {
-                r.metrics.success = false;
-                r.metrics.spl = 0.0;
-                r.end_reason = EndReason::PolicyError;
-            })),
+            (
+                "gives no error",
+                Box::new(|r| {
+                    r.metrics.success = false;
+                    r.metrics.spl = 0.0;
+                    r.end_reason = EndReason::PolicyError;
+                }),
+            ),
             ("has an error", Box::new(|r| r.error = Some("x".into()))),
             ("contains '/'", Box::new(|r| r.episode_id = "../x".into())),
         ];
@@ -274,7 +381,15 @@ pub(crate) mod tests {
         let path = dir("log").join("r.jsonl");
         let _ = std::fs::remove_file(&path);
         let ids = ["e0", "e1", "e2"];
-        let open = |mode| ResultLog::open(&path, mode, &ids, AssistanceLevel::L1, Some(Split::TestSeen));
+        let open = |mode| {
+            ResultLog::open(
+                &path,
+                mode,
+                &ids,
+                AssistanceLevel::L1,
+                Some(Split::TestSeen),
+            )
+        };
         let mut log = open(Existing::Refuse).unwrap();
         log.append(&result("e1")).unwrap();
         drop(log);
@@ -282,15 +397,41 @@ pub(crate) mod tests {
         let mut text = std::fs::read_to_string(&path).unwrap();
         text.push_str("{\"episode_id\":\"e0\",");
         std::fs::write(&path, text).unwrap();
-        assert!(matches!(open(Existing::Refuse), Err(ResultLogError::Exists { n: 1, .. })));
+        assert!(matches!(
+            open(Existing::Refuse),
+            Err(ResultLogError::Exists { n: 1, .. })
+        ));
         let mut log = open(Existing::Resume).unwrap();
         assert_eq!(log.done().len(), 1);
         log.append(&result("e0")).unwrap();
         log.finish(&[result("e0"), result("e1")]).unwrap();
-        assert_eq!(read_results(&path).unwrap().iter().map(|r| r.episode_id.as_str()).collect::<Vec<_>>(), ["e0", "e1"]);
-        let e = ResultLog::open(&path, Existing::Resume, &ids, AssistanceLevel::L2, Some(Split::TestSeen)).err().unwrap();
+        assert_eq!(
+            read_results(&path)
+                .unwrap()
+                .iter()
+                .map(|r| r.episode_id.as_str())
+                .collect::<Vec<_>>(),
+            ["e0", "e1"]
+        );
+        let e = ResultLog::open(
+            &path,
+            Existing::Resume,
+            &ids,
+            AssistanceLevel::L2,
+            Some(Split::TestSeen),
+        )
+        .err()
+        .unwrap();
         assert!(matches!(e, ResultLogError::Mismatch { .. }), "{e}");
-        let e = ResultLog::open(&path, Existing::Resume, &["e9"], AssistanceLevel::L1, Some(Split::TestSeen)).err().unwrap();
+        let e = ResultLog::open(
+            &path,
+            Existing::Resume,
+            &["e9"],
+            AssistanceLevel::L1,
+            Some(Split::TestSeen),
+        )
+        .err()
+        .unwrap();
         assert!(matches!(e, ResultLogError::Unknown { .. }), "{e}");
         assert!(open(Existing::Overwrite).unwrap().done().is_empty());
         assert_eq!(std::fs::metadata(&path).unwrap().len(), 0);

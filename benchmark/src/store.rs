@@ -30,38 +30,62 @@ pub struct FileRecord {
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error(transparent)]
     Jsonl(#[from] jsonl::JsonlError),
     #[error(transparent)]
     Episodes(#[from] EpisodeFileError),
     #[error("{0} exists and is not a dataset folder (no summary.json); refusing to replace it")]
     NotADataset(String),
-    #[error("{dir} holds no complete dataset: {SUMMARY_FILE} is missing (run `openvln dataset generate --out {dir}`)")]
+    #[error(
+        "{dir} holds no complete dataset: {SUMMARY_FILE} is missing (run `openvln dataset generate --out {dir}`)"
+    )]
     NoSummary { dir: String },
     #[error("{path} is not a valid dataset summary: {message}")]
     BadSummary { path: String, message: String },
     #[error("{dir}/{SUMMARY_FILE} lists no {file} ({hint})")]
-    Unlisted { dir: String, file: String, hint: String },
-    #[error("{path} does not match {SUMMARY_FILE}: {what} (the dataset was changed or mixed after generation; regenerate it)")]
+    Unlisted {
+        dir: String,
+        file: String,
+        hint: String,
+    },
+    #[error(
+        "{path} does not match {SUMMARY_FILE}: {what} (the dataset was changed or mixed after generation; regenerate it)"
+    )]
     Mismatch { path: String, what: String },
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
-    move |source| StoreError::Io { path: path.display().to_string(), source }
+    move |source| StoreError::Io {
+        path: path.display().to_string(),
+        source,
+    }
 }
 
 pub fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 /// Writes `files` (stem, episodes) and `summary` as the dataset at `out`, replacing any dataset
 /// there whole. The summary's `files` are filled in here.
-pub fn write_dataset(out: &Path, files: &[(String, Vec<EpisodeSpec>)], mut summary: DatasetSummary) -> Result<(), StoreError> {
+pub fn write_dataset(
+    out: &Path,
+    files: &[(String, Vec<EpisodeSpec>)],
+    mut summary: DatasetSummary,
+) -> Result<(), StoreError> {
     if out.exists() && !(out.is_dir() && (out.join(SUMMARY_FILE).is_file() || is_empty_dir(out)?)) {
         return Err(StoreError::NotADataset(out.display().to_string()));
     }
-    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "dataset".into());
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "dataset".into());
     let parent = match out.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
@@ -79,7 +103,13 @@ pub fn write_dataset(out: &Path, files: &[(String, Vec<EpisodeSpec>)], mut summa
             let path = tmp.join(&file);
             jsonl::write(&path, episodes)?;
             let bytes = std::fs::read(&path).map_err(io(&path))?;
-            summary.files.insert(file, FileRecord { episodes: episodes.len(), sha256: sha256_hex(&bytes) });
+            summary.files.insert(
+                file,
+                FileRecord {
+                    episodes: episodes.len(),
+                    sha256: sha256_hex(&bytes),
+                },
+            );
         }
         let text = serde_json::to_string_pretty(&summary).expect("a summary serialises");
         let path = tmp.join(SUMMARY_FILE);
@@ -123,18 +153,26 @@ impl DatasetDir {
     pub fn open(dir: &Path) -> Result<Self, StoreError> {
         let path = dir.join(SUMMARY_FILE);
         if !path.is_file() {
-            return Err(StoreError::NoSummary { dir: dir.display().to_string() });
+            return Err(StoreError::NoSummary {
+                dir: dir.display().to_string(),
+            });
         }
         let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-        let summary: DatasetSummary = serde_json::from_str(&text)
-            .map_err(|e| StoreError::BadSummary { path: path.display().to_string(), message: e.to_string() })?;
+        let summary: DatasetSummary =
+            serde_json::from_str(&text).map_err(|e| StoreError::BadSummary {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            })?;
         if summary.files.is_empty() {
             return Err(StoreError::BadSummary {
                 path: path.display().to_string(),
                 message: "it lists no episode files (written by an older openvln; regenerate the dataset)".into(),
             });
         }
-        Ok(Self { dir: dir.to_path_buf(), summary })
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            summary,
+        })
     }
 
     pub fn dir(&self) -> &Path {
@@ -152,23 +190,42 @@ impl DatasetDir {
 
     /// Reads `stem`.jsonl after checking it against the summary, and checks every episode against
     /// `config`'s flight volume. `hint` says how to get the file when it is not listed.
-    pub fn read(&self, stem: &str, config: &SimConfig, hint: &str) -> Result<Vec<EpisodeSpec>, StoreError> {
+    pub fn read(
+        &self,
+        stem: &str,
+        config: &SimConfig,
+        hint: &str,
+    ) -> Result<Vec<EpisodeSpec>, StoreError> {
         let file = format!("{stem}.jsonl");
-        let record = self.summary.files.get(&file).ok_or_else(|| StoreError::Unlisted {
-            dir: self.dir.display().to_string(),
-            file: file.clone(),
-            hint: hint.to_string(),
-        })?;
+        let record = self
+            .summary
+            .files
+            .get(&file)
+            .ok_or_else(|| StoreError::Unlisted {
+                dir: self.dir.display().to_string(),
+                file: file.clone(),
+                hint: hint.to_string(),
+            })?;
         let path = self.dir.join(&file);
-        let mismatch = |what: String| StoreError::Mismatch { path: path.display().to_string(), what };
+        let mismatch = |what: String| StoreError::Mismatch {
+            path: path.display().to_string(),
+            what,
+        };
         let bytes = std::fs::read(&path).map_err(io(&path))?;
         let hash = sha256_hex(&bytes);
         if hash != record.sha256 {
-            return Err(mismatch(format!("its SHA-256 is {hash}, the summary records {}", record.sha256)));
+            return Err(mismatch(format!(
+                "its SHA-256 is {hash}, the summary records {}",
+                record.sha256
+            )));
         }
         let episodes = read_episodes(&path, config)?;
         if episodes.len() != record.episodes {
-            return Err(mismatch(format!("{} episodes, the summary records {}", episodes.len(), record.episodes)));
+            return Err(mismatch(format!(
+                "{} episodes, the summary records {}",
+                episodes.len(),
+                record.episodes
+            )));
         }
         Ok(episodes)
     }
@@ -186,7 +243,11 @@ mod tests {
             split: None,
             start: Pose::level([100.0, 100.0, 0.5], 0.0),
             instruction: "fly to the red water tower".into(),
-            target: TargetObject { instance_id: 7, category: "water tower".into(), position: [200.0, 150.0, 5.0] },
+            target: TargetObject {
+                instance_id: 7,
+                category: "water tower".into(),
+                position: [200.0, 150.0, 5.0],
+            },
             reference_path: vec![[100.0, 100.0, 0.5], [190.0, 150.0, 12.0]],
         }
     }
@@ -199,14 +260,25 @@ mod tests {
     }
 
     fn summary(seed: u64) -> DatasetSummary {
-        DatasetSummary { seed, ..Default::default() }
+        DatasetSummary {
+            seed,
+            ..Default::default()
+        }
     }
 
     #[test]
     fn a_regenerated_dataset_replaces_the_old_one_whole() {
         let out = root("swap").join("data");
         let cfg = SimConfig::default();
-        write_dataset(&out, &[("train".into(), vec![spec("a"), spec("b")]), ("train_25pct".into(), vec![spec("a")])], summary(1)).unwrap();
+        write_dataset(
+            &out,
+            &[
+                ("train".into(), vec![spec("a"), spec("b")]),
+                ("train_25pct".into(), vec![spec("a")]),
+            ],
+            summary(1),
+        )
+        .unwrap();
         std::fs::create_dir_all(out.join(EMBEDDINGS_DIR)).unwrap();
         std::fs::write(out.join(EMBEDDINGS_DIR).join("x"), "cached").unwrap();
         let d = DatasetDir::open(&out).unwrap();
@@ -216,11 +288,23 @@ mod tests {
         write_dataset(&out, &[("train".into(), vec![spec("c")])], summary(2)).unwrap();
         let d = DatasetDir::open(&out).unwrap();
         assert!(!out.join("train_25pct.jsonl").exists());
-        let e = d.read("train_25pct", &cfg, "generate with --fraction 0.25").unwrap_err().to_string();
-        assert!(e.contains("lists no train_25pct.jsonl") && e.contains("--fraction"), "{e}");
+        let e = d
+            .read("train_25pct", &cfg, "generate with --fraction 0.25")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("lists no train_25pct.jsonl") && e.contains("--fraction"),
+            "{e}"
+        );
         assert_eq!(d.read("train", &cfg, "").unwrap(), vec![spec("c")]);
-        assert!(out.join(EMBEDDINGS_DIR).join("x").exists(), "the embedding cache is kept");
-        let leftovers: Vec<_> = std::fs::read_dir(out.parent().unwrap()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert!(
+            out.join(EMBEDDINGS_DIR).join("x").exists(),
+            "the embedding cache is kept"
+        );
+        let leftovers: Vec<_> = std::fs::read_dir(out.parent().unwrap())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(leftovers.len(), 1, "{leftovers:?}");
     }
 
@@ -228,20 +312,42 @@ mod tests {
     fn changed_mixed_or_incomplete_datasets_are_refused() {
         let out = root("mixed").join("data");
         let cfg = SimConfig::default();
-        write_dataset(&out, &[("train".into(), vec![spec("a"), spec("b")])], summary(0)).unwrap();
+        write_dataset(
+            &out,
+            &[("train".into(), vec![spec("a"), spec("b")])],
+            summary(0),
+        )
+        .unwrap();
         // A file replaced by another generation's (valid JSON, other content).
         jsonl::write(&out.join("train.jsonl"), &[spec("x"), spec("y")]).unwrap();
-        let e = DatasetDir::open(&out).unwrap().read("train", &cfg, "").unwrap_err().to_string();
+        let e = DatasetDir::open(&out)
+            .unwrap()
+            .read("train", &cfg, "")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("SHA-256") && e.contains("train.jsonl"), "{e}");
         std::fs::remove_file(out.join(SUMMARY_FILE)).unwrap();
         let e = DatasetDir::open(&out).err().unwrap().to_string();
         assert!(e.contains("summary.json is missing"), "{e}");
-        std::fs::write(out.join(SUMMARY_FILE), "{\"seed\": 0, \"splits\": {}, \"seconds\": 1.0}").unwrap();
-        assert!(DatasetDir::open(&out).err().unwrap().to_string().contains("lists no episode files"));
+        std::fs::write(
+            out.join(SUMMARY_FILE),
+            "{\"seed\": 0, \"splits\": {}, \"seconds\": 1.0}",
+        )
+        .unwrap();
+        assert!(
+            DatasetDir::open(&out)
+                .err()
+                .unwrap()
+                .to_string()
+                .contains("lists no episode files")
+        );
         // Not a dataset folder: refuse to replace it.
         let other = root("other");
         std::fs::write(other.join("notes.txt"), "mine").unwrap();
-        assert!(matches!(write_dataset(&other, &[], summary(0)), Err(StoreError::NotADataset(_))));
+        assert!(matches!(
+            write_dataset(&other, &[], summary(0)),
+            Err(StoreError::NotADataset(_))
+        ));
         assert!(other.join("notes.txt").exists());
     }
 }

@@ -14,7 +14,10 @@ fn resolved(path: &Path) -> PathBuf {
     let mut rest = Vec::new();
     loop {
         if let Ok(c) = existing.canonicalize() {
-            return rest.iter().rev().fold(c, |p, r: &&std::ffi::OsStr| p.join(r));
+            return rest
+                .iter()
+                .rev()
+                .fold(c, |p, r: &&std::ffi::OsStr| p.join(r));
         }
         match (existing.parent(), existing.file_name()) {
             (Some(parent), Some(name)) => {
@@ -32,10 +35,18 @@ pub fn refuse_overlap(what: &str, output: &Path, inputs: &[(&str, &Path)]) -> Re
     for (name, input) in inputs {
         let input_path = resolved(input);
         if input_path == out {
-            bail!("{what} {} is the same path as {name} {}; choose another output", output.display(), input.display());
+            bail!(
+                "{what} {} is the same path as {name} {}; choose another output",
+                output.display(),
+                input.display()
+            );
         }
         if input_path.starts_with(&out) {
-            bail!("{what} {} contains {name} {}, which writing it would overwrite; choose another output", output.display(), input.display());
+            bail!(
+                "{what} {} contains {name} {}, which writing it would overwrite; choose another output",
+                output.display(),
+                input.display()
+            );
         }
     }
     Ok(())
@@ -52,9 +63,26 @@ mod tests {
         let data = d.join("data");
         assert!(refuse_overlap("--out", &data, &[("--data", &data)]).is_err());
         assert!(refuse_overlap("--out", &d.join("data/../data"), &[("--data", &data)]).is_err());
-        assert!(refuse_overlap("--out", &d, &[("--data", &data)]).unwrap_err().to_string().contains("contains"));
-        assert!(refuse_overlap("--json", &data.join("a.jsonl"), &[("--episodes", &data.join("./a.jsonl"))]).is_err());
+        assert!(
+            refuse_overlap("--out", &d, &[("--data", &data)])
+                .unwrap_err()
+                .to_string()
+                .contains("contains")
+        );
+        assert!(
+            refuse_overlap(
+                "--json",
+                &data.join("a.jsonl"),
+                &[("--episodes", &data.join("./a.jsonl"))]
+            )
+            .is_err()
+        );
         refuse_overlap("--out", &d.join("eval"), &[("--data", &data)]).unwrap();
-        refuse_overlap("--out", &data.join("new/deeper"), &[("--data", &data.join("x.jsonl"))]).unwrap();
+        refuse_overlap(
+            "--out",
+            &data.join("new/deeper"),
+            &[("--data", &data.join("x.jsonl"))],
+        )
+        .unwrap();
     }
 }

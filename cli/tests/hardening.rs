@@ -14,7 +14,9 @@ use openvln_simulator::config::SimConfig;
 
 fn openvln(args: &[&str], env: &[(&str, &str)]) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_openvln"));
-    c.args(args).env("RUST_BACKTRACE", "1").env_remove("RUST_LOG");
+    c.args(args)
+        .env("RUST_BACKTRACE", "1")
+        .env_remove("RUST_LOG");
     for (k, v) in env {
         c.env(k, v);
     }
@@ -25,15 +27,33 @@ fn openvln(args: &[&str], env: &[(&str, &str)]) -> Output {
 fn error_of(out: &Output) -> String {
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     // clap's own argument errors exit 2, every other error 1.
-    assert!(matches!(out.status.code(), Some(1 | 2)), "{:?} {stderr}", out.status);
-    assert!(!stderr.contains("stack backtrace") && !stderr.contains("Stack backtrace"), "{stderr}");
-    assert!(!stderr.contains('\u{1b}'), "no colour codes when stderr is not a terminal: {stderr:?}");
-    assert_eq!(stderr.matches("error: ").count(), 1, "printed once: {stderr}");
+    assert!(
+        matches!(out.status.code(), Some(1 | 2)),
+        "{:?} {stderr}",
+        out.status
+    );
+    assert!(
+        !stderr.contains("stack backtrace") && !stderr.contains("Stack backtrace"),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains('\u{1b}'),
+        "no colour codes when stderr is not a terminal: {stderr:?}"
+    );
+    assert_eq!(
+        stderr.matches("error: ").count(),
+        1,
+        "printed once: {stderr}"
+    );
     stderr
 }
 
 fn ok(out: &Output) -> String {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
@@ -48,14 +68,33 @@ fn scratch(name: &str) -> PathBuf {
 fn episodes() -> &'static [EpisodeSpec] {
     static E: OnceLock<Vec<EpisodeSpec>> = OnceLock::new();
     E.get_or_init(|| {
-        let plans = [SplitPlan { split: Split::TestSeen, episodes: 3, scenes: vec![2], held_out_targets: false }];
-        generate_plans(&DatasetConfig::default(), &SimConfig::default(), &plans, &|| ()).unwrap().splits.remove(0).1
+        let plans = [SplitPlan {
+            split: Split::TestSeen,
+            episodes: 3,
+            scenes: vec![2],
+            held_out_targets: false,
+        }];
+        generate_plans(
+            &DatasetConfig::default(),
+            &SimConfig::default(),
+            &plans,
+            &|| (),
+        )
+        .unwrap()
+        .splits
+        .remove(0)
+        .1
     })
 }
 
 fn dataset(dir: &Path, test_seen: Vec<EpisodeSpec>) -> PathBuf {
     let data = dir.join("data");
-    write_dataset(&data, &[("test_seen".into(), test_seen)], DatasetSummary::default()).unwrap();
+    write_dataset(
+        &data,
+        &[("test_seen".into(), test_seen)],
+        DatasetSummary::default(),
+    )
+    .unwrap();
     data
 }
 
@@ -69,7 +108,15 @@ fn evaluation_keeps_resumes_and_refuses() {
     let data = dataset(&d, episodes().to_vec());
     let out = d.join("eval");
     let eval = |extra: &[&str]| {
-        let mut a = vec!["eval", "--policy", "oracle", "--data", s(&data), "--out", s(&out)];
+        let mut a = vec![
+            "eval",
+            "--policy",
+            "oracle",
+            "--data",
+            s(&data),
+            "--out",
+            s(&out),
+        ];
         if !extra.contains(&"--episodes") {
             a.extend(["--episodes", "2"]);
         }
@@ -82,14 +129,20 @@ fn evaluation_keeps_resumes_and_refuses() {
     assert_eq!(first.len(), 2);
     // Results are never silently replaced.
     let e = error_of(&eval(&[]));
-    assert!(e.contains("already holds 2 results") && e.contains("--resume"), "{e}");
+    assert!(
+        e.contains("already holds 2 results") && e.contains("--resume"),
+        "{e}"
+    );
     // Interrupted after one episode (a cut line left behind): resume flies only what is missing.
     let text = std::fs::read_to_string(&file).unwrap();
     let one = text.lines().next().unwrap().to_string();
     std::fs::write(&file, format!("{one}\n{{\"episode_id\": \"cut")).unwrap();
     ok(&eval(&["--resume"]));
     let resumed: Vec<EpisodeResult> = jsonl::read(&file, "r").unwrap();
-    assert_eq!(resumed, first, "resume gives the same results, in episode order");
+    assert_eq!(
+        resumed, first,
+        "resume gives the same results, in episode order"
+    );
     ok(&eval(&["--resume", "--episodes", "3"]));
     assert_eq!(jsonl::read::<EpisodeResult>(&file, "r").unwrap().len(), 3);
     ok(&eval(&["--overwrite", "--episodes", "1"]));
@@ -97,9 +150,15 @@ fn evaluation_keeps_resumes_and_refuses() {
     // What eval writes, metrics reads; the same file twice is refused.
     let table = ok(&openvln(&["metrics", "--episodes", s(&file)], &[]));
     assert!(table.contains("| oracle | L1 | 1 | 0 |"), "{table}");
-    let e = error_of(&openvln(&["metrics", "--episodes", s(&file), s(&file)], &[]));
+    let e = error_of(&openvln(
+        &["metrics", "--episodes", s(&file), s(&file)],
+        &[],
+    ));
     assert!(e.contains("given twice"), "{e}");
-    let e = error_of(&openvln(&["metrics", "--episodes", s(&file), "--json", s(&file)], &[]));
+    let e = error_of(&openvln(
+        &["metrics", "--episodes", s(&file), "--json", s(&file)],
+        &[],
+    ));
     assert!(e.contains("same path"), "{e}");
 }
 
@@ -110,32 +169,167 @@ fn bad_inputs_are_refused_before_anything_flies() {
     bad[1].reference_path[1] = [1e300, 0.0, 10.0];
     let data = dataset(&d, bad);
     let out = d.join("eval");
-    let e = error_of(&openvln(&["eval", "--policy", "oracle", "--data", s(&data), "--out", s(&out)], &[]));
-    assert!(e.contains("test_seen.jsonl:2") && e.contains("flight volume"), "{e}");
+    let e = error_of(&openvln(
+        &[
+            "eval",
+            "--policy",
+            "oracle",
+            "--data",
+            s(&data),
+            "--out",
+            s(&out),
+        ],
+        &[],
+    ));
+    assert!(
+        e.contains("test_seen.jsonl:2") && e.contains("flight volume"),
+        "{e}"
+    );
     assert!(!out.exists(), "nothing written before the input is valid");
 
     let good = dataset(&scratch("refuse-good"), episodes().to_vec());
     for (args, want) in [
-        (vec!["eval", "--policy", "oracle", "--data", s(&good), "--out", s(&good)], "same path as --data"),
-        (vec!["eval", "--policy", "oracle", "--data", s(&good), "--out", s(good.parent().unwrap())], "contains --data"),
-        (vec!["eval", "--policy", "oracle", "--data", s(&good), "--name", "../../escaped"], "contains '/'"),
-        (vec!["eval", "--policy", "oracle", "--data", s(&good), "--name", ""], "is empty"),
-        (vec!["eval", "--policy", "oracle", "--data", s(&good), "--episodes", "0"], "--episodes <EPISODES>': must be at least 1"),
-        (vec!["eval", "--policy", "oracle", "--data", s(&good), "--seed", "-1"], "invalid value '-1'"),
-        (vec!["dataset", "generate", "--out", s(&d.join("new")), "--fraction", "1.5"], "--fraction"),
-        (vec!["dataset", "generate", "--out", s(&d.join("new")), "--seed", "-1"], "invalid value '-1'"),
-        (vec!["dataset", "partition", "--episodes", s(&good.join("test_seen.jsonl")), "--fraction", "0.5", "--out", s(&good.join("test_seen.jsonl"))], "same path"),
-        (vec!["eval", "--policy", "oracle", "--data", s(&d.join("missing"))], "summary.json is missing"),
+        (
+            vec![
+                "eval",
+                "--policy",
+                "oracle",
+                "--data",
+                s(&good),
+                "--out",
+                s(&good),
+            ],
+            "same path as --data",
+        ),
+        (
+            vec![
+                "eval",
+                "--policy",
+                "oracle",
+                "--data",
+                s(&good),
+                "--out",
+                s(good.parent().unwrap()),
+            ],
+            "contains --data",
+        ),
+        (
+            vec![
+                "eval",
+                "--policy",
+                "oracle",
+                "--data",
+                s(&good),
+                "--name",
+                "../../escaped",
+            ],
+            "contains '/'",
+        ),
+        (
+            vec![
+                "eval",
+                "--policy",
+                "oracle",
+                "--data",
+                s(&good),
+                "--name",
+                "",
+            ],
+            "is empty",
+        ),
+        (
+            vec![
+                "eval",
+                "--policy",
+                "oracle",
+                "--data",
+                s(&good),
+                "--episodes",
+                "0",
+            ],
+            "--episodes <EPISODES>': must be at least 1",
+        ),
+        (
+            vec![
+                "eval",
+                "--policy",
+                "oracle",
+                "--data",
+                s(&good),
+                "--seed",
+                "-1",
+            ],
+            "invalid value '-1'",
+        ),
+        (
+            vec![
+                "dataset",
+                "generate",
+                "--out",
+                s(&d.join("new")),
+                "--fraction",
+                "1.5",
+            ],
+            "--fraction",
+        ),
+        (
+            vec![
+                "dataset",
+                "generate",
+                "--out",
+                s(&d.join("new")),
+                "--seed",
+                "-1",
+            ],
+            "invalid value '-1'",
+        ),
+        (
+            vec![
+                "dataset",
+                "partition",
+                "--episodes",
+                s(&good.join("test_seen.jsonl")),
+                "--fraction",
+                "0.5",
+                "--out",
+                s(&good.join("test_seen.jsonl")),
+            ],
+            "same path",
+        ),
+        (
+            vec![
+                "eval",
+                "--policy",
+                "oracle",
+                "--data",
+                s(&d.join("missing")),
+            ],
+            "summary.json is missing",
+        ),
     ] {
         let e = error_of(&openvln(&args, &[]));
         assert!(e.contains(want), "{args:?}: want {want:?}, got {e}");
     }
-    assert!(!d.join("new").exists(), "a bad --fraction is refused before generation");
+    assert!(
+        !d.join("new").exists(),
+        "a bad --fraction is refused before generation"
+    );
     // A file of the dataset changed after generation.
     let mut other = episodes().to_vec();
     other.truncate(2);
     jsonl::write(&good.join("test_seen.jsonl"), &other).unwrap();
-    let e = error_of(&openvln(&["eval", "--policy", "oracle", "--data", s(&good), "--out", s(&d.join("o"))], &[]));
+    let e = error_of(&openvln(
+        &[
+            "eval",
+            "--policy",
+            "oracle",
+            "--data",
+            s(&good),
+            "--out",
+            s(&d.join("o")),
+        ],
+        &[],
+    ));
     assert!(e.contains("does not match summary.json"), "{e}");
 }
 
@@ -144,18 +338,36 @@ fn a_failing_policy_is_a_policy_error_not_a_stop() {
     let d = scratch("policy");
     let data = dataset(&d, episodes()[..1].to_vec());
     let ckpt = d.join("ckpt");
-    let model = openvln_nn::policy::PolicyModel::new(Default::default(), 0, &openvln_nn::default_device()).unwrap();
+    let model =
+        openvln_nn::policy::PolicyModel::new(Default::default(), 0, &openvln_nn::default_device())
+            .unwrap();
     let scale = openvln_learning::samples::action_scale(&SimConfig::default().episode);
-    model.save(&ckpt, 0, serde_json::json!({ "action_scale": scale }), None).unwrap();
+    model
+        .save(&ckpt, 0, serde_json::json!({ "action_scale": scale }), None)
+        .unwrap();
     let out = d.join("eval");
     let policy = format!("checkpoint:{}", s(&ckpt));
     let r = openvln(
-        &["eval", "--policy", &policy, "--data", s(&data), "--out", s(&out), "--name", "broken"],
-        &[("OPENVLN_SIM__CAMERA__WIDTH", "7"), ("OPENVLN_SIM__CAMERA__HEIGHT", "7")],
+        &[
+            "eval",
+            "--policy",
+            &policy,
+            "--data",
+            s(&data),
+            "--out",
+            s(&out),
+            "--name",
+            "broken",
+        ],
+        &[
+            ("OPENVLN_SIM__CAMERA__WIDTH", "7"),
+            ("OPENVLN_SIM__CAMERA__HEIGHT", "7"),
+        ],
     );
     let e = error_of(&r);
     assert!(e.contains("policy failed in 1 episode"), "{e}");
-    let results: Vec<EpisodeResult> = jsonl::read(&out.join("broken_test_seen_l1.jsonl"), "r").unwrap();
+    let results: Vec<EpisodeResult> =
+        jsonl::read(&out.join("broken_test_seen_l1.jsonl"), "r").unwrap();
     assert_eq!(results[0].end_reason, EndReason::PolicyError);
     assert!(!results[0].metrics.success && results[0].error.is_some());
     let table = String::from_utf8_lossy(&r.stdout);

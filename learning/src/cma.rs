@@ -13,7 +13,7 @@ use std::time::Instant;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use openvln_benchmark::eval::clamp_action;
-use openvln_benchmark::policy::{Policy, PolicyFactory};
+use openvln_benchmark::policy::{Policy, PolicyError, PolicyFactory};
 use openvln_nn::action::{ACTION_DIM, ActionScale};
 use openvln_nn::checkpoint::{self, Sidecar};
 use openvln_nn::cma::{CmaConfig, CmaNet, TextMemory};
@@ -343,7 +343,7 @@ impl CmaPolicy {
         let (dist, h) = self.net.step(&batch, &ep.text, &ep.h)?;
         ep.h = h;
         let ActionSample { u, stop } = dist.rows()?[0].mode();
-        let action = clamp_action(self.scale.action(&u, stop), &bounds);
+        let action = clamp_action(self.scale.action(&u, stop), &bounds)?;
         if !action.stop {
             // The previous waypoint as the recorder stored it: the clamped action, normalised.
             ep.context.previous = self.scale.normalise(&action);
@@ -358,11 +358,8 @@ impl Policy for CmaPolicy {
         self.episode = None;
     }
 
-    fn act(&mut self, observation: &Observation) -> Action {
-        self.try_act(observation).unwrap_or_else(|e| {
-            tracing::warn!("CMA policy failed at step {}: {e}; stopping", observation.step);
-            Action::STOP
-        })
+    fn act(&mut self, observation: &Observation) -> Result<Action, PolicyError> {
+        self.try_act(observation).map_err(|e| PolicyError(format!("CMA policy at step {}: {e}", observation.step)))
     }
 }
 
@@ -453,15 +450,17 @@ mod tests {
         let mut policy = factory.make();
         let fly = |p: &mut Box<dyn Policy>, spec: &EpisodeSpec, text: &str| -> Vec<Action> {
             p.reset(spec, 0);
-            (0..3).map(|t| p.act(&observation(text, t))).collect()
+            (0..3).map(|t| p.act(&observation(text, t)).unwrap()).collect()
         };
         // The spec's instruction is used when the observation carries none.
         let a = fly(&mut policy, &spec(0), "");
         let b = fly(&mut policy, &spec(1), TEXTS[0]);
         assert!(a.iter().all(|x| [x.forward, x.left, x.up, x.yaw_change].iter().all(|v| v.is_finite())));
         assert_eq!(a, b, "reset forgets the episode; deterministic acting");
-        // An unknown instruction is an internal error: logged, then STOP.
-        assert!(fly(&mut policy, &spec(0), "never seen").iter().all(|x| x.stop));
+        // An unknown instruction is the policy's failure, never a STOP.
+        policy.reset(&spec(0), 0);
+        let e = policy.act(&observation("never seen", 0)).unwrap_err();
+        assert!(e.0.contains("no embedding for instruction 'never seen'"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 

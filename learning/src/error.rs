@@ -7,6 +7,8 @@ pub enum LearnError {
     #[error(transparent)]
     Sim(#[from] openvln_simulator::env::SimError),
     #[error(transparent)]
+    Policy(#[from] openvln_benchmark::policy::PolicyError),
+    #[error(transparent)]
     Encoder(#[from] openvln_text_encoder::EncoderError),
     #[error("{path}: {source}")]
     Io { path: String, source: std::io::Error },

@@ -9,7 +9,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use openvln_benchmark::eval::clamp_action;
-use openvln_benchmark::policy::{Policy, PolicyFactory};
+use openvln_benchmark::policy::{Policy, PolicyError, PolicyFactory};
 use openvln_nn::action::{ACTION_DIM, ActionScale};
 use openvln_nn::checkpoint::read_sidecar;
 use openvln_nn::distribution::{ActionSample, DistRow};
@@ -154,7 +154,7 @@ impl LearnedPolicy {
             _ => mode,
         };
         // The harness clamps the action; the state vector records the clamped one, as in training.
-        let action = clamp_action(self.scale.action(&chosen.u, chosen.stop), &action_bounds(&self.scale));
+        let action = clamp_action(self.scale.action(&chosen.u, chosen.stop), &action_bounds(&self.scale))?;
         if let (Some(c), false) = (self.context.as_mut(), action.stop) {
             c.previous = self.scale.normalise(&action);
         }
@@ -181,7 +181,7 @@ impl LearnedPolicy {
         let moved: Vec<ObsFeatures> = candidates
             .iter()
             .map(|c| {
-                let a = clamp_action(self.scale.action(&c.u, false), &action_bounds(&self.scale));
+                let a = clamp_action(self.scale.action(&c.u, false), &action_bounds(&self.scale))?;
                 let pose = a.target_from(&obs.state.pose);
                 let next = Pose::level(pose.position, pose.yaw);
                 let ctx = EpisodeContext { previous: self.scale.normalise(&a), ..*context };
@@ -189,9 +189,9 @@ impl LearnedPolicy {
                     patches: features.patches.clone(),
                     state: openvln_nn::features::state_vector(&next, obs.step + 1, obs.hint, &ctx),
                 };
-                moved.without_clock()
+                Ok(moved.without_clock())
             })
-            .collect();
+            .collect::<Result<_, PolicyError>>()?;
         let items: Vec<_> = moved.iter().map(|m| (m, ins)).collect();
         let f = g.encoder.net.backbone.forward(&Batch::new(&items, &g.encoder.device())?)?.features;
         let v = g.value.values(&f)?;
@@ -243,11 +243,8 @@ impl Policy for LearnedPolicy {
         self.rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     }
 
-    fn act(&mut self, obs: &Observation) -> Action {
-        self.try_act(obs).unwrap_or_else(|e| {
-            tracing::warn!("learned policy failed, stopping: {e}");
-            Action::STOP
-        })
+    fn act(&mut self, obs: &Observation) -> Result<Action, PolicyError> {
+        self.try_act(obs).map_err(|e| PolicyError(format!("learned policy at step {}: {e}", obs.step)))
     }
 }
 

@@ -158,11 +158,16 @@ pub fn validate(data: &RunData, policy: &PolicyModel, level: openvln_schemas::As
         return Ok((f64::NAN, f64::NAN));
     }
     let factory = LearnedFactory::from_model("validation", policy.duplicate()?, Arc::clone(&data.bank), action_scale(&data.sim.episode));
-    let results = evaluate(&data.sim, &data.validation, &factory as &dyn PolicyFactory, level, 0, &|_| {})
-        .map_err(|e| LearnError::Data(e.to_string()))?;
+    let results = evaluate(&data.sim, &data.validation, &factory as &dyn PolicyFactory, level, 0, &|_| Ok(()))
+        .into_result()
+        .map_err(|e| LearnError::Data(format!("validation: {e}")))?;
+    // A policy that cannot act is broken, not merely unsuccessful.
+    if let Some(r) = results.iter().find(|r| r.error.is_some()) {
+        return Err(LearnError::Data(format!("validation episode {}: {}", r.episode_id, r.error.as_deref().unwrap_or_default())));
+    }
     let metrics: Vec<_> = results.iter().map(|r| r.metrics).collect();
     let table = SummaryTable::from_metrics(&metrics);
-    Ok((table.full.success_rate_pct, table.full.spl_pct))
+    Ok((table.full.success_rate_pct.unwrap_or(f64::NAN), table.full.spl_pct.unwrap_or(f64::NAN)))
 }
 
 /// The measured entries of a curve row: a NaN from `validate` means "not measured" (an empty

@@ -157,7 +157,7 @@ pub fn rollout_episode(
         let (row, critic) = policy_row(models.policy, &features, &instruction)?;
         timing.inference += clock.elapsed().as_secs_f64();
         let sample = row.sample(&mut rng);
-        let action = clamp_action(models.scale.action(&sample.u, sample.stop), &bounds);
+        let action = clamp_action(models.scale.action(&sample.u, sample.stop), &bounds)?;
         let waypoint = reference_waypoint(&expert.positions, &obs.state.pose.position);
         let clock = Instant::now();
         let out = env.step(action)?;

@@ -90,7 +90,7 @@ pub fn fly_episode(
             Some((l, beta)) if rng.random_bool(beta) => l(&features, &instruction, rng.random())?,
             _ => expert,
         };
-        let action = clamp_action(scale.action(&flown.u, flown.stop), &bounds);
+        let action = clamp_action(scale.action(&flown.u, flown.stop), &bounds)?;
         steps.push(Step { obs: features, target_mask: mask, expert, pose: obs.state.pose });
         if !action.stop {
             context.previous = scale.normalise(&action);

@@ -63,7 +63,7 @@ fn sft_value_rl_and_evaluation_run_on_real_flights() {
             .with_guidance(&dir.join("value"), GuidanceConfig { candidates: 4, ..Default::default() })
             .unwrap(),
     ] {
-        let results = evaluate(&sim, &specs[4..], &factory, AssistanceLevel::L2, 0, &|_| {}).unwrap();
+        let results = evaluate(&sim, &specs[4..], &factory, AssistanceLevel::L2, 0, &|_| Ok(())).into_result().unwrap();
         assert_eq!(results.len(), 2);
         assert!(results.iter().all(|r| r.steps >= 1));
     }

@@ -13,10 +13,19 @@ pub fn check_name(what: &str, name: &str) -> Result<(), String> {
         return Err(format!("{what} is empty"));
     }
     if name.len() > MAX_NAME_LEN {
-        return Err(format!("{what} '{}…' is {} bytes long; at most {MAX_NAME_LEN}", &name[..name.floor_char_boundary(32)], name.len()));
+        return Err(format!(
+            "{what} '{}…' is {} bytes long; at most {MAX_NAME_LEN}",
+            &name[..name.floor_char_boundary(32)],
+            name.len()
+        ));
     }
-    if let Some(c) = name.chars().find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))) {
-        return Err(format!("{what} {name:?} contains {c:?}; use only ASCII letters, digits, '-', '_' and '.'"));
+    if let Some(c) = name
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.')))
+    {
+        return Err(format!(
+            "{what} {name:?} contains {c:?}; use only ASCII letters, digits, '-', '_' and '.'"
+        ));
     }
     if name.starts_with(['.', '-']) {
         return Err(format!("{what} {name:?} must not start with '.' or '-'"));
@@ -31,11 +40,34 @@ mod tests {
 
     #[test]
     fn paths_and_odd_names_are_refused() {
-        for bad in ["", "../../escaped", "/abs/id", "a/b", "..", ".hidden", "-flag", "a b", "é", "a\\b", "a*", "a\0"] {
+        for bad in [
+            "",
+            "../../escaped",
+            "/abs/id",
+            "a/b",
+            "..",
+            ".hidden",
+            "-flag",
+            "a b",
+            "é",
+            "a\\b",
+            "a*",
+            "a\0",
+        ] {
             assert!(check_name("episode id", bad).is_err(), "{bad:?}");
         }
-        assert!(check_name("episode id", &"x".repeat(MAX_NAME_LEN + 1)).unwrap_err().contains("at most"));
-        for good in ["train-0-17", "e0", "SFT.v2", "oracle_x", &"x".repeat(MAX_NAME_LEN)] {
+        assert!(
+            check_name("episode id", &"x".repeat(MAX_NAME_LEN + 1))
+                .unwrap_err()
+                .contains("at most")
+        );
+        for good in [
+            "train-0-17",
+            "e0",
+            "SFT.v2",
+            "oracle_x",
+            &"x".repeat(MAX_NAME_LEN),
+        ] {
             check_name("episode id", good).unwrap();
         }
     }
