@@ -4,13 +4,16 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use openvln_learning::config::TrainConfig;
 use openvln_learning::instructions::InstructionBank;
 use openvln_learning::pipeline::{Progress, RunData, run_cma, run_rl, run_sft, run_value};
-use openvln_schemas::{EpisodeSpec, jsonl};
+use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
+use openvln_schemas::EpisodeSpec;
 use openvln_simulator::config::SimConfig;
+
+use crate::paths::refuse_overlap;
 
 #[derive(Args, Clone)]
 pub struct Common {
@@ -80,24 +83,23 @@ pub enum TrainCommand {
     },
 }
 
-fn read(data: &Path, stem: &str) -> Result<Vec<EpisodeSpec>> {
-    let path = data.join(format!("{stem}.jsonl"));
-    if !path.exists() {
-        bail!("no episode file {} (run `openvln dataset generate --out {}` first)", path.display(), data.display());
-    }
-    Ok(jsonl::read(&path, "episode")?)
-}
-
 /// Validation slice: training-split episodes outside the partition, first `n` by id order.
-fn validation_slice(data: &Path, partition: &[EpisodeSpec], n: usize) -> Result<Vec<EpisodeSpec>> {
+fn validation_slice(train: Vec<EpisodeSpec>, partition: &[EpisodeSpec], n: usize) -> Vec<EpisodeSpec> {
     let used: std::collections::HashSet<&str> = partition.iter().map(|e| e.id.as_str()).collect();
-    let mut rest: Vec<EpisodeSpec> = read(data, "train")?.into_iter().filter(|e| !used.contains(e.id.as_str())).collect();
+    let mut rest: Vec<EpisodeSpec> = train.into_iter().filter(|e| !used.contains(e.id.as_str())).collect();
     rest.sort_by(|a, b| a.id.cmp(&b.id));
     rest.truncate(n);
-    Ok(rest)
+    rest
 }
 
-fn load(common: &Common, full_train: bool) -> Result<(TrainConfig, RunData)> {
+/// Config, data and instruction embeddings for a stage writing to `out`, after checking that `out`
+/// overwrites none of the inputs (`checkpoints`: the stage's input models).
+fn load(common: &Common, full_train: bool, out: &Path, checkpoints: &[(&str, &Path)]) -> Result<(TrainConfig, RunData)> {
+    let mut inputs: Vec<(&str, &Path)> = vec![("--data", &common.data)];
+    inputs.extend(common.config.as_deref().map(|c| ("--config", c)));
+    inputs.extend(common.sim_config.as_deref().map(|c| ("--sim-config", c)));
+    inputs.extend_from_slice(checkpoints);
+    refuse_overlap("--out", out, &inputs)?;
     let mut config = TrainConfig::load(common.config.as_deref())?;
     if let Some(s) = common.seed {
         config.sft.seed = s;
@@ -106,10 +108,18 @@ fn load(common: &Common, full_train: bool) -> Result<(TrainConfig, RunData)> {
         config.cma.seed = s;
     }
     let sim = SimConfig::load(common.sim_config.as_deref())?;
-    let train = read(&common.data, if full_train { "train" } else { "train_25pct" })?;
-    let validation = if full_train { Vec::new() } else { validation_slice(&common.data, &train, config.rl.validation_episodes)? };
+    let dataset = DatasetDir::open(&common.data)?;
+    let all = dataset.read("train", &sim, "the dataset has no training split")?;
+    let (train, validation) = if full_train {
+        (all, Vec::new())
+    } else {
+        let hint = format!("generate the dataset with `--fraction 0.25`: `openvln dataset generate --out {} --fraction 0.25`", common.data.display());
+        let part = dataset.read("train_25pct", &sim, &hint)?;
+        let validation = validation_slice(all, &part, config.rl.validation_episodes);
+        (part, validation)
+    };
     let texts: Vec<&str> = train.iter().chain(&validation).map(|e| e.instruction.as_str()).collect();
-    let bank = InstructionBank::encode(&texts, common.model_dir.as_deref(), &common.data.join("embeddings"))
+    let bank = InstructionBank::encode(&texts, common.model_dir.as_deref(), &common.data.join(EMBEDDINGS_DIR))
         .context("encoding the instructions")?;
     Ok((config, RunData { sim, train, validation, bank: Arc::new(bank) }))
 }
@@ -137,35 +147,35 @@ pub fn run(command: TrainCommand) -> Result<()> {
     let progress: Progress = &progress;
     match command {
         TrainCommand::Sft { common, out } => {
-            let (config, data) = load(&common, false)?;
+            let (config, data) = load(&common, false, &out, &[])?;
             let s = run_sft(&data, &config.sft, &out, progress)?;
             bar.finish_and_clear();
             println!("{}", serde_json::to_string_pretty(&s)?);
             report(&out);
         }
         TrainCommand::Value { common, policy, out } => {
-            let (config, data) = load(&common, false)?;
+            let (config, data) = load(&common, false, &out, &[("--policy", &policy)])?;
             let s = run_value(&data, &policy, &config.value, config.sft.level, &out, progress)?;
             bar.finish_and_clear();
             println!("{}", serde_json::to_string_pretty(&s)?);
             report(&out);
         }
         TrainCommand::Rl { common, policy, value, out } => {
-            let (config, data) = load(&common, false)?;
+            let (config, data) = load(&common, false, &out, &[("--policy", &policy), ("--value", &value)])?;
             let s = run_rl(&data, &policy, &value, &config.rl, &out, progress)?;
             bar.finish_and_clear();
             println!("{}", serde_json::to_string_pretty(&s)?);
             report(&out);
         }
         TrainCommand::Cma { common, out } => {
-            let (config, data) = load(&common, true)?;
+            let (config, data) = load(&common, true, &out, &[])?;
             let s = run_cma(&data, &config.cma, &out, progress)?;
             bar.finish_and_clear();
             println!("{}", serde_json::to_string_pretty(&s)?);
             report(&out);
         }
         TrainCommand::All { common, out } => {
-            let (config, data) = load(&common, false)?;
+            let (config, data) = load(&common, false, &out, &[])?;
             let (sft, value, rl) = (out.join("sft"), out.join("value"), out.join("rl"));
             let s = run_sft(&data, &config.sft, &sft, progress)?;
             println!("sft: {}", serde_json::to_string(&s)?);

@@ -306,6 +306,32 @@ fn bad_inputs_are_refused_before_anything_flies() {
             ],
             "summary.json is missing",
         ),
+        (
+            vec![
+                "train",
+                "rl",
+                "--data",
+                s(&good),
+                "--policy",
+                s(&d),
+                "--value",
+                s(&d.join("v")),
+                "--out",
+                s(&d.join("v")),
+            ],
+            "same path as --value",
+        ),
+        (
+            vec![
+                "train",
+                "sft",
+                "--data",
+                s(&good),
+                "--out",
+                s(&d.join("sft")),
+            ],
+            "lists no train.jsonl",
+        ),
     ] {
         let e = error_of(&openvln(&args, &[]));
         assert!(e.contains(want), "{args:?}: want {want:?}, got {e}");
@@ -314,6 +340,25 @@ fn bad_inputs_are_refused_before_anything_flies() {
         !d.join("new").exists(),
         "a bad --fraction is refused before generation"
     );
+    for (var, value, want) in [
+        ("OPENVLN_TRAIN__SFT__ADAM__LR", "inf", "sft.adam.lr = inf"),
+        ("OPENVLN_TRAIN__SFT__ADAM__LR", "-1", "(0, 1]"),
+        ("OPENVLN_TRAIN__SFT__BATCH_SIZE", "0", "sft.batch_size = 0"),
+    ] {
+        let e = error_of(&openvln(
+            &[
+                "train",
+                "sft",
+                "--data",
+                s(&good),
+                "--out",
+                s(&d.join("sft")),
+            ],
+            &[(var, value)],
+        ));
+        assert!(e.contains(want) && e.contains(var), "{var}={value}: {e}");
+        assert!(!d.join("sft").exists(), "nothing trained or saved");
+    }
     // A file of the dataset changed after generation.
     let mut other = episodes().to_vec();
     other.truncate(2);
