@@ -149,14 +149,19 @@ fn check_all(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use openvln_schemas::{Pose, TargetObject};
     use proptest::prelude::*;
 
     fn spec() -> EpisodeSpec {
+        spec_with_id("e0")
+    }
+
+    /// A valid episode in scene 0 (the fixture other modules' tests share).
+    pub(crate) fn spec_with_id(id: &str) -> EpisodeSpec {
         EpisodeSpec {
-            id: "e0".into(),
+            id: id.into(),
             scene: 0,
             split: None,
             start: Pose::level([100.0, 100.0, 0.5], 0.0),

@@ -234,22 +234,9 @@ impl DatasetDir {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use openvln_schemas::{Pose, TargetObject};
 
     fn spec(id: &str) -> EpisodeSpec {
-        EpisodeSpec {
-            id: id.into(),
-            scene: 0,
-            split: None,
-            start: Pose::level([100.0, 100.0, 0.5], 0.0),
-            instruction: "fly to the red water tower".into(),
-            target: TargetObject {
-                instance_id: 7,
-                category: "water tower".into(),
-                position: [200.0, 150.0, 5.0],
-            },
-            reference_path: vec![[100.0, 100.0, 0.5], [190.0, 150.0, 12.0]],
-        }
+        crate::episodes::tests::spec_with_id(id)
     }
 
     fn root(name: &str) -> PathBuf {
