@@ -146,6 +146,20 @@ mod tests {
         assert!(read::<EpisodeSpec>(&bad, "episode").unwrap_err().to_string().contains("bad.jsonl:1"));
     }
 
+    proptest::proptest! {
+        /// What is written is read back bit for bit (eval --resume and metrics depend on it).
+        #[test]
+        fn floats_round_trip_exactly(x in proptest::num::f64::NORMAL | proptest::num::f64::SUBNORMAL | proptest::num::f64::ZERO) {
+            let dir = std::env::temp_dir().join(format!("openvln-floats-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let path = dir.join("f.jsonl");
+            write(&path, &[x, 19.592741012573242]).unwrap();
+            let back: Vec<f64> = read(&path, "number").unwrap();
+            proptest::prop_assert_eq!(back[0].to_bits(), x.to_bits());
+            proptest::prop_assert_eq!(back[1].to_bits(), 19.592741012573242f64.to_bits());
+        }
+    }
+
     #[test]
     fn appender_keeps_complete_lines_and_drops_a_cut_one() {
         let dir = std::env::temp_dir().join(format!("openvln-append-{}", std::process::id()));
