@@ -126,6 +126,7 @@ fn evaluation_keeps_resumes_and_refuses() {
     ok(&eval(&[]));
     let file = out.join("oracle_test_seen_l1.jsonl");
     let first: Vec<EpisodeResult> = jsonl::read(&file, "r").unwrap();
+    let first_bytes = std::fs::read(&file).unwrap();
     assert_eq!(first.len(), 2);
     // Results are never silently replaced.
     let e = error_of(&eval(&[]));
@@ -143,6 +144,7 @@ fn evaluation_keeps_resumes_and_refuses() {
         resumed, first,
         "resume gives the same results, in episode order"
     );
+    assert!(std::fs::read(&file).unwrap() == first_bytes, "byte for byte, floats included");
     ok(&eval(&["--resume", "--episodes", "3"]));
     assert_eq!(jsonl::read::<EpisodeResult>(&file, "r").unwrap().len(), 3);
     ok(&eval(&["--overwrite", "--episodes", "1"]));

@@ -1,10 +1,12 @@
 //! JSON Lines, the on-disk encoding of episode specs and results: one value per line.
 
-use std::io::{BufRead, BufReader, Write};
+use std::io::{BufReader, Write};
 use std::path::Path;
 
 use serde::Serialize;
 use serde::de::DeserializeOwned;
+
+use crate::lines::{BoundedLines, Line, MAX_FILE_LINE_BYTES};
 
 #[derive(Debug, thiserror::Error)]
 pub enum JsonlError {
@@ -26,19 +28,28 @@ pub fn read<T: DeserializeOwned>(path: &Path, what: &'static str) -> Result<Vec<
     Ok(read_numbered(path, what)?.into_iter().map(|(_, v)| v).collect())
 }
 
-/// [`read`], keeping each value's 1-based line number for later checks to cite.
+/// [`read`], keeping each value's 1-based line number for later checks to cite. Lines are read
+/// as bytes under [`MAX_FILE_LINE_BYTES`]: a line that is not UTF-8 or too long is an error that
+/// names it, and never held in memory whole.
 pub fn read_numbered<T: DeserializeOwned>(path: &Path, what: &'static str) -> Result<Vec<(usize, T)>, JsonlError> {
     let name = path.display().to_string();
     let file = std::fs::File::open(path).map_err(|source| JsonlError::Open { path: name.clone(), source })?;
+    let malformed = |line, message: String| JsonlError::Malformed { path: name.clone(), line, what, message };
     let mut out = Vec::new();
-    for (k, line) in BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(|source| JsonlError::Read { path: name.clone(), line: k + 1, source })?;
+    let mut last = 0;
+    for item in BoundedLines::new(BufReader::new(file), MAX_FILE_LINE_BYTES) {
+        let (k, line) = item.map_err(|source| JsonlError::Read { path: name.clone(), line: last + 1, source })?;
+        last = k;
+        let line = match line {
+            Line::Text(text) => text,
+            Line::NotUtf8 { valid_up_to } => return Err(malformed(k, format!("not valid UTF-8 (first bad byte at offset {valid_up_to})"))),
+            Line::TooLong { bytes } => return Err(malformed(k, format!("line of {bytes} bytes, longer than {MAX_FILE_LINE_BYTES}"))),
+        };
         if line.trim().is_empty() {
             continue;
         }
-        let value = serde_json::from_str(&line)
-            .map_err(|e| JsonlError::Malformed { path: name.clone(), line: k + 1, what, message: e.to_string() })?;
-        out.push((k + 1, value));
+        let value = serde_json::from_str(&line).map_err(|e| malformed(k, e.to_string()))?;
+        out.push((k, value));
     }
     if out.is_empty() {
         return Err(JsonlError::Empty { path: name, what });
@@ -142,8 +153,9 @@ mod tests {
         std::fs::write(&bad, "\n\n").unwrap();
         assert!(matches!(read::<EpisodeSpec>(&bad, "episode"), Err(JsonlError::Empty { .. })));
         assert!(read::<EpisodeSpec>(&dir.join("missing.jsonl"), "episode").unwrap_err().to_string().contains("missing.jsonl"));
-        std::fs::write(&bad, b"\xff\xfe\n").unwrap();
-        assert!(read::<EpisodeSpec>(&bad, "episode").unwrap_err().to_string().contains("bad.jsonl:1"));
+        std::fs::write(&bad, b"\n\xff\xfe\n").unwrap();
+        let e = read::<EpisodeSpec>(&bad, "episode").unwrap_err().to_string();
+        assert!(e.contains("bad.jsonl:2") && e.contains("not valid UTF-8"), "{e}");
     }
 
     proptest::proptest! {

@@ -15,6 +15,7 @@
 
 mod episode;
 pub mod jsonl;
+pub mod lines;
 mod name;
 mod observation;
 mod pose;

@@ -15,4 +15,3 @@ pub mod route;
 pub mod image_io;
 pub mod scripted;
 pub mod bench;
-pub mod service;

@@ -1,6 +1,6 @@
-//! Input framing for the stream service (`openvln-simulator` reads one episode spec per line).
+//! Line framing for JSON Lines input, from a stream service's stdin or a file.
 //!
-//! A service must outlive its worst input line. [`BoundedLines`] therefore reads bytes, not
+//! A reader must outlive its worst input line. [`BoundedLines`] therefore reads bytes, not
 //! `String`s: a line that is not UTF-8 is handed back as [`Line::NotUtf8`] instead of ending the
 //! stream, and a line longer than the cap is skipped as [`Line::TooLong`] without ever being held
 //! in memory whole (its bytes are discarded as they arrive, up to the next newline), so one
@@ -8,10 +8,14 @@
 
 use std::io::{self, BufRead, ErrorKind, Read};
 
-/// Longest input line accepted, in bytes, not counting its `\n` (a `\r` before it does count):
-/// 1 MiB. An episode spec is a few kilobytes (its reference path dominates), so this leaves room
-/// for paths of thousands of points.
+/// Longest line a stream service accepts, in bytes, not counting its `\n` (a `\r` before it does
+/// count): 1 MiB. An episode spec is a few kilobytes (its reference path dominates), so this
+/// leaves room for paths of thousands of points.
 pub const MAX_LINE_BYTES: usize = 1 << 20;
+
+/// Longest line of a JSON Lines file: 64 MiB. A result line of a 10,000-step episode (trajectory
+/// and hints) is about 1.5 MB; anything far beyond that is not ours.
+pub const MAX_FILE_LINE_BYTES: usize = 64 << 20;
 
 /// One input line, classified.
 #[derive(Debug, Clone, PartialEq, Eq)]
