@@ -54,7 +54,7 @@ fn main() -> std::process::ExitCode {
     match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", openvln_schemas::error_chain(e.as_ref()));
             std::process::ExitCode::FAILURE
         }
     }

@@ -342,6 +342,9 @@ fn bad_inputs_are_refused_before_anything_flies() {
         !d.join("new").exists(),
         "a bad --fraction is refused before generation"
     );
+    // A cause that the message already states is not repeated.
+    let e = error_of(&openvln(&["sim", "scenes", "--config", s(&d.join("missing.toml"))], &[]));
+    assert_eq!(e.matches("No such file").count(), 1, "{e}");
     for (var, value, want) in [
         ("OPENVLN_TRAIN__SFT__ADAM__LR", "inf", "sft.adam.lr = inf"),
         ("OPENVLN_TRAIN__SFT__ADAM__LR", "-1", "(0, 1]"),

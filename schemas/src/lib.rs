@@ -19,10 +19,12 @@ pub mod lines;
 mod name;
 mod observation;
 mod pose;
+mod report;
 mod schema_export;
 
 pub use episode::*;
 pub use name::{MAX_NAME_LEN, check_name};
 pub use observation::*;
 pub use pose::*;
+pub use report::error_chain;
 pub use schema_export::json_schemas;

@@ -54,7 +54,7 @@ fn main() -> ExitCode {
     match serve(&args, std::io::stdin().lock(), std::io::stdout().lock()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", openvln_schemas::error_chain(e.as_ref()));
             ExitCode::FAILURE
         }
     }
@@ -99,7 +99,7 @@ fn serve(args: &Args, input: impl BufRead, mut out: impl Write) -> Result<()> {
             Ok(result) => {
                 writeln!(out, "{}", serde_json::to_string(&result)?).context("writing stdout")?
             }
-            Err(e) => tracing::error!("stdin:{k}: {e:#}"),
+            Err(e) => tracing::error!("stdin:{k}: {}", openvln_schemas::error_chain(e.as_ref())),
         }
     }
     out.flush().context("writing stdout")
