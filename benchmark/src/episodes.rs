@@ -117,16 +117,33 @@ pub fn read_episodes(
     config: &SimConfig,
 ) -> Result<Vec<EpisodeSpec>, EpisodeFileError> {
     let lines: Vec<(usize, EpisodeSpec)> = jsonl::read_numbered(path, "episode")?;
-    check_all(path, &lines, &Volume::of(config))?;
+    checked(&path.display().to_string(), lines, config)
+}
+
+/// [`read_episodes`] over the bytes of a file already read (`name` is its path, for errors).
+pub fn parse_episodes(
+    bytes: &[u8],
+    name: &str,
+    config: &SimConfig,
+) -> Result<Vec<EpisodeSpec>, EpisodeFileError> {
+    checked(name, jsonl::parse_numbered(bytes, name, "episode")?, config)
+}
+
+fn checked(
+    name: &str,
+    lines: Vec<(usize, EpisodeSpec)>,
+    config: &SimConfig,
+) -> Result<Vec<EpisodeSpec>, EpisodeFileError> {
+    check_all(name, &lines, &Volume::of(config))?;
     Ok(lines.into_iter().map(|(_, e)| e).collect())
 }
 
 fn check_all(
-    path: &Path,
+    name: &str,
     lines: &[(usize, EpisodeSpec)],
     volume: &Volume,
 ) -> Result<(), EpisodeFileError> {
-    let name = || path.display().to_string();
+    let name = || name.to_string();
     let mut seen: HashMap<&str, usize> = HashMap::new();
     for (line, spec) in lines {
         check_episode(spec, volume).map_err(|reason| EpisodeFileError::Invalid {

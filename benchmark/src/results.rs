@@ -7,7 +7,7 @@
 //! at the first result that breaks one, or that repeats an episode of its group (same episode,
 //! level and split), so a file given twice cannot double a table's `n`.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
 use openvln_measures::PathLength;
@@ -204,39 +204,21 @@ impl ResultLog {
         split: Option<Split>,
     ) -> Result<Self, ResultLogError> {
         let name = || path.display().to_string();
-        let has_content = std::fs::metadata(path).is_ok_and(|m| m.len() > 0);
-        let mut done = Vec::new();
-        if has_content {
-            match existing {
-                Existing::Overwrite => {
-                    jsonl::write_atomic(path, b"").map_err(|source| jsonl::JsonlError::Write {
-                        path: name(),
-                        source,
-                    })?
-                }
-                Existing::Refuse | Existing::Resume => {
-                    // A cut last line (a crash mid-write) is dropped by the appender, not an error.
-                    let text = std::fs::read(path).map_err(|source| jsonl::JsonlError::Open {
-                        path: name(),
-                        source,
-                    })?;
-                    if text.last() != Some(&b'\n') {
-                        drop(jsonl::Appender::open(path)?);
-                    }
-                    done = match read_results(path) {
-                        Ok(d) => d,
-                        Err(ResultFileError::Jsonl(jsonl::JsonlError::Empty { .. })) => Vec::new(),
-                        Err(e) => return Err(e.into()),
-                    };
-                    if existing == Existing::Refuse && !done.is_empty() {
-                        return Err(ResultLogError::Exists {
-                            path: name(),
-                            n: done.len(),
-                        });
-                    }
-                }
-            }
+        if existing == Existing::Overwrite {
+            jsonl::write_atomic(path, b"")
+                .map_err(|source| jsonl::JsonlError::Write { path: name(), source })?;
         }
+        // Opening drops a cut last line (a crash mid-write); what remains is complete results.
+        let appender = jsonl::Appender::open(path)?;
+        let done = match read_results(path) {
+            Ok(d) => d,
+            Err(ResultFileError::Jsonl(jsonl::JsonlError::Empty { .. })) => Vec::new(),
+            Err(e) => return Err(e.into()),
+        };
+        if existing == Existing::Refuse && !done.is_empty() {
+            return Err(ResultLogError::Exists { path: name(), n: done.len() });
+        }
+        let ids: HashSet<&str> = episode_ids.iter().copied().collect();
         for r in &done {
             if (r.level, r.split) != (level, split) {
                 return Err(ResultLogError::Mismatch {
@@ -246,14 +228,10 @@ impl ResultLog {
                     want: (level, split),
                 });
             }
-            if !episode_ids.contains(&r.episode_id.as_str()) {
-                return Err(ResultLogError::Unknown {
-                    path: name(),
-                    id: r.episode_id.clone(),
-                });
+            if !ids.contains(r.episode_id.as_str()) {
+                return Err(ResultLogError::Unknown { path: name(), id: r.episode_id.clone() });
             }
         }
-        let appender = jsonl::Appender::open(path)?;
         Ok(Self {
             path: path.to_path_buf(),
             appender,

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::dataset::DatasetSummary;
-use crate::episodes::{EpisodeFileError, read_episodes};
+use crate::episodes::{EpisodeFileError, parse_episodes};
 
 pub const SUMMARY_FILE: &str = "summary.json";
 /// The instruction-embedding cache inside a dataset folder; carried over when it is regenerated.
@@ -34,8 +34,6 @@ pub enum StoreError {
         path: String,
         source: std::io::Error,
     },
-    #[error(transparent)]
-    Jsonl(#[from] jsonl::JsonlError),
     #[error(transparent)]
     Episodes(#[from] EpisodeFileError),
     #[error("{0} exists and is not a dataset folder (no summary.json); refusing to replace it")]
@@ -101,8 +99,8 @@ pub fn write_dataset(
         for (stem, episodes) in files {
             let file = format!("{stem}.jsonl");
             let path = tmp.join(&file);
-            jsonl::write(&path, episodes)?;
-            let bytes = std::fs::read(&path).map_err(io(&path))?;
+            let bytes = jsonl::encode(episodes).map_err(|e| io(&path)(e.into()))?;
+            jsonl::write_atomic(&path, &bytes).map_err(io(&path))?;
             summary.files.insert(
                 file,
                 FileRecord {
@@ -219,7 +217,8 @@ impl DatasetDir {
                 record.sha256
             )));
         }
-        let episodes = read_episodes(&path, config)?;
+        // Parsed from the bytes just hashed: what is checked is what is read.
+        let episodes = parse_episodes(&bytes, &path.display().to_string(), config)?;
         if episodes.len() != record.episodes {
             return Err(mismatch(format!(
                 "{} episodes, the summary records {}",

@@ -46,6 +46,9 @@ pub enum DatasetCommand {
         model_dir: Option<PathBuf>,
         #[arg(long, default_value_t = 32)]
         batch: usize,
+        /// Simulator config the dataset was generated with (its flight volume checks the episodes).
+        #[arg(long)]
+        sim_config: Option<PathBuf>,
     },
     /// Write a fraction of an episode file, per scene, with a fixed seed (a stand-alone file;
     /// training reads the partition that `generate --fraction` writes into the dataset).
@@ -58,12 +61,15 @@ pub enum DatasetCommand {
         seed: u64,
         #[arg(long)]
         out: PathBuf,
+        /// Simulator config the episodes were generated with (its flight volume checks them).
+        #[arg(long)]
+        sim_config: Option<PathBuf>,
     },
 }
 
-/// `train_25pct.jsonl` for fraction 0.25.
-pub fn partition_file_name(fraction: f64) -> String {
-    format!("train_{}pct.jsonl", (fraction * 100.0).round() as u32)
+/// `train_25pct` for fraction 0.25 (the file is `train_25pct.jsonl`).
+fn partition_stem(fraction: f64) -> String {
+    format!("train_{}pct", (fraction * 100.0).round() as u32)
 }
 
 /// The dataset config: a TOML file (or the defaults) with `OPENVLN_DATASET__*` overrides, checked.
@@ -98,8 +104,8 @@ pub fn run(command: DatasetCommand) -> Result<()> {
             if let Some(f) = fraction {
                 let train = &dataset.splits.iter().find(|(s, _)| *s == Split::Train).context("the dataset has no training split")?.1;
                 let part = partition(train, f, cfg.seed).map_err(anyhow::Error::msg)?;
-                println!("partition {}: {} of {} training episodes", partition_file_name(f), part.len(), train.len());
-                files.push((partition_file_name(f).trim_end_matches(".jsonl").to_string(), part));
+                println!("partition {}.jsonl: {} of {} training episodes", partition_stem(f), part.len(), train.len());
+                files.push((partition_stem(f), part));
                 dataset.summary.partition = Some(PartitionRecord { fraction: f, seed: cfg.seed });
             }
             write_dataset(&out, &files, dataset.summary.clone())?;
@@ -115,12 +121,12 @@ pub fn run(command: DatasetCommand) -> Result<()> {
             println!("generated in {:.1} s; episodes and summary.json in {}", dataset.summary.seconds, out.display());
             Ok(())
         }
-        DatasetCommand::Embed { data, model_dir, batch } => {
+        DatasetCommand::Embed { data, model_dir, batch, sim_config } => {
             if batch == 0 {
                 bail!("--batch must be at least 1");
             }
             let dataset = DatasetDir::open(&data)?;
-            let sim = SimConfig::load(None)?;
+            let sim = SimConfig::load(sim_config.as_deref())?;
             let mut texts: Vec<String> = Vec::new();
             for split in [Split::Train, Split::TestSeen, Split::TestUnseenMap, Split::TestUnseenObject] {
                 if dataset.has(file_stem(split)) {
@@ -152,10 +158,10 @@ pub fn run(command: DatasetCommand) -> Result<()> {
             );
             Ok(())
         }
-        DatasetCommand::Partition { episodes, fraction, seed, out } => {
+        DatasetCommand::Partition { episodes, fraction, seed, out, sim_config } => {
             check_fraction(fraction).map_err(|e| anyhow::anyhow!("--fraction: {e}"))?;
             refuse_overlap("--out", &out, &[("--episodes", &episodes)])?;
-            let all = read_episodes(&episodes, &SimConfig::load(None)?)?;
+            let all = read_episodes(&episodes, &SimConfig::load(sim_config.as_deref())?)?;
             let part = partition(&all, fraction, seed).map_err(anyhow::Error::msg)?;
             jsonl::write(&out, &part)?;
             println!("wrote {} of {} episodes to {}", part.len(), all.len(), out.display());

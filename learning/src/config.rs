@@ -176,25 +176,6 @@ pub fn check_section(name: &'static str, check: impl FnOnce(&mut Checks)) -> Res
     if invalid.is_empty() { Ok(()) } else { Err(LearnError::Settings(invalid)) }
 }
 
-fn merge(base: &mut toml::Table, over: toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
-    }
-}
-
-fn lookup<'a>(table: &'a toml::Table, key: &str) -> Option<&'a toml::Value> {
-    let mut parts = key.split('.');
-    let mut v = table.get(parts.next()?)?;
-    for p in parts {
-        v = v.as_table()?.get(p)?;
-    }
-    Some(v)
-}
 
 impl TrainConfig {
     pub fn load(path: Option<&Path>) -> Result<Self, LearnError> {
@@ -202,37 +183,18 @@ impl TrainConfig {
     }
 
     pub fn load_with_env(path: Option<&Path>, env: impl IntoIterator<Item = (String, String)>) -> Result<Self, LearnError> {
-        use openvln_simulator::config::load_toml_with_env;
-        let env: Vec<(String, String)> = env.into_iter().filter(|(k, _)| k.starts_with(ENV_PREFIX)).collect();
-        let invalid = |e: openvln_simulator::config::ConfigError| LearnError::Config {
-            origin: path.map_or("defaults".into(), |p| p.display().to_string()),
-            message: e.to_string(),
-        };
-        let (file, _) = load_toml_with_env::<toml::Table>(path, ENV_PREFIX, []).map_err(invalid)?;
-        let (given, origin) = load_toml_with_env::<toml::Table>(path, ENV_PREFIX, env.clone()).map_err(invalid)?;
-        let toml::Value::Table(mut table) = toml::Value::try_from(TrainConfig::default()).expect("the defaults serialise") else {
-            unreachable!("a struct serialises to a table")
-        };
-        merge(&mut table, given);
-        let config: TrainConfig =
-            toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| LearnError::Config { origin, message: e.to_string() })?;
+        use openvln_simulator::config::{ConfigError, Source, load_over_defaults};
+        let (config, origin) = load_over_defaults(&TrainConfig::default(), path, ENV_PREFIX, env).map_err(|e| match e {
+            ConfigError::Invalid { origin, message } => LearnError::Config { origin, message },
+            e => LearnError::Config { origin: path.map_or("defaults".into(), |p| p.display().to_string()), message: e.to_string() },
+        })?;
         let mut c = Checks::default();
         config.check(&mut c);
-        // The last environment variable naming a key (or a table above it) is where it came from.
-        // (Overrides apply in the order of their names, as in `load_toml_with_env`.)
-        let mut env_keys: Vec<(String, &str)> =
-            env.iter().map(|(var, _)| (var[ENV_PREFIX.len()..].split("__").map(str::to_ascii_lowercase).collect::<Vec<_>>().join("."), var.as_str())).collect();
-        env_keys.sort_by(|a, b| a.1.cmp(b.1));
-        let origin = |key: &str| -> String {
-            if let Some((_, var)) = env_keys.iter().rev().find(|(k, _)| key == k || key.starts_with(&format!("{k}."))) {
-                return format!("environment variable {var}");
-            }
-            match path {
-                Some(p) if lookup(&file, key).is_some() => format!("file {}", p.display()),
-                _ => "default".into(),
-            }
-        };
-        let invalid = c.into_invalid(origin);
+        let invalid = c.into_invalid(|key| match origin.source(key) {
+            Source::Environment { var, .. } => format!("environment variable {var}"),
+            Source::File(path) => format!("file {path}"),
+            Source::Default => "default".into(),
+        });
         if invalid.is_empty() { Ok(config) } else { Err(LearnError::Settings(invalid)) }
     }
 

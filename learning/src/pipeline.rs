@@ -155,7 +155,7 @@ pub struct RlSummary {
 /// Validation SR and SPL of a policy (deterministic) on the validation slice.
 pub fn validate(data: &RunData, policy: &PolicyModel, level: openvln_schemas::AssistanceLevel) -> Result<(f64, f64), LearnError> {
     if data.validation.is_empty() {
-        return Ok((f64::NAN, f64::NAN));
+        return Err(LearnError::Data("validation: the validation slice is empty".into()));
     }
     let factory = LearnedFactory::from_model("validation", policy.duplicate()?, Arc::clone(&data.bank), action_scale(&data.sim.episode));
     let results = evaluate(&data.sim, &data.validation, &factory as &dyn PolicyFactory, level, 0, &|_| Ok(()))
@@ -167,13 +167,8 @@ pub fn validate(data: &RunData, policy: &PolicyModel, level: openvln_schemas::As
     }
     let metrics: Vec<_> = results.iter().map(|r| r.metrics).collect();
     let table = SummaryTable::from_metrics(&metrics);
-    Ok((table.full.success_rate_pct.unwrap_or(f64::NAN), table.full.spl_pct.unwrap_or(f64::NAN)))
-}
-
-/// The measured entries of a curve row: a NaN from `validate` means "not measured" (an empty
-/// cell), never a value.
-fn measured<'a>(values: &[(&'a str, f64)]) -> Vec<(&'a str, f64)> {
-    values.iter().copied().filter(|(_, v)| !v.is_nan()).collect()
+    // The slice is not empty, so both means exist.
+    Ok((table.full.success_rate_pct.unwrap_or_default(), table.full.spl_pct.unwrap_or_default()))
 }
 
 /// Stage 4: PPO + KL fine-tuning of the SFT policy in `sft_dir` with the value model in `value_dir`.
@@ -208,7 +203,7 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
     let validating = config.eval_every > 0 && !data.validation.is_empty();
     if validating {
         let (sr0, spl0) = validate(data, &policy, config.level)?;
-        curves.row(0, &measured(&[("val_sr", sr0), ("val_spl", spl0)]))?;
+        curves.row(0, &[("val_sr", sr0), ("val_spl", spl0)])?;
         val.push((0, sr0));
     }
     for it in 1..=config.iterations {
@@ -252,7 +247,7 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
         ];
         if validating && (it % config.eval_every == 0 || it == config.iterations) {
             let (sr, spl) = validate(data, &policy, config.level)?;
-            row.extend(measured(&[("val_sr", sr), ("val_spl", spl)]));
+            row.extend([("val_sr", sr), ("val_spl", spl)]);
             val.push((it, sr));
         }
         curves.row(it as u64, &row)?;

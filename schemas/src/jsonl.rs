@@ -1,6 +1,6 @@
 //! JSON Lines, the on-disk encoding of episode specs and results: one value per line.
 
-use std::io::{BufReader, Write};
+use std::io::{BufRead, BufReader, Read, Seek, SeekFrom, Write};
 use std::path::Path;
 
 use serde::Serialize;
@@ -34,10 +34,16 @@ pub fn read<T: DeserializeOwned>(path: &Path, what: &'static str) -> Result<Vec<
 pub fn read_numbered<T: DeserializeOwned>(path: &Path, what: &'static str) -> Result<Vec<(usize, T)>, JsonlError> {
     let name = path.display().to_string();
     let file = std::fs::File::open(path).map_err(|source| JsonlError::Open { path: name.clone(), source })?;
+    parse_numbered(BufReader::new(file), &name, what)
+}
+
+/// [`read_numbered`] over bytes already at hand (`name` is the file they came from, for errors).
+pub fn parse_numbered<T: DeserializeOwned>(input: impl BufRead, name: &str, what: &'static str) -> Result<Vec<(usize, T)>, JsonlError> {
+    let name = name.to_string();
     let malformed = |line, message: String| JsonlError::Malformed { path: name.clone(), line, what, message };
     let mut out = Vec::new();
     let mut last = 0;
-    for item in BoundedLines::new(BufReader::new(file), MAX_FILE_LINE_BYTES) {
+    for item in BoundedLines::new(input, MAX_FILE_LINE_BYTES) {
         let (k, line) = item.map_err(|source| JsonlError::Read { path: name.clone(), line: last + 1, source })?;
         last = k;
         let line = match line {
@@ -60,12 +66,18 @@ pub fn read_numbered<T: DeserializeOwned>(path: &Path, what: &'static str) -> Re
 /// Writes one line per value, atomically: into a temporary file beside `path`, then renamed over
 /// it, so a reader never sees half a file and a failed write leaves the old one.
 pub fn write<T: Serialize>(path: &Path, values: &[T]) -> Result<(), JsonlError> {
+    let err = |source| JsonlError::Write { path: path.display().to_string(), source };
+    write_atomic(path, &encode(values).map_err(|e| err(e.into()))?).map_err(err)
+}
+
+/// The file [`write`] writes, as bytes.
+pub fn encode<T: Serialize>(values: &[T]) -> Result<Vec<u8>, serde_json::Error> {
     let mut text = Vec::new();
     for v in values {
-        serde_json::to_writer(&mut text, v).map_err(|e| JsonlError::Write { path: path.display().to_string(), source: e.into() })?;
+        serde_json::to_writer(&mut text, v)?;
         text.push(b'\n');
     }
-    write_atomic(path, &text).map_err(|source| JsonlError::Write { path: path.display().to_string(), source })
+    Ok(text)
 }
 
 /// Writes `bytes` to `path` through a temporary sibling and a rename (synced first).
@@ -98,14 +110,18 @@ impl Appender {
         let name = path.display().to_string();
         let err = |source| JsonlError::Write { path: name.clone(), source };
         let mut file = std::fs::OpenOptions::new().create(true).read(true).append(true).open(path).map_err(err)?;
-        let bytes = std::fs::read(path).map_err(err)?;
-        if let Some(&last) = bytes.last()
-            && last != b'\n'
-        {
+        let len = file.metadata().map_err(err)?.len();
+        // Only the last byte is read unless the last line is cut, which is rare.
+        let mut last = [0u8];
+        if len > 0 {
+            file.seek(SeekFrom::Start(len - 1)).map_err(err)?;
+            file.read_exact(&mut last).map_err(err)?;
+        }
+        if len > 0 && last[0] != b'\n' {
+            let bytes = std::fs::read(path).map_err(err)?;
             let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |k| k + 1);
             file.set_len(keep as u64).map_err(err)?;
         }
-        file.flush().map_err(err)?;
         Ok(Self { path: name, file })
     }
 

@@ -31,7 +31,7 @@ use std::path::Path;
 use openvln_measures::{MeasureConfig, MeasureError};
 use serde::{Deserialize, Serialize};
 
-pub use overrides::load_toml_with_env;
+pub use overrides::{Origin, Source, load_over_defaults, load_toml_with_env};
 
 use crate::assistance::AssistanceConfig;
 use crate::camera::{CameraConfig, CameraError};
@@ -190,7 +190,7 @@ impl SimConfig {
         path: Option<&Path>,
         env: impl IntoIterator<Item = (String, String)>,
     ) -> Result<Self, ConfigError> {
-        let (config, origin) = overrides::load::<SimConfig>(path, ENV_PREFIX, env)?;
+        let (config, origin) = overrides::load::<SimConfig>(path, ENV_PREFIX, env, toml::Table::new())?;
         config.validate().map_err(|e| ConfigError::Invalid {
             origin: origin.of(&e.field),
             message: e.to_string(),

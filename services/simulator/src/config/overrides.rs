@@ -5,6 +5,7 @@
 use std::fmt;
 use std::path::Path;
 
+use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use super::ConfigError;
@@ -23,28 +24,42 @@ struct Override {
 
 impl Override {
     fn describe(&self) -> String {
-        let mut quoted: String = self.raw.chars().take(QUOTE_CHARS).collect();
-        if quoted.len() < self.raw.len() {
-            quoted.push_str("...");
-        }
-        format!("environment variable {}={quoted:?}", self.key)
+        describe(&self.key, &self.raw)
     }
+}
+
+fn describe(var: &str, raw: &str) -> String {
+    let mut quoted: String = raw.chars().take(QUOTE_CHARS).collect();
+    if quoted.len() < raw.len() {
+        quoted.push_str("...");
+    }
+    format!("environment variable {var}={quoted:?}")
 }
 
 /// Where a loaded config came from: the file (or the defaults) and the overrides applied to it.
 #[derive(Debug, Clone)]
-pub(crate) struct Origin {
+pub struct Origin {
     base: String,
     /// The file's own table, to tell a value from the file from a default.
     file: toml::Table,
     overrides: Vec<Override>,
 }
 
+/// Where one field's value came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source<'a> {
+    /// The last environment override that set the field (or a section above it).
+    Environment { var: &'a str, value: &'a str },
+    /// The config file (its path).
+    File(&'a str),
+    /// Neither: a default.
+    Default,
+}
+
 impl Origin {
     /// Where the value of `field` (a dotted path such as `airframe.physics_dt` or
-    /// `planner.climb_m[2]`) came from: the override that set it (or a section above it), else
-    /// the file if it has the field, else the whole description (a check across fields).
-    pub(crate) fn of(&self, field: &str) -> String {
+    /// `planner.climb_m[2]`) came from.
+    pub fn source(&self, field: &str) -> Source<'_> {
         let field: Vec<&str> = field
             .split('[')
             .next()
@@ -55,17 +70,27 @@ impl Origin {
             o.path.len() <= field.len() && o.path.iter().zip(&field).all(|(a, b)| a == b)
         };
         if let Some(o) = self.overrides.iter().rfind(sets) {
-            return o.describe();
+            return Source::Environment { var: &o.key, value: &o.raw };
         }
         let mut table = Some(&self.file);
         for (i, key) in field.iter().enumerate() {
             match table.and_then(|t| t.get(*key)) {
                 Some(toml::Value::Table(inner)) => table = Some(inner),
-                Some(_) if i + 1 == field.len() => return self.base.clone(),
+                Some(_) if i + 1 == field.len() => return Source::File(&self.base),
                 _ => break,
             }
         }
-        self.to_string()
+        Source::Default
+    }
+
+    /// [`Origin::source`] for an error message: the override that set `field`, else the file if
+    /// it has the field, else the whole description (a check across fields).
+    pub(crate) fn of(&self, field: &str) -> String {
+        match self.source(field) {
+            Source::Environment { var, value } => describe(var, value),
+            Source::File(path) => path.to_string(),
+            Source::Default => self.to_string(),
+        }
     }
 }
 
@@ -88,13 +113,34 @@ pub fn load_toml_with_env<T: DeserializeOwned>(
     prefix: &str,
     env: impl IntoIterator<Item = (String, String)>,
 ) -> Result<(T, String), ConfigError> {
-    load(path, prefix, env).map(|(config, origin)| (config, origin.to_string()))
+    load(path, prefix, env, toml::Table::new()).map(|(config, origin)| (config, origin.to_string()))
+}
+
+/// Like [`load_toml_with_env`], with `defaults` beneath the file: a key the file and the
+/// environment leave out keeps its value in `defaults`, also inside a partial table (where serde's
+/// own defaults would take the nested type's `Default`, not the section's). Returns the
+/// [`Origin`] to say where each field came from.
+pub fn load_over_defaults<T: Serialize + DeserializeOwned>(
+    defaults: &T,
+    path: Option<&Path>,
+    prefix: &str,
+    env: impl IntoIterator<Item = (String, String)>,
+) -> Result<(T, Origin), ConfigError> {
+    let toml::Value::Table(defaults) = toml::Value::try_from(defaults).map_err(|e| ConfigError::Invalid {
+        origin: "defaults".into(),
+        message: e.to_string(),
+    })?
+    else {
+        return Err(ConfigError::Invalid { origin: "defaults".into(), message: "do not serialise to a table".into() });
+    };
+    load(path, prefix, env, defaults)
 }
 
 pub(crate) fn load<T: DeserializeOwned>(
     path: Option<&Path>,
     prefix: &str,
     env: impl IntoIterator<Item = (String, String)>,
+    defaults: toml::Table,
 ) -> Result<(T, Origin), ConfigError> {
     let (base_table, base) = match path {
         Some(p) => {
@@ -132,8 +178,10 @@ pub(crate) fn load<T: DeserializeOwned>(
         file: base_table.clone(),
         overrides,
     };
+    let mut beneath = defaults;
+    merge(&mut beneath, base_table.clone());
     let with = |overrides: &[Override]| {
-        let mut table = base_table.clone();
+        let mut table = beneath.clone();
         for o in overrides {
             apply(&mut table, &o.path, parse_value(&o.raw));
         }
