@@ -62,17 +62,40 @@ pub const MAX_ATTEMPTS: u32 = 10_000;
 impl DatasetConfig {
     /// Checks every setting, the expert's and the instruction generator's included.
     pub fn validate(&self) -> Result<(), DatasetError> {
-        let bad = |field: &'static str, reason: String| Err(DatasetError::InvalidConfig { field, reason });
-        for (field, [lo, hi]) in [("path_length_m", self.path_length_m), ("start_distance_m", self.start_distance_m)] {
+        let bad = |field: &'static str, reason: String| {
+            Err(DatasetError::InvalidConfig { field, reason })
+        };
+        for (field, [lo, hi]) in [
+            ("path_length_m", self.path_length_m),
+            ("start_distance_m", self.start_distance_m),
+        ] {
             if !(lo > 0.0 && hi <= MAX_DISTANCE_M && lo <= hi) {
-                return bad(field, format!("must be [min, max] with 0 < min <= max <= {MAX_DISTANCE_M} m, got [{lo}, {hi}]"));
+                return bad(
+                    field,
+                    format!(
+                        "must be [min, max] with 0 < min <= max <= {MAX_DISTANCE_M} m, got [{lo}, {hi}]"
+                    ),
+                );
             }
         }
         if !(1..=MAX_ATTEMPTS).contains(&self.max_attempts) {
-            return bad("max_attempts", format!("must be in 1..={MAX_ATTEMPTS}, got {}", self.max_attempts));
+            return bad(
+                "max_attempts",
+                format!("must be in 1..={MAX_ATTEMPTS}, got {}", self.max_attempts),
+            );
         }
-        self.expert.validate().map_err(|e| DatasetError::InvalidConfig { field: "expert", reason: e.to_string() })?;
-        self.instruction.validate().map_err(|e| DatasetError::InvalidConfig { field: "instruction", reason: e.to_string() })?;
+        self.expert
+            .validate()
+            .map_err(|e| DatasetError::InvalidConfig {
+                field: "expert",
+                reason: e.to_string(),
+            })?;
+        self.instruction
+            .validate()
+            .map_err(|e| DatasetError::InvalidConfig {
+                field: "instruction",
+                reason: e.to_string(),
+            })?;
         Ok(())
     }
 }
@@ -85,8 +108,16 @@ pub enum DatasetError {
     Scene(#[from] openvln_simulator::city::CityError),
     #[error("scene {scene}: cannot build the occupancy grid: {message}")]
     Grid { scene: u32, message: String },
-    #[error("{split:?} episode {index} in scene {scene}: no valid episode after {attempts} draws (rejections: {rejected:?})")]
-    Exhausted { split: Split, index: usize, scene: u32, attempts: u32, rejected: BTreeMap<String, usize> },
+    #[error(
+        "{split:?} episode {index} in scene {scene}: no valid episode after {attempts} draws (rejections: {rejected:?})"
+    )]
+    Exhausted {
+        split: Split,
+        index: usize,
+        scene: u32,
+        attempts: u32,
+        rejected: BTreeMap<String, usize>,
+    },
     #[error("scene {scene} has no eligible target objects for {split:?}")]
     NoTargets { scene: u32, split: Split },
 }
@@ -132,7 +163,9 @@ pub struct Dataset {
 
 /// Length of a polyline.
 pub fn path_length(path: &[Vec3]) -> f64 {
-    path.windows(2).map(|w| (Vector3::from(w[1]) - Vector3::from(w[0])).norm()).sum()
+    path.windows(2)
+        .map(|w| (Vector3::from(w[1]) - Vector3::from(w[0])).norm())
+        .sum()
 }
 
 fn split_code(split: Split) -> u64 {
@@ -161,12 +194,24 @@ fn open_ground(world: &World, x: f64, y: f64) -> Option<f64> {
         openvln_simulator::world::glam_vec(&from),
         rapier3d::glamx::Vec3::new(0.0, 0.0, -1.0),
     );
-    let (hit, toi) = world.physics.query_pipeline().cast_ray(&ray, TOP as f32 + 10.0, true)?;
+    let (hit, toi) = world
+        .physics
+        .query_pipeline()
+        .cast_ray(&ray, TOP as f32 + 10.0, true)?;
     let kind = world.scene().instance(world.instance_of(hit)?)?.kind;
     let surface = TOP - toi as f64;
-    let open = matches!(kind, InstanceKind::Ground | InstanceKind::Road | InstanceKind::Park | InstanceKind::Square);
-    let obstacles = Obstacles { world, uav: None, pad: None, radius: 0.3 };
-    (open && surface < 0.3 && obstacles.point_is_free(&Vector3::new(x, y, surface + 1.5), 1.0)).then_some(surface)
+    let open = matches!(
+        kind,
+        InstanceKind::Ground | InstanceKind::Road | InstanceKind::Park | InstanceKind::Square
+    );
+    let obstacles = Obstacles {
+        world,
+        uav: None,
+        pad: None,
+        radius: 0.3,
+    };
+    (open && surface < 0.3 && obstacles.point_is_free(&Vector3::new(x, y, surface + 1.5), 1.0))
+        .then_some(surface)
 }
 
 struct Item {
@@ -184,14 +229,18 @@ fn make_episode(
 ) -> Result<EpisodeSpec, DatasetError> {
     let world = planner.world();
     let scene: &Scene = world.scene();
-    let seed = cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (split_code(item.split) << 56) ^ item.index as u64;
+    let seed = cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (split_code(item.split) << 56)
+        ^ item.index as u64;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let [w, h] = scene.size.map(f64::from);
     let mut reject = |why: &str| *rejected.entry(why.to_string()).or_default() += 1;
     // Held-out categories stay unnamed outside Test-Unseen-Object.
     let mut unseen_words = cfg.instruction.clone();
     if !item.held_out {
-        unseen_words.unnamed_categories.extend(held_out_categories().into_iter().map(str::to_string));
+        unseen_words
+            .unnamed_categories
+            .extend(held_out_categories().into_iter().map(str::to_string));
     }
     let words = &unseen_words;
     for attempt in 0..cfg.max_attempts {
@@ -199,7 +248,10 @@ fn make_episode(
         let r = rng.random_range(cfg.start_distance_m[0]..cfg.start_distance_m[1]);
         let a = rng.random_range(0.0..std::f64::consts::TAU);
         let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-        let (x, y) = (target.position[0] as f64 + r * a.cos(), target.position[1] as f64 + r * a.sin());
+        let (x, y) = (
+            target.position[0] as f64 + r * a.cos(),
+            target.position[1] as f64 + r * a.sin(),
+        );
         if !(10.0..w - 10.0).contains(&x) || !(10.0..h - 10.0).contains(&y) {
             reject("start_outside_map");
             continue;
@@ -221,7 +273,14 @@ fn make_episode(
             continue;
         }
         let pose = Pose::level(start, yaw);
-        let instruction = match generate_instruction(scene, &pose, &expert.path, target.id, words, seed ^ u64::from(attempt)) {
+        let instruction = match generate_instruction(
+            scene,
+            &pose,
+            &expert.path,
+            target.id,
+            words,
+            seed ^ u64::from(attempt),
+        ) {
             Ok(i) => i,
             Err(_) => {
                 reject("instruction");
@@ -233,7 +292,12 @@ fn make_episode(
             continue;
         }
         return Ok(EpisodeSpec {
-            id: format!("{}-{:02}-{:05}", file_stem(item.split), scene.id, item.index),
+            id: format!(
+                "{}-{:02}-{:05}",
+                file_stem(item.split),
+                scene.id,
+                item.index
+            ),
             scene: scene.id,
             split: Some(item.split),
             start: pose,
@@ -277,22 +341,38 @@ pub fn generate_plans(
     for plan in plans {
         for index in 0..plan.episodes {
             let scene = plan.scenes[index % plan.scenes.len()];
-            by_scene.entry(scene).or_default().push(Item { split: plan.split, index, held_out: plan.held_out_targets });
+            by_scene.entry(scene).or_default().push(Item {
+                split: plan.split,
+                index,
+                held_out: plan.held_out_targets,
+            });
         }
     }
     let mut episodes: BTreeMap<(u64, usize), EpisodeSpec> = BTreeMap::new();
     let mut rejected: BTreeMap<Split, BTreeMap<String, usize>> = BTreeMap::new();
     for (scene_id, items) in by_scene {
         let world = World::new(generate_scene(scene_id, &sim.city)?);
-        let grid = OccupancyGrid::from_world(&world, &cfg.expert)
-            .map_err(|e| DatasetError::Grid { scene: scene_id, message: e.to_string() })?;
-        let planner = ExpertPlanner::new(&world, &grid, cfg.expert.clone()).with_flight(sim.airframe.clone(), sim.controller.clone());
+        let grid =
+            OccupancyGrid::from_world(&world, &cfg.expert).map_err(|e| DatasetError::Grid {
+                scene: scene_id,
+                message: e.to_string(),
+            })?;
+        let planner = ExpertPlanner::new(&world, &grid, cfg.expert.clone())
+            .with_flight(sim.airframe.clone(), sim.controller.clone());
         let made: Vec<(Split, usize, EpisodeSpec, BTreeMap<String, usize>)> = items
             .par_iter()
             .map(|item| {
-                let targets: Vec<&Instance> = world.scene().instances.iter().filter(|i| eligible(i, item.held_out)).collect();
+                let targets: Vec<&Instance> = world
+                    .scene()
+                    .instances
+                    .iter()
+                    .filter(|i| eligible(i, item.held_out))
+                    .collect();
                 if targets.is_empty() {
-                    return Err(DatasetError::NoTargets { scene: scene_id, split: item.split });
+                    return Err(DatasetError::NoTargets {
+                        scene: scene_id,
+                        split: item.split,
+                    });
                 }
                 let mut why = BTreeMap::new();
                 let spec = make_episode(&planner, &targets, item, cfg, &mut why)?;
@@ -308,16 +388,27 @@ pub fn generate_plans(
         }
     }
     let mut splits = Vec::new();
-    let mut summary = DatasetSummary { seed: cfg.seed, ..Default::default() };
+    let mut summary = DatasetSummary {
+        seed: cfg.seed,
+        ..Default::default()
+    };
     for plan in plans {
-        let list: Vec<EpisodeSpec> =
-            episodes.range((split_code(plan.split), 0)..(split_code(plan.split) + 1, 0)).map(|(_, e)| e.clone()).collect();
-        let lengths: Vec<f64> = list.iter().map(|e| path_length(&e.reference_path)).collect();
+        let list: Vec<EpisodeSpec> = episodes
+            .range((split_code(plan.split), 0)..(split_code(plan.split) + 1, 0))
+            .map(|(_, e)| e.clone())
+            .collect();
+        let lengths: Vec<f64> = list
+            .iter()
+            .map(|e| path_length(&e.reference_path))
+            .collect();
         let mut histogram = vec![0usize; 9];
         for l in &lengths {
             histogram[((l / 50.0) as usize).min(8)] += 1;
         }
-        let easy = lengths.iter().filter(|&&l| l < openvln_measures::EASY_MAX_LENGTH_M).count();
+        let easy = lengths
+            .iter()
+            .filter(|&&l| l < openvln_measures::EASY_MAX_LENGTH_M)
+            .count();
         summary.splits.insert(
             file_stem(plan.split).to_string(),
             SplitSummary {
@@ -341,9 +432,24 @@ mod tests {
 
     fn tiny() -> Vec<SplitPlan> {
         vec![
-            SplitPlan { split: Split::Train, episodes: 6, scenes: vec![0, 1], held_out_targets: false },
-            SplitPlan { split: Split::TestUnseenMap, episodes: 2, scenes: vec![21], held_out_targets: false },
-            SplitPlan { split: Split::TestUnseenObject, episodes: 3, scenes: vec![1], held_out_targets: true },
+            SplitPlan {
+                split: Split::Train,
+                episodes: 6,
+                scenes: vec![0, 1],
+                held_out_targets: false,
+            },
+            SplitPlan {
+                split: Split::TestUnseenMap,
+                episodes: 2,
+                scenes: vec![21],
+                held_out_targets: false,
+            },
+            SplitPlan {
+                split: Split::TestUnseenObject,
+                episodes: 3,
+                scenes: vec![1],
+                held_out_targets: true,
+            },
         ]
     }
 
@@ -353,9 +459,20 @@ mod tests {
         let sim = SimConfig::default();
         let a = generate_plans(&cfg, &sim, &tiny(), &|| ()).unwrap();
         let b = generate_plans(&cfg, &sim, &tiny(), &|| ()).unwrap();
-        let bytes = |d: &Dataset| serde_json::to_string(&d.splits.iter().map(|s| &s.1).collect::<Vec<_>>()).unwrap();
+        let bytes = |d: &Dataset| {
+            serde_json::to_string(&d.splits.iter().map(|s| &s.1).collect::<Vec<_>>()).unwrap()
+        };
         assert_eq!(bytes(&a), bytes(&b), "same seed, same bytes");
-        let c = generate_plans(&DatasetConfig { seed: 1, ..cfg.clone() }, &sim, &tiny(), &|| ()).unwrap();
+        let c = generate_plans(
+            &DatasetConfig {
+                seed: 1,
+                ..cfg.clone()
+            },
+            &sim,
+            &tiny(),
+            &|| (),
+        )
+        .unwrap();
         assert_ne!(bytes(&a), bytes(&c));
 
         let counts: Vec<usize> = a.splits.iter().map(|s| s.1.len()).collect();
@@ -365,18 +482,31 @@ mod tests {
                 assert_eq!(e.split, Some(*split));
                 let plan = tiny().into_iter().find(|p| p.split == *split).unwrap();
                 assert_eq!(e.scene, plan.scenes[i % plan.scenes.len()]);
-                assert_eq!(is_held_out(&e.target.category), plan.held_out_targets, "{}", e.target.category);
+                assert_eq!(
+                    is_held_out(&e.target.category),
+                    plan.held_out_targets,
+                    "{}",
+                    e.target.category
+                );
                 let len = path_length(&e.reference_path);
                 assert!((50.0..=400.0).contains(&len), "{} m", len);
                 assert_eq!(e.reference_path[0], e.start.position);
                 let end = Vector3::from(*e.reference_path.last().unwrap());
-                assert!((end - Vector3::from(e.target.position)).norm() < 20.0, "path ends within the success radius");
+                assert!(
+                    (end - Vector3::from(e.target.position)).norm() < 20.0,
+                    "path ends within the success radius"
+                );
                 let scene = generate_scene(e.scene, &sim.city).unwrap();
                 let inst = scene.instance(e.target.instance_id).unwrap();
                 assert_eq!(inst.category, e.target.category);
                 if !plan.held_out_targets {
                     for c in held_out_categories() {
-                        assert!(!e.instruction.contains(c), "held-out '{c}' named in {}: {}", e.id, e.instruction);
+                        assert!(
+                            !e.instruction.contains(c),
+                            "held-out '{c}' named in {}: {}",
+                            e.id,
+                            e.instruction
+                        );
                     }
                 }
                 assert!(!e.instruction.is_empty());

@@ -23,12 +23,21 @@ pub fn clamp_action(a: Action, bounds: &EpisodeConfig) -> Result<Action, PolicyE
     if a.stop {
         return Ok(Action::STOP);
     }
-    let fields = [("forward", a.forward), ("left", a.left), ("up", a.up), ("yaw_change", a.yaw_change)];
+    let fields = [
+        ("forward", a.forward),
+        ("left", a.left),
+        ("up", a.up),
+        ("yaw_change", a.yaw_change),
+    ];
     if let Some((name, v)) = fields.iter().find(|(_, v)| !v.is_finite()) {
         return Err(PolicyError(format!("the policy's action has {name} = {v}")));
     }
     let h = a.forward.hypot(a.left);
-    let scale = if h > bounds.max_horizontal_m { bounds.max_horizontal_m / h } else { 1.0 };
+    let scale = if h > bounds.max_horizontal_m {
+        bounds.max_horizontal_m / h
+    } else {
+        1.0
+    };
     let yaw = bounds.max_yaw_change_deg.to_radians();
     Ok(Action::fly(
         a.forward * scale,
@@ -40,7 +49,9 @@ pub fn clamp_action(a: Action, bounds: &EpisodeConfig) -> Result<Action, PolicyE
 
 /// A stable per-episode seed from its id (FNV-1a), so stochastic policies are reproducible.
 pub fn episode_seed(id: &str, base: u64) -> u64 {
-    id.bytes().fold(0xcbf2_9ce4_8422_2325 ^ base, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
+    id.bytes().fold(0xcbf2_9ce4_8422_2325 ^ base, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+    })
 }
 
 /// Flies one episode to its end. A policy that cannot act ends it with
@@ -107,13 +118,28 @@ pub fn evaluate(
             || (Env::new(config.clone()), factory.make()),
             |(env, policy), &i| {
                 let spec = &episodes[i];
-                let fail = |source| EvalError::Episode { episode: spec.id.clone(), source };
+                let fail = |source| EvalError::Episode {
+                    episode: spec.id.clone(),
+                    source,
+                };
                 let outcome = env
                     .as_mut()
                     .map_err(|e| fail(SimError::InvalidAction(e.to_string())))
-                    .and_then(|env| run_episode(env, policy.as_mut(), spec, level, episode_seed(&spec.id, seed)).map_err(fail))
+                    .and_then(|env| {
+                        run_episode(
+                            env,
+                            policy.as_mut(),
+                            spec,
+                            level,
+                            episode_seed(&spec.id, seed),
+                        )
+                        .map_err(fail)
+                    })
                     .and_then(|r| {
-                        on_done(&r).map_err(|message| EvalError::Record { episode: spec.id.clone(), message })?;
+                        on_done(&r).map_err(|message| EvalError::Record {
+                            episode: spec.id.clone(),
+                            message,
+                        })?;
                         Ok(r)
                     });
                 (i, outcome)
@@ -139,11 +165,18 @@ mod tests {
     fn clamping_keeps_actions_valid() {
         let b = EpisodeConfig::default();
         let a = clamp_action(Action::fly(30.0, 40.0, -9.0, 9.0), &b).unwrap();
-        assert!((a.forward.hypot(a.left) - 10.0).abs() < 1e-9 && a.up == -5.0 && a.yaw_change == std::f64::consts::PI);
+        assert!(
+            (a.forward.hypot(a.left) - 10.0).abs() < 1e-9
+                && a.up == -5.0
+                && a.yaw_change == std::f64::consts::PI
+        );
         assert!((a.forward / a.left - 0.75).abs() < 1e-9, "direction kept");
         let e = clamp_action(Action::fly(f64::NAN, 0.0, 0.0, 0.0), &b).unwrap_err();
         assert!(e.0.contains("forward = NaN"), "{e}");
-        assert_eq!(clamp_action(Action::fly(1.0, 2.0, 3.0, 0.1), &b), Ok(Action::fly(1.0, 2.0, 3.0, 0.1)));
+        assert_eq!(
+            clamp_action(Action::fly(1.0, 2.0, 3.0, 0.1), &b),
+            Ok(Action::fly(1.0, 2.0, 3.0, 0.1))
+        );
         assert_eq!(clamp_action(Action::STOP, &b), Ok(Action::STOP));
     }
 

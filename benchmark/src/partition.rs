@@ -7,26 +7,43 @@ use rand_chacha::ChaCha8Rng;
 
 /// A partition fraction must lie in (0, 1].
 pub fn check_fraction(fraction: f64) -> Result<(), String> {
-    if fraction > 0.0 && fraction <= 1.0 { Ok(()) } else { Err(format!("fraction {fraction} must be in (0, 1]")) }
+    if fraction > 0.0 && fraction <= 1.0 {
+        Ok(())
+    } else {
+        Err(format!("fraction {fraction} must be in (0, 1]"))
+    }
 }
 
 /// Picks `fraction` of the episodes of each scene (at least one per scene that has any), with a
 /// fixed seed, keeping the input order. The same inputs always give the same subset.
-pub fn partition(episodes: &[EpisodeSpec], fraction: f64, seed: u64) -> Result<Vec<EpisodeSpec>, String> {
+pub fn partition(
+    episodes: &[EpisodeSpec],
+    fraction: f64,
+    seed: u64,
+) -> Result<Vec<EpisodeSpec>, String> {
     check_fraction(fraction)?;
     let mut scenes: Vec<u32> = episodes.iter().map(|e| e.scene).collect();
     scenes.sort_unstable();
     scenes.dedup();
     let mut keep = vec![false; episodes.len()];
     for scene in scenes {
-        let mut idx: Vec<usize> = (0..episodes.len()).filter(|&i| episodes[i].scene == scene).collect();
+        let mut idx: Vec<usize> = (0..episodes.len())
+            .filter(|&i| episodes[i].scene == scene)
+            .collect();
         let n = ((idx.len() as f64 * fraction).round() as usize).clamp(1, idx.len());
-        idx.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ (u64::from(scene) << 32)));
+        idx.shuffle(&mut ChaCha8Rng::seed_from_u64(
+            seed ^ (u64::from(scene) << 32),
+        ));
         for &i in &idx[..n] {
             keep[i] = true;
         }
     }
-    Ok(episodes.iter().zip(keep).filter(|(_, k)| *k).map(|(e, _)| e.clone()).collect())
+    Ok(episodes
+        .iter()
+        .zip(keep)
+        .filter(|(_, k)| *k)
+        .map(|(e, _)| e.clone())
+        .collect())
 }
 
 #[cfg(test)]
@@ -41,7 +58,11 @@ mod tests {
             split: None,
             start: Pose::default(),
             instruction: String::new(),
-            target: TargetObject { instance_id: 1, category: "x".into(), position: [0.0; 3] },
+            target: TargetObject {
+                instance_id: 1,
+                category: "x".into(),
+                position: [0.0; 3],
+            },
             reference_path: vec![[0.0; 3]],
         }
     }

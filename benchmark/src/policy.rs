@@ -45,7 +45,11 @@ pub struct RandomPolicy {
 
 impl RandomPolicy {
     pub fn new(bounds: EpisodeConfig) -> Self {
-        Self { bounds, stop_probability: 0.02, rng: ChaCha8Rng::seed_from_u64(0) }
+        Self {
+            bounds,
+            stop_probability: 0.02,
+            rng: ChaCha8Rng::seed_from_u64(0),
+        }
     }
 }
 
@@ -60,10 +64,19 @@ impl Policy for RandomPolicy {
         }
         // Uniform over the disc of horizontal offsets (sqrt for area-uniform radius).
         let r = self.bounds.max_horizontal_m * self.rng.random::<f64>().sqrt();
-        let a = self.rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-        let up = self.rng.random_range(-self.bounds.max_vertical_m..=self.bounds.max_vertical_m);
+        let a = self
+            .rng
+            .random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        let up = self
+            .rng
+            .random_range(-self.bounds.max_vertical_m..=self.bounds.max_vertical_m);
         let yaw = self.bounds.max_yaw_change_deg.to_radians();
-        Ok(Action::fly(r * a.cos(), r * a.sin(), up, self.rng.random_range(-yaw..=yaw)))
+        Ok(Action::fly(
+            r * a.cos(),
+            r * a.sin(),
+            up,
+            self.rng.random_range(-yaw..=yaw),
+        ))
     }
 }
 
@@ -75,7 +88,9 @@ pub struct FixedPolicy {
 impl Default for FixedPolicy {
     /// 5 m forward and 1 m up: climbs away from the take-off pad, then keeps going straight.
     fn default() -> Self {
-        Self { action: Action::fly(5.0, 0.0, 1.0, 0.0) }
+        Self {
+            action: Action::fly(5.0, 0.0, 1.0, 0.0),
+        }
     }
 }
 
@@ -95,7 +110,10 @@ pub struct Oracle {
 
 impl Oracle {
     pub fn new(bounds: EpisodeConfig) -> Self {
-        Self { bounds, path: Vec::new() }
+        Self {
+            bounds,
+            path: Vec::new(),
+        }
     }
 }
 
@@ -104,7 +122,11 @@ impl Policy for Oracle {
         self.path = spec.reference_path.clone();
     }
     fn act(&mut self, observation: &Observation) -> Result<Action, PolicyError> {
-        Ok(follow_reference(&observation.state, &self.path, &self.bounds))
+        Ok(follow_reference(
+            &observation.state,
+            &self.path,
+            &self.bounds,
+        ))
     }
 }
 
@@ -123,7 +145,9 @@ impl std::str::FromStr for Builtin {
             "random" => Ok(Self::Random),
             "fixed" => Ok(Self::Fixed),
             "oracle" => Ok(Self::Oracle),
-            _ => Err(format!("unknown policy '{s}' (built in: random, fixed, oracle)")),
+            _ => Err(format!(
+                "unknown policy '{s}' (built in: random, fixed, oracle)"
+            )),
         }
     }
 }
@@ -152,7 +176,13 @@ mod tests {
     use openvln_schemas::{Pose, TargetObject, UavState};
 
     fn obs() -> Observation {
-        Observation { step: 0, state: UavState::default(), frames: vec![], instruction: String::new(), hint: None }
+        Observation {
+            step: 0,
+            state: UavState::default(),
+            frames: vec![],
+            instruction: String::new(),
+            hint: None,
+        }
     }
 
     fn spec() -> EpisodeSpec {
@@ -162,7 +192,11 @@ mod tests {
             split: None,
             start: Pose::default(),
             instruction: String::new(),
-            target: TargetObject { instance_id: 1, category: "x".into(), position: [0.0; 3] },
+            target: TargetObject {
+                instance_id: 1,
+                category: "x".into(),
+                position: [0.0; 3],
+            },
             reference_path: vec![[0.0; 3], [30.0, 0.0, 10.0]],
         }
     }
@@ -177,7 +211,10 @@ mod tests {
         let b: Vec<Action> = (0..200).map(|_| p.act(&obs()).unwrap()).collect();
         assert_eq!(a, b);
         for x in a.iter().filter(|x| !x.stop) {
-            assert!(x.forward.hypot(x.left) <= bounds.max_horizontal_m && x.up.abs() <= bounds.max_vertical_m);
+            assert!(
+                x.forward.hypot(x.left) <= bounds.max_horizontal_m
+                    && x.up.abs() <= bounds.max_vertical_m
+            );
         }
         assert!(a.iter().any(|x| x.stop) && a.iter().filter(|x| x.stop).count() < 20);
     }

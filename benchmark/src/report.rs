@@ -19,10 +19,24 @@ pub struct TableRow {
 }
 
 impl TableRow {
-    pub fn from_results(method: &str, level: AssistanceLevel, split: Option<Split>, results: &[EpisodeResult]) -> Self {
+    pub fn from_results(
+        method: &str,
+        level: AssistanceLevel,
+        split: Option<Split>,
+        results: &[EpisodeResult],
+    ) -> Self {
         let metrics: Vec<_> = results.iter().map(|r| r.metrics).collect();
-        let policy_errors = results.iter().filter(|r| r.end_reason == EndReason::PolicyError).count();
-        Self { method: method.to_string(), level, split, table: SummaryTable::from_metrics(&metrics), policy_errors }
+        let policy_errors = results
+            .iter()
+            .filter(|r| r.end_reason == EndReason::PolicyError)
+            .count();
+        Self {
+            method: method.to_string(),
+            level,
+            split,
+            table: SummaryTable::from_metrics(&metrics),
+            policy_errors,
+        }
     }
 }
 
@@ -39,7 +53,13 @@ pub fn split_name(split: Option<Split>) -> &'static str {
 /// NE, SR, OSR, SPL; `-` where a group is empty.
 fn cells(s: &Summary) -> String {
     let f = |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |v| format!("{v:.digits$}"));
-    format!("{} | {} | {} | {}", f(s.navigation_error_m, 1), f(s.success_rate_pct, 2), f(s.oracle_success_rate_pct, 2), f(s.spl_pct, 2))
+    format!(
+        "{} | {} | {} | {}",
+        f(s.navigation_error_m, 1),
+        f(s.success_rate_pct, 2),
+        f(s.oracle_success_rate_pct, 2),
+        f(s.spl_pct, 2)
+    )
 }
 
 /// Markdown: one table per split, in the order the rows first name them.
@@ -59,7 +79,13 @@ pub fn markdown(rows: &[TableRow]) -> String {
             let t = &r.table;
             out.push_str(&format!(
                 "| {} | {:?} | {} | {} | {} | {} | {} |\n",
-                r.method, r.level, t.full.count, r.policy_errors, cells(&t.full), cells(&t.easy), cells(&t.hard)
+                r.method,
+                r.level,
+                t.full.count,
+                r.policy_errors,
+                cells(&t.full),
+                cells(&t.easy),
+                cells(&t.hard)
             ));
         }
         out.push('\n');
@@ -75,7 +101,10 @@ mod tests {
     fn an_empty_group_prints_dashes_not_zeros() {
         let row = TableRow::from_results("Oracle", AssistanceLevel::L1, Some(Split::TestSeen), &[]);
         let md = markdown(std::slice::from_ref(&row));
-        assert!(md.contains("| Oracle | L1 | 0 | 0 | - | - | - | - | - |"), "{md}");
+        assert!(
+            md.contains("| Oracle | L1 | 0 | 0 | - | - | - | - | - |"),
+            "{md}"
+        );
         let json = serde_json::to_string(&row).unwrap();
         assert!(json.contains("\"navigation_error_m\":null"), "{json}");
     }

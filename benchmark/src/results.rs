@@ -205,8 +205,10 @@ impl ResultLog {
     ) -> Result<Self, ResultLogError> {
         let name = || path.display().to_string();
         if existing == Existing::Overwrite {
-            jsonl::write_atomic(path, b"")
-                .map_err(|source| jsonl::JsonlError::Write { path: name(), source })?;
+            jsonl::write_atomic(path, b"").map_err(|source| jsonl::JsonlError::Write {
+                path: name(),
+                source,
+            })?;
         }
         // Opening drops a cut last line (a crash mid-write); what remains is complete results.
         let appender = jsonl::Appender::open(path)?;
@@ -216,7 +218,10 @@ impl ResultLog {
             Err(e) => return Err(e.into()),
         };
         if existing == Existing::Refuse && !done.is_empty() {
-            return Err(ResultLogError::Exists { path: name(), n: done.len() });
+            return Err(ResultLogError::Exists {
+                path: name(),
+                n: done.len(),
+            });
         }
         let ids: HashSet<&str> = episode_ids.iter().copied().collect();
         for r in &done {
@@ -229,7 +234,10 @@ impl ResultLog {
                 });
             }
             if !ids.contains(r.episode_id.as_str()) {
-                return Err(ResultLogError::Unknown { path: name(), id: r.episode_id.clone() });
+                return Err(ResultLogError::Unknown {
+                    path: name(),
+                    id: r.episode_id.clone(),
+                });
             }
         }
         Ok(Self {

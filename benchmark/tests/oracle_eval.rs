@@ -13,24 +13,57 @@ use openvln_simulator::config::SimConfig;
 #[test]
 fn oracle_succeeds_and_random_does_not() {
     let sim = SimConfig::default();
-    let plans = [SplitPlan { split: Split::TestSeen, episodes: 6, scenes: vec![2, 3], held_out_targets: false }];
+    let plans = [SplitPlan {
+        split: Split::TestSeen,
+        episodes: 6,
+        scenes: vec![2, 3],
+        held_out_targets: false,
+    }];
     let data = generate_plans(&DatasetConfig::default(), &sim, &plans, &|| ()).unwrap();
     let episodes = &data.splits[0].1;
     let run = |kind| {
-        let factory = BuiltinFactory { kind, bounds: sim.episode.clone() };
-        evaluate(&sim, episodes, &factory, AssistanceLevel::L2, 0, &|_| Ok(())).into_result().unwrap()
+        let factory = BuiltinFactory {
+            kind,
+            bounds: sim.episode.clone(),
+        };
+        evaluate(
+            &sim,
+            episodes,
+            &factory,
+            AssistanceLevel::L2,
+            0,
+            &|_| Ok(()),
+        )
+        .into_result()
+        .unwrap()
     };
     let oracle = run(Builtin::Oracle);
     assert_eq!(oracle.len(), episodes.len());
     for (r, e) in oracle.iter().zip(episodes) {
         assert_eq!(r.episode_id, e.id, "results keep the input order");
-        assert!(r.metrics.success, "{}: {:?} after {} steps", r.episode_id, r.end_reason, r.steps);
+        assert!(
+            r.metrics.success,
+            "{}: {:?} after {} steps",
+            r.episode_id, r.end_reason, r.steps
+        );
     }
     let random = run(Builtin::Random);
-    let row = TableRow::from_results("Random", AssistanceLevel::L2, Some(Split::TestSeen), &random);
-    assert!(row.table.full.success_rate_pct.unwrap() < 50.0, "random SR {:?}", row.table.full.success_rate_pct);
+    let row = TableRow::from_results(
+        "Random",
+        AssistanceLevel::L2,
+        Some(Split::TestSeen),
+        &random,
+    );
+    assert!(
+        row.table.full.success_rate_pct.unwrap() < 50.0,
+        "random SR {:?}",
+        row.table.full.success_rate_pct
+    );
     let again = run(Builtin::Random);
-    assert_eq!(random, again, "seeded policies and the simulator are reproducible");
+    assert_eq!(
+        random, again,
+        "seeded policies and the simulator are reproducible"
+    );
     for r in oracle.iter().chain(&random) {
         check_result(r).unwrap_or_else(|e| panic!("{}: {e}", r.episode_id));
     }
@@ -38,14 +71,34 @@ fn oracle_succeeds_and_random_does_not() {
     // A policy that fails (an error, or a NaN waypoint) ends its episode as a policy error: never a
     // STOP, never a success, counted in the table's own column.
     for broken in [Broken::Errs, Broken::NaN] {
-        let results = evaluate(&sim, episodes, &BrokenFactory(broken), AssistanceLevel::L1, 0, &|_| Ok(())).into_result().unwrap();
+        let results = evaluate(
+            &sim,
+            episodes,
+            &BrokenFactory(broken),
+            AssistanceLevel::L1,
+            0,
+            &|_| Ok(()),
+        )
+        .into_result()
+        .unwrap();
         for r in &results {
             assert_eq!(r.end_reason, EndReason::PolicyError, "{broken:?}");
             assert!(!r.metrics.success && r.metrics.spl == 0.0);
-            assert!(r.error.as_deref().is_some_and(|e| e.contains(broken.message())), "{:?}", r.error);
+            assert!(
+                r.error
+                    .as_deref()
+                    .is_some_and(|e| e.contains(broken.message())),
+                "{:?}",
+                r.error
+            );
             check_result(r).unwrap();
         }
-        let row = TableRow::from_results("Broken", AssistanceLevel::L1, Some(Split::TestSeen), &results);
+        let row = TableRow::from_results(
+            "Broken",
+            AssistanceLevel::L1,
+            Some(Split::TestSeen),
+            &results,
+        );
         assert_eq!(row.policy_errors, episodes.len());
         assert_eq!(row.table.full.success_rate_pct, Some(0.0));
     }

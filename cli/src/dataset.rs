@@ -76,13 +76,21 @@ fn partition_stem(fraction: f64) -> String {
 fn dataset_config(path: Option<&Path>) -> Result<DatasetConfig> {
     let (cfg, origin): (DatasetConfig, String) =
         openvln_simulator::config::load_toml_with_env(path, "OPENVLN_DATASET__", std::env::vars())?;
-    cfg.validate().with_context(|| format!("invalid dataset config ({origin})"))?;
+    cfg.validate()
+        .with_context(|| format!("invalid dataset config ({origin})"))?;
     Ok(cfg)
 }
 
 pub fn run(command: DatasetCommand) -> Result<()> {
     match command {
-        DatasetCommand::Generate { out, scale, seed, fraction, config, sim_config } => {
+        DatasetCommand::Generate {
+            out,
+            scale,
+            seed,
+            fraction,
+            config,
+            sim_config,
+        } => {
             // Every argument is checked before generation starts.
             let mut cfg = dataset_config(config.as_deref())?;
             if let Some(seed) = seed {
@@ -92,55 +100,111 @@ pub fn run(command: DatasetCommand) -> Result<()> {
                 check_fraction(f).map_err(|e| anyhow::anyhow!("--fraction: {e}"))?;
             }
             let sim = SimConfig::load(sim_config.as_deref())?;
-            let inputs: Vec<(&str, &Path)> =
-                [("--config", &config), ("--sim-config", &sim_config)].into_iter().filter_map(|(n, p)| p.as_deref().map(|p| (n, p))).collect();
+            let inputs: Vec<(&str, &Path)> = [("--config", &config), ("--sim-config", &sim_config)]
+                .into_iter()
+                .filter_map(|(n, p)| p.as_deref().map(|p| (n, p)))
+                .collect();
             refuse_overlap("--out", &out, &inputs)?;
-            let total: usize = openvln_benchmark::splits::split_plans(scale).iter().map(|p| p.episodes).sum();
+            let total: usize = openvln_benchmark::splits::split_plans(scale)
+                .iter()
+                .map(|p| p.episodes)
+                .sum();
             let bar = indicatif::ProgressBar::new(total as u64);
-            bar.set_style(indicatif::ProgressStyle::with_template("generating [{bar:30}] {pos}/{len} episodes, {per_sec}, eta {eta}")?);
+            bar.set_style(indicatif::ProgressStyle::with_template(
+                "generating [{bar:30}] {pos}/{len} episodes, {per_sec}, eta {eta}",
+            )?);
             let mut dataset = generate(&cfg, &sim, scale, &|| bar.inc(1))?;
             bar.finish_and_clear();
-            let mut files: Vec<(String, Vec<_>)> = dataset.splits.iter().map(|(s, e)| (file_stem(*s).to_string(), e.clone())).collect();
+            let mut files: Vec<(String, Vec<_>)> = dataset
+                .splits
+                .iter()
+                .map(|(s, e)| (file_stem(*s).to_string(), e.clone()))
+                .collect();
             if let Some(f) = fraction {
-                let train = &dataset.splits.iter().find(|(s, _)| *s == Split::Train).context("the dataset has no training split")?.1;
+                let train = &dataset
+                    .splits
+                    .iter()
+                    .find(|(s, _)| *s == Split::Train)
+                    .context("the dataset has no training split")?
+                    .1;
                 let part = partition(train, f, cfg.seed).map_err(anyhow::Error::msg)?;
-                println!("partition {}.jsonl: {} of {} training episodes", partition_stem(f), part.len(), train.len());
+                println!(
+                    "partition {}.jsonl: {} of {} training episodes",
+                    partition_stem(f),
+                    part.len(),
+                    train.len()
+                );
                 files.push((partition_stem(f), part));
-                dataset.summary.partition = Some(PartitionRecord { fraction: f, seed: cfg.seed });
+                dataset.summary.partition = Some(PartitionRecord {
+                    fraction: f,
+                    seed: cfg.seed,
+                });
             }
             write_dataset(&out, &files, dataset.summary.clone())?;
             println!("| split | episodes | easy | hard | mean length (m) | rejected draws |");
             println!("|---|---:|---:|---:|---:|---:|");
             for (name, s) in &dataset.summary.splits {
-                println!("| {name} | {} | {} | {} | {:.0} | {} |", s.episodes, s.easy, s.hard, s.mean_length_m, s.rejected.values().sum::<usize>());
+                println!(
+                    "| {name} | {} | {} | {} | {:.0} | {} |",
+                    s.episodes,
+                    s.easy,
+                    s.hard,
+                    s.mean_length_m,
+                    s.rejected.values().sum::<usize>()
+                );
             }
             println!("\nlength histogram (50 m bins from 0): ");
             for (name, s) in &dataset.summary.splits {
                 println!("  {name}: {:?}", s.length_histogram);
             }
-            println!("generated in {:.1} s; episodes and summary.json in {}", dataset.summary.seconds, out.display());
+            println!(
+                "generated in {:.1} s; episodes and summary.json in {}",
+                dataset.summary.seconds,
+                out.display()
+            );
             Ok(())
         }
-        DatasetCommand::Embed { data, model_dir, batch, sim_config } => {
+        DatasetCommand::Embed {
+            data,
+            model_dir,
+            batch,
+            sim_config,
+        } => {
             if batch == 0 {
                 bail!("--batch must be at least 1");
             }
             let dataset = DatasetDir::open(&data)?;
             let sim = SimConfig::load(sim_config.as_deref())?;
             let mut texts: Vec<String> = Vec::new();
-            for split in [Split::Train, Split::TestSeen, Split::TestUnseenMap, Split::TestUnseenObject] {
+            for split in [
+                Split::Train,
+                Split::TestSeen,
+                Split::TestUnseenMap,
+                Split::TestUnseenObject,
+            ] {
                 if dataset.has(file_stem(split)) {
-                    texts.extend(dataset.read(file_stem(split), &sim, "")?.into_iter().map(|e| e.instruction));
+                    texts.extend(
+                        dataset
+                            .read(file_stem(split), &sim, "")?
+                            .into_iter()
+                            .map(|e| e.instruction),
+                    );
                 }
             }
-            anyhow::ensure!(!texts.is_empty(), "the dataset in {} lists no episode files", data.display());
+            anyhow::ensure!(
+                !texts.is_empty(),
+                "the dataset in {} lists no episode files",
+                data.display()
+            );
             let dir = openvln_text_encoder::resolve_model_dir(model_dir.as_deref())?;
             let encoder = openvln_text_encoder::TextEncoder::load(&dir)?;
             texts.sort();
             texts.dedup();
             let mut cache = openvln_text_encoder::EmbeddingCache::open(data.join(EMBEDDINGS_DIR))?;
             let bar = indicatif::ProgressBar::new(texts.len() as u64);
-            bar.set_style(indicatif::ProgressStyle::with_template("embedding [{bar:30}] {pos}/{len} instructions, eta {eta}")?);
+            bar.set_style(indicatif::ProgressStyle::with_template(
+                "embedding [{bar:30}] {pos}/{len} instructions, eta {eta}",
+            )?);
             let start = std::time::Instant::now();
             for chunk in texts.chunks(batch) {
                 let refs: Vec<&str> = chunk.iter().map(String::as_str).collect();
@@ -158,13 +222,24 @@ pub fn run(command: DatasetCommand) -> Result<()> {
             );
             Ok(())
         }
-        DatasetCommand::Partition { episodes, fraction, seed, out, sim_config } => {
+        DatasetCommand::Partition {
+            episodes,
+            fraction,
+            seed,
+            out,
+            sim_config,
+        } => {
             check_fraction(fraction).map_err(|e| anyhow::anyhow!("--fraction: {e}"))?;
             refuse_overlap("--out", &out, &[("--episodes", &episodes)])?;
             let all = read_episodes(&episodes, &SimConfig::load(sim_config.as_deref())?)?;
             let part = partition(&all, fraction, seed).map_err(anyhow::Error::msg)?;
             jsonl::write(&out, &part)?;
-            println!("wrote {} of {} episodes to {}", part.len(), all.len(), out.display());
+            println!(
+                "wrote {} of {} episodes to {}",
+                part.len(),
+                all.len(),
+                out.display()
+            );
             Ok(())
         }
     }

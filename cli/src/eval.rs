@@ -12,11 +12,11 @@ use openvln_benchmark::report::{TableRow, markdown, split_name};
 use openvln_benchmark::results::{Existing, ResultLog, read_results};
 use openvln_benchmark::splits::{file_stem, parse_split};
 use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
-use openvln_schemas::{AssistanceLevel, EpisodeResult, EpisodeSpec, Split, check_name, jsonl};
 use openvln_learning::cma::CmaFactory;
 use openvln_learning::instructions::InstructionBank;
 use openvln_learning::learned::{GuidanceConfig, LearnedFactory, checkpoint_kind};
 use openvln_learning::samples::action_scale;
+use openvln_schemas::{AssistanceLevel, EpisodeResult, EpisodeSpec, Split, check_name, jsonl};
 use openvln_simulator::config::SimConfig;
 use std::sync::Arc;
 
@@ -95,16 +95,28 @@ fn candidates(s: &str) -> Result<usize, String> {
 
 fn parse_splits(s: &str) -> Result<Vec<Split>> {
     if s.eq_ignore_ascii_case("all") {
-        return Ok(vec![Split::TestSeen, Split::TestUnseenMap, Split::TestUnseenObject]);
+        return Ok(vec![
+            Split::TestSeen,
+            Split::TestUnseenMap,
+            Split::TestUnseenObject,
+        ]);
     }
-    s.split(',').map(|p| parse_split(p.trim()).map_err(anyhow::Error::msg)).collect()
+    s.split(',')
+        .map(|p| parse_split(p.trim()).map_err(anyhow::Error::msg))
+        .collect()
 }
 
 fn parse_levels(s: &str) -> Result<Vec<AssistanceLevel>> {
     if s.eq_ignore_ascii_case("all") {
-        return Ok(vec![AssistanceLevel::L1, AssistanceLevel::L2, AssistanceLevel::L3]);
+        return Ok(vec![
+            AssistanceLevel::L1,
+            AssistanceLevel::L2,
+            AssistanceLevel::L3,
+        ]);
     }
-    s.split(',').map(|p| p.trim().parse().map_err(anyhow::Error::msg)).collect()
+    s.split(',')
+        .map(|p| p.trim().parse().map_err(anyhow::Error::msg))
+        .collect()
 }
 
 fn level_name(l: AssistanceLevel) -> &'static str {
@@ -115,26 +127,48 @@ fn level_name(l: AssistanceLevel) -> &'static str {
     }
 }
 
-fn checkpoint_factory(dir: &Path, args: &EvalArgs, config: &SimConfig, specs: &[EpisodeSpec]) -> Result<Box<dyn PolicyFactory>> {
+fn checkpoint_factory(
+    dir: &Path,
+    args: &EvalArgs,
+    config: &SimConfig,
+    specs: &[EpisodeSpec],
+) -> Result<Box<dyn PolicyFactory>> {
     let texts: Vec<&str> = specs.iter().map(|e| e.instruction.as_str()).collect();
-    let bank = Arc::new(InstructionBank::encode(&texts, args.model_dir.as_deref(), &args.data.join(EMBEDDINGS_DIR))?);
+    let bank = Arc::new(InstructionBank::encode(
+        &texts,
+        args.model_dir.as_deref(),
+        &args.data.join(EMBEDDINGS_DIR),
+    )?);
     let scale = action_scale(&config.episode);
-    let kind = checkpoint_kind(dir).with_context(|| format!("reading checkpoint {}", dir.display()))?;
+    let kind =
+        checkpoint_kind(dir).with_context(|| format!("reading checkpoint {}", dir.display()))?;
     Ok(match kind.as_str() {
         "policy" => {
             let f = LearnedFactory::load(dir, bank, scale)?;
             match &args.value {
-                Some(v) => Box::new(f.with_guidance(v, GuidanceConfig { candidates: args.candidates, ..Default::default() })?),
+                Some(v) => Box::new(f.with_guidance(
+                    v,
+                    GuidanceConfig {
+                        candidates: args.candidates,
+                        ..Default::default()
+                    },
+                )?),
                 None => Box::new(f),
             }
         }
         "cma" => {
             if args.value.is_some() {
-                bail!("--value guides policy checkpoints only; {} is a CMA checkpoint", dir.display());
+                bail!(
+                    "--value guides policy checkpoints only; {} is a CMA checkpoint",
+                    dir.display()
+                );
             }
             Box::new(CmaFactory::load(dir, bank, scale)?)
         }
-        other => bail!("checkpoint {} holds a {other} model, not a policy", dir.display()),
+        other => bail!(
+            "checkpoint {} holds a {other} model, not a policy",
+            dir.display()
+        ),
     })
 }
 
@@ -142,7 +176,9 @@ fn checkpoint_factory(dir: &Path, args: &EvalArgs, config: &SimConfig, specs: &[
 fn method_name(args: &EvalArgs) -> Result<String> {
     let name = match (&args.name, args.policy.strip_prefix("checkpoint:")) {
         (Some(n), _) => n.clone(),
-        (None, Some(dir)) => Path::new(dir).file_name().map_or("checkpoint".into(), |n| n.to_string_lossy().replace('_', "-")),
+        (None, Some(dir)) => Path::new(dir).file_name().map_or("checkpoint".into(), |n| {
+            n.to_string_lossy().replace('_', "-")
+        }),
         (None, None) => {
             let kind: Builtin = args.policy.parse().map_err(anyhow::Error::msg)?;
             format!("{kind:?}")
@@ -184,7 +220,8 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
         }
         per_split.push((split, specs));
     }
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let existing = match (args.resume, args.overwrite) {
         (true, _) => Existing::Resume,
         (_, true) => Existing::Overwrite,
@@ -194,61 +231,104 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
     for (split, specs) in &per_split {
         let ids: Vec<&str> = specs.iter().map(|e| e.id.as_str()).collect();
         for &level in &levels {
-            let file = args.out.join(format!("{}_{}_{}.jsonl", name.to_lowercase(), file_stem(*split), level_name(level)));
+            let file = args.out.join(format!(
+                "{}_{}_{}.jsonl",
+                name.to_lowercase(),
+                file_stem(*split),
+                level_name(level)
+            ));
             let log = ResultLog::open(&file, existing, &ids, level, Some(*split))?;
             jobs.push((*split, specs, level, log));
         }
     }
     let factory: Box<dyn PolicyFactory> = match &checkpoint {
         Some(dir) => {
-            let all: Vec<EpisodeSpec> = per_split.iter().flat_map(|(_, s)| s.iter().cloned()).collect();
+            let all: Vec<EpisodeSpec> = per_split
+                .iter()
+                .flat_map(|(_, s)| s.iter().cloned())
+                .collect();
             checkpoint_factory(dir, &args, &config, &all)?
         }
         None => {
             if args.value.is_some() {
-                bail!("--value guides checkpoint policies only, not '{}'", args.policy);
+                bail!(
+                    "--value guides checkpoint policies only, not '{}'",
+                    args.policy
+                );
             }
             let kind: Builtin = args.policy.parse().map_err(anyhow::Error::msg)?;
-            Box::new(BuiltinFactory { kind, bounds: config.episode.clone() })
+            Box::new(BuiltinFactory {
+                kind,
+                bounds: config.episode.clone(),
+            })
         }
     };
     let mut rows = Vec::new();
     let mut failures = Vec::new();
     for (split, specs, level, log) in jobs {
         let done: HashSet<String> = log.done().iter().map(|r| r.episode_id.clone()).collect();
-        let todo: Vec<EpisodeSpec> = specs.iter().filter(|e| !done.contains(&e.id)).cloned().collect();
+        let todo: Vec<EpisodeSpec> = specs
+            .iter()
+            .filter(|e| !done.contains(&e.id))
+            .cloned()
+            .collect();
         let label = format!("{name} {} {level:?}", split_name(Some(split)));
         if !done.is_empty() {
-            tracing::info!("{label}: resuming, {} of {} episodes already done", done.len(), specs.len());
+            tracing::info!(
+                "{label}: resuming, {} of {} episodes already done",
+                done.len(),
+                specs.len()
+            );
         }
         let bar = indicatif::ProgressBar::new(specs.len() as u64).with_message(label.clone());
-        bar.set_style(indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} episodes, {per_sec}, eta {eta}")?);
+        bar.set_style(indicatif::ProgressStyle::with_template(
+            "{msg} [{bar:30}] {pos}/{len} episodes, {per_sec}, eta {eta}",
+        )?);
         bar.set_position(done.len() as u64);
         let start = std::time::Instant::now();
         let log = Mutex::new(log);
         let evaluation = evaluate(&config, &todo, factory.as_ref(), level, args.seed, &|r| {
             bar.inc(1);
-            log.lock().expect("log lock").append(r).map_err(|e| e.to_string())
+            log.lock()
+                .expect("log lock")
+                .append(r)
+                .map_err(|e| e.to_string())
         });
         bar.finish_and_clear();
         let log = log.into_inner().expect("log lock");
         let secs = start.elapsed().as_secs_f64();
-        tracing::info!("{label}: {} episodes in {secs:.1} s ({:.1} episodes/min)", evaluation.results.len(), evaluation.results.len() as f64 * 60.0 / secs);
+        tracing::info!(
+            "{label}: {} episodes in {secs:.1} s ({:.1} episodes/min)",
+            evaluation.results.len(),
+            evaluation.results.len() as f64 * 60.0 / secs
+        );
         // Results in episode order, old and new together.
-        let mut by_id: HashMap<String, EpisodeResult> =
-            log.done().iter().cloned().chain(evaluation.results).map(|r| (r.episode_id.clone(), r)).collect();
-        let results: Vec<EpisodeResult> = specs.iter().filter_map(|e| by_id.remove(&e.id)).collect();
+        let mut by_id: HashMap<String, EpisodeResult> = log
+            .done()
+            .iter()
+            .cloned()
+            .chain(evaluation.results)
+            .map(|r| (r.episode_id.clone(), r))
+            .collect();
+        let results: Vec<EpisodeResult> =
+            specs.iter().filter_map(|e| by_id.remove(&e.id)).collect();
         if evaluation.failures.is_empty() {
             log.finish(&results)?;
         }
-        failures.extend(evaluation.failures.into_iter().map(|e| format!("{label}: {e}")));
+        failures.extend(
+            evaluation
+                .failures
+                .into_iter()
+                .map(|e| format!("{label}: {e}")),
+        );
         rows.push(TableRow::from_results(&name, level, Some(split), &results));
     }
     let table = markdown(&rows);
     println!("{table}");
     let write = |file: &str, text: &str| {
         let path = args.out.join(file);
-        jsonl::write_atomic(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+        jsonl::write_atomic(&path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))
     };
     write("summary.md", &table)?;
     write("summary.json", &serde_json::to_string_pretty(&rows)?)?;
@@ -272,7 +352,10 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
 
 /// Method name from a result file name written by `openvln eval` (`oracle_test_seen_l1.jsonl`).
 fn method_of(path: &Path) -> String {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     stem.split('_').next().unwrap_or("results").to_string()
 }
 
@@ -280,7 +363,11 @@ type GroupKey = (String, AssistanceLevel, Option<Split>);
 
 pub fn run_metrics(args: MetricsArgs) -> Result<()> {
     if let Some(json) = &args.json {
-        let inputs: Vec<(&str, &Path)> = args.episodes.iter().map(|p| ("--episodes", p.as_path())).collect();
+        let inputs: Vec<(&str, &Path)> = args
+            .episodes
+            .iter()
+            .map(|p| ("--episodes", p.as_path()))
+            .collect();
         refuse_overlap("--json", json, &inputs)?;
     }
     let mut seen_files: HashMap<PathBuf, &Path> = HashMap::new();
@@ -288,9 +375,15 @@ pub fn run_metrics(args: MetricsArgs) -> Result<()> {
     // Where each (group, episode) came from, so a repeat names both files.
     let mut origin: HashMap<(GroupKey, String), &Path> = HashMap::new();
     for path in &args.episodes {
-        let canonical = path.canonicalize().with_context(|| format!("cannot open {}", path.display()))?;
+        let canonical = path
+            .canonicalize()
+            .with_context(|| format!("cannot open {}", path.display()))?;
         if let Some(first) = seen_files.insert(canonical, path) {
-            bail!("{} is given twice (also as {}); each result file counts once", path.display(), first.display());
+            bail!(
+                "{} is given twice (also as {}); each result file counts once",
+                path.display(),
+                first.display()
+            );
         }
         let results = read_results(path)?;
         let method = method_of(path);
@@ -299,7 +392,12 @@ pub fn run_metrics(args: MetricsArgs) -> Result<()> {
             if let Some(first) = origin.insert((key.clone(), r.episode_id.clone()), path) {
                 bail!(
                     "episode {} ({} {:?} {}) has results in both {} and {}; a group counts each episode once",
-                    r.episode_id, method, r.level, split_name(r.split), first.display(), path.display()
+                    r.episode_id,
+                    method,
+                    r.level,
+                    split_name(r.split),
+                    first.display(),
+                    path.display()
                 );
             }
             match groups.iter_mut().find(|(k, _)| *k == key) {
@@ -310,11 +408,14 @@ pub fn run_metrics(args: MetricsArgs) -> Result<()> {
     }
     let rows: Vec<TableRow> = groups
         .iter()
-        .map(|((method, level, split), results)| TableRow::from_results(method, *level, *split, results))
+        .map(|((method, level, split), results)| {
+            TableRow::from_results(method, *level, *split, results)
+        })
         .collect();
     println!("{}", markdown(&rows));
     if let Some(json) = args.json {
-        jsonl::write_atomic(&json, serde_json::to_string_pretty(&rows)?.as_bytes()).with_context(|| format!("writing {}", json.display()))?;
+        jsonl::write_atomic(&json, serde_json::to_string_pretty(&rows)?.as_bytes())
+            .with_context(|| format!("writing {}", json.display()))?;
     }
     Ok(())
 }

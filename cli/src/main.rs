@@ -12,7 +12,11 @@ use anyhow::Result;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "openvln", version, about = "Aerial vision-language navigation: simulate, benchmark, train")]
+#[command(
+    name = "openvln",
+    version,
+    about = "Aerial vision-language navigation: simulate, benchmark, train"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -45,7 +49,9 @@ enum Command {
 fn main() -> std::process::ExitCode {
     use std::io::IsTerminal;
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .init();
@@ -63,8 +69,15 @@ fn main() -> std::process::ExitCode {
 /// On every subcommand: `--seed -1` reaches the value parser, which says what is wrong with the
 /// value, instead of clap reading `-1` as an unknown flag.
 fn allow_negative_numbers(cmd: clap::Command) -> clap::Command {
-    let names: Vec<String> = cmd.get_subcommands().map(|s| s.get_name().to_string()).collect();
-    names.into_iter().fold(cmd.allow_negative_numbers(true), |cmd, name| cmd.mut_subcommand(name, allow_negative_numbers))
+    let names: Vec<String> = cmd
+        .get_subcommands()
+        .map(|s| s.get_name().to_string())
+        .collect();
+    names
+        .into_iter()
+        .fold(cmd.allow_negative_numbers(true), |cmd, name| {
+            cmd.mut_subcommand(name, allow_negative_numbers)
+        })
 }
 
 fn run(cli: Cli) -> Result<()> {

@@ -6,10 +6,10 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
 use openvln_learning::config::TrainConfig;
 use openvln_learning::instructions::InstructionBank;
 use openvln_learning::pipeline::{Progress, RunData, run_cma, run_rl, run_sft, run_value};
-use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
 use openvln_schemas::EpisodeSpec;
 use openvln_simulator::config::SimConfig;
 
@@ -84,9 +84,16 @@ pub enum TrainCommand {
 }
 
 /// Validation slice: training-split episodes outside the partition, first `n` by id order.
-fn validation_slice(train: Vec<EpisodeSpec>, partition: &[EpisodeSpec], n: usize) -> Vec<EpisodeSpec> {
+fn validation_slice(
+    train: Vec<EpisodeSpec>,
+    partition: &[EpisodeSpec],
+    n: usize,
+) -> Vec<EpisodeSpec> {
     let used: std::collections::HashSet<&str> = partition.iter().map(|e| e.id.as_str()).collect();
-    let mut rest: Vec<EpisodeSpec> = train.into_iter().filter(|e| !used.contains(e.id.as_str())).collect();
+    let mut rest: Vec<EpisodeSpec> = train
+        .into_iter()
+        .filter(|e| !used.contains(e.id.as_str()))
+        .collect();
     rest.sort_by(|a, b| a.id.cmp(&b.id));
     rest.truncate(n);
     rest
@@ -94,7 +101,12 @@ fn validation_slice(train: Vec<EpisodeSpec>, partition: &[EpisodeSpec], n: usize
 
 /// Config, data and instruction embeddings for a stage writing to `out`, after checking that `out`
 /// overwrites none of the inputs (`checkpoints`: the stage's input models).
-fn load(common: &Common, full_train: bool, out: &Path, checkpoints: &[(&str, &Path)]) -> Result<(TrainConfig, RunData)> {
+fn load(
+    common: &Common,
+    full_train: bool,
+    out: &Path,
+    checkpoints: &[(&str, &Path)],
+) -> Result<(TrainConfig, RunData)> {
     let mut inputs: Vec<(&str, &Path)> = vec![("--data", &common.data)];
     inputs.extend(common.config.as_deref().map(|c| ("--config", c)));
     inputs.extend(common.sim_config.as_deref().map(|c| ("--sim-config", c)));
@@ -113,20 +125,42 @@ fn load(common: &Common, full_train: bool, out: &Path, checkpoints: &[(&str, &Pa
     let (train, validation) = if full_train {
         (all, Vec::new())
     } else {
-        let hint = format!("generate the dataset with `--fraction 0.25`: `openvln dataset generate --out {} --fraction 0.25`", common.data.display());
+        let hint = format!(
+            "generate the dataset with `--fraction 0.25`: `openvln dataset generate --out {} --fraction 0.25`",
+            common.data.display()
+        );
         let part = dataset.read("train_25pct", &sim, &hint)?;
         let validation = validation_slice(all, &part, config.rl.validation_episodes);
         (part, validation)
     };
-    let texts: Vec<&str> = train.iter().chain(&validation).map(|e| e.instruction.as_str()).collect();
-    let bank = InstructionBank::encode(&texts, common.model_dir.as_deref(), &common.data.join(EMBEDDINGS_DIR))
-        .context("encoding the instructions")?;
-    Ok((config, RunData { sim, train, validation, bank: Arc::new(bank) }))
+    let texts: Vec<&str> = train
+        .iter()
+        .chain(&validation)
+        .map(|e| e.instruction.as_str())
+        .collect();
+    let bank = InstructionBank::encode(
+        &texts,
+        common.model_dir.as_deref(),
+        &common.data.join(EMBEDDINGS_DIR),
+    )
+    .context("encoding the instructions")?;
+    Ok((
+        config,
+        RunData {
+            sim,
+            train,
+            validation,
+            bank: Arc::new(bank),
+        },
+    ))
 }
 
 fn bar() -> (indicatif::ProgressBar, impl Fn(&str, u64, u64) + Sync) {
     let bar = indicatif::ProgressBar::new(0);
-    bar.set_style(indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len}, eta {eta}").expect("template"));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len}, eta {eta}")
+            .expect("template"),
+    );
     let b = bar.clone();
     (bar, move |what: &str, done: u64, total: u64| {
         if b.message() != what {
@@ -139,7 +173,10 @@ fn bar() -> (indicatif::ProgressBar, impl Fn(&str, u64, u64) + Sync) {
 }
 
 fn report(out: &Path) {
-    println!("checkpoint, curves.csv and summary.json in {}", out.display());
+    println!(
+        "checkpoint, curves.csv and summary.json in {}",
+        out.display()
+    );
 }
 
 pub fn run(command: TrainCommand) -> Result<()> {
@@ -153,15 +190,36 @@ pub fn run(command: TrainCommand) -> Result<()> {
             println!("{}", serde_json::to_string_pretty(&s)?);
             report(&out);
         }
-        TrainCommand::Value { common, policy, out } => {
+        TrainCommand::Value {
+            common,
+            policy,
+            out,
+        } => {
             let (config, data) = load(&common, false, &out, &[("--policy", &policy)])?;
-            let s = run_value(&data, &policy, &config.value, config.sft.level, &out, progress)?;
+            let s = run_value(
+                &data,
+                &policy,
+                &config.value,
+                config.sft.level,
+                &out,
+                progress,
+            )?;
             bar.finish_and_clear();
             println!("{}", serde_json::to_string_pretty(&s)?);
             report(&out);
         }
-        TrainCommand::Rl { common, policy, value, out } => {
-            let (config, data) = load(&common, false, &out, &[("--policy", &policy), ("--value", &value)])?;
+        TrainCommand::Rl {
+            common,
+            policy,
+            value,
+            out,
+        } => {
+            let (config, data) = load(
+                &common,
+                false,
+                &out,
+                &[("--policy", &policy), ("--value", &value)],
+            )?;
             let s = run_rl(&data, &policy, &value, &config.rl, &out, progress)?;
             bar.finish_and_clear();
             println!("{}", serde_json::to_string_pretty(&s)?);
@@ -179,7 +237,14 @@ pub fn run(command: TrainCommand) -> Result<()> {
             let (sft, value, rl) = (out.join("sft"), out.join("value"), out.join("rl"));
             let s = run_sft(&data, &config.sft, &sft, progress)?;
             println!("sft: {}", serde_json::to_string(&s)?);
-            let v = run_value(&data, &sft, &config.value, config.sft.level, &value, progress)?;
+            let v = run_value(
+                &data,
+                &sft,
+                &config.value,
+                config.sft.level,
+                &value,
+                progress,
+            )?;
             println!("value: {}", serde_json::to_string(&v)?);
             let r = run_rl(&data, &sft, &value, &config.rl, &rl, progress)?;
             bar.finish_and_clear();

@@ -144,7 +144,10 @@ fn evaluation_keeps_resumes_and_refuses() {
         resumed, first,
         "resume gives the same results, in episode order"
     );
-    assert!(std::fs::read(&file).unwrap() == first_bytes, "byte for byte, floats included");
+    assert!(
+        std::fs::read(&file).unwrap() == first_bytes,
+        "byte for byte, floats included"
+    );
     ok(&eval(&["--resume", "--episodes", "3"]));
     assert_eq!(jsonl::read::<EpisodeResult>(&file, "r").unwrap().len(), 3);
     ok(&eval(&["--overwrite", "--episodes", "1"]));
@@ -343,7 +346,10 @@ fn bad_inputs_are_refused_before_anything_flies() {
         "a bad --fraction is refused before generation"
     );
     // A cause that the message already states is not repeated.
-    let e = error_of(&openvln(&["sim", "scenes", "--config", s(&d.join("missing.toml"))], &[]));
+    let e = error_of(&openvln(
+        &["sim", "scenes", "--config", s(&d.join("missing.toml"))],
+        &[],
+    ));
     assert_eq!(e.matches("No such file").count(), 1, "{e}");
     for (var, value, want) in [
         ("OPENVLN_TRAIN__SFT__ADAM__LR", "inf", "sft.adam.lr = inf"),

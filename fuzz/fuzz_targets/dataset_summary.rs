@@ -14,12 +14,22 @@ fuzz_target!(|data: &[u8]| {
     match DatasetDir::open(dir) {
         Ok(dataset) => {
             let files = &dataset.summary().files;
-            assert!(!files.is_empty(), "DatasetDir::open accepted a summary that lists no file");
+            assert!(
+                !files.is_empty(),
+                "DatasetDir::open accepted a summary that lists no file"
+            );
             let config = SimConfig::default();
             // Stems with a separator would read outside the scratch folder: left out.
-            for stem in files.keys().filter_map(|f| f.strip_suffix(".jsonl")).filter(|s| !s.contains(['/', '\\'])) {
+            for stem in files
+                .keys()
+                .filter_map(|f| f.strip_suffix(".jsonl"))
+                .filter(|s| !s.contains(['/', '\\']))
+            {
                 assert!(dataset.has(stem));
-                assert!(dataset.read(stem, &config, "fuzz").is_err(), "read {stem:?}, which does not exist");
+                assert!(
+                    dataset.read(stem, &config, "fuzz").is_err(),
+                    "read {stem:?}, which does not exist"
+                );
             }
             report(|| format!("opened, {} file(s) listed", files.len()));
         }

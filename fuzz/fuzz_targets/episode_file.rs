@@ -17,14 +17,24 @@ fuzz_target!(|data: &[u8]| {
     let path = scratch_file("episode_file", "episodes.jsonl", data);
     match read_episodes(&path, &CONFIG) {
         Ok(episodes) => {
-            assert!(!episodes.is_empty(), "read_episodes accepted a file with no episode");
+            assert!(
+                !episodes.is_empty(),
+                "read_episodes accepted a file with no episode"
+            );
             let volume = Volume::of(&CONFIG);
             let mut ids = HashSet::new();
             for ep in &episodes {
                 if let Err(reason) = check_episode(ep, &volume) {
-                    panic!("read_episodes accepted episode {:?}, which check_episode refuses: {reason}", ep.id);
+                    panic!(
+                        "read_episodes accepted episode {:?}, which check_episode refuses: {reason}",
+                        ep.id
+                    );
                 }
-                assert!(ids.insert(ep.id.as_str()), "read_episodes accepted episode id {:?} twice", ep.id);
+                assert!(
+                    ids.insert(ep.id.as_str()),
+                    "read_episodes accepted episode id {:?} twice",
+                    ep.id
+                );
             }
             report(|| format!("accepted {} episode(s)", episodes.len()));
         }

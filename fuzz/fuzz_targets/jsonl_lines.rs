@@ -10,9 +10,19 @@ fuzz_target!(|data: &[u8]| {
     let path = scratch_file("jsonl_lines", "lines.jsonl", data);
     match jsonl::read::<EpisodeSpec>(&path, "episode") {
         Ok(values) => {
-            assert!(!values.is_empty(), "jsonl::read accepted a file with no value");
-            let lines = data.split(|&b| b == b'\n').filter(|l| !l.is_empty()).count();
-            assert!(values.len() <= lines, "{} values from {lines} non-empty lines", values.len());
+            assert!(
+                !values.is_empty(),
+                "jsonl::read accepted a file with no value"
+            );
+            let lines = data
+                .split(|&b| b == b'\n')
+                .filter(|l| !l.is_empty())
+                .count();
+            assert!(
+                values.len() <= lines,
+                "{} values from {lines} non-empty lines",
+                values.len()
+            );
             report(|| format!("accepted {} value(s)", values.len()));
         }
         Err(e) => report(|| format!("refused: {e}")),

@@ -13,11 +13,17 @@ fuzz_target!(|data: &[u8]| {
     let path = scratch_file("result_file", "results.jsonl", data);
     match read_results(&path) {
         Ok(results) => {
-            assert!(!results.is_empty(), "read_results accepted a file with no result");
+            assert!(
+                !results.is_empty(),
+                "read_results accepted a file with no result"
+            );
             let mut groups = HashSet::new();
             for r in &results {
                 if let Err(reason) = check_result(r) {
-                    panic!("read_results accepted the result of {:?}, which check_result refuses: {reason}", r.episode_id);
+                    panic!(
+                        "read_results accepted the result of {:?}, which check_result refuses: {reason}",
+                        r.episode_id
+                    );
                 }
                 assert!(
                     groups.insert((r.episode_id.as_str(), r.level, r.split)),

@@ -8,7 +8,9 @@ use openvln_fuzz::{env_header, report, scratch_file};
 use openvln_simulator::config::SimConfig;
 
 fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else { return };
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
     let env = env_header(text);
     let path = scratch_file("sim_config", "sim.toml", data);
     match SimConfig::load_with_env(Some(&path), env) {

@@ -11,7 +11,8 @@ use std::sync::OnceLock;
 pub fn scratch_dir(target: &str) -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let dir = std::env::temp_dir().join(format!("openvln-fuzz-{target}-{}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("openvln-fuzz-{target}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("the scratch folder can be created");
         dir
     })

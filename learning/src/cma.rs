@@ -67,7 +67,11 @@ impl Default for CmaTrainConfig {
     fn default() -> Self {
         Self {
             model: CmaConfig::default(),
-            adam: AdamConfig { lr: 1e-3, max_grad_norm: 1.0, ..AdamConfig::default() },
+            adam: AdamConfig {
+                lr: 1e-3,
+                max_grad_norm: 1.0,
+                ..AdamConfig::default()
+            },
             epochs: 8,
             episodes_per_batch: 8,
             truncate: 25,
@@ -138,21 +142,42 @@ pub fn train_cma(
     out: &Path,
     on_epoch: &mut dyn FnMut(usize, f64),
 ) -> Result<CmaReport, LearnError> {
-    let invalid = |message: &str| LearnError::Config { origin: "[cma]".into(), message: message.into() };
+    let invalid = |message: &str| LearnError::Config {
+        origin: "[cma]".into(),
+        message: message.into(),
+    };
     if config.episodes_per_batch == 0 || config.truncate == 0 {
         return Err(invalid("episodes_per_batch and truncate must be positive"));
     }
-    let episodes: Vec<&Trajectory> = trajectories.iter().filter(|t| !t.steps.is_empty()).collect();
+    let episodes: Vec<&Trajectory> = trajectories
+        .iter()
+        .filter(|t| !t.steps.is_empty())
+        .collect();
     if episodes.is_empty() {
-        return Err(LearnError::Data("CMA training got no trajectory with steps".into()));
+        return Err(LearnError::Data(
+            "CMA training got no trajectory with steps".into(),
+        ));
     }
     let samples: usize = episodes.iter().map(|t| t.steps.len()).sum();
     let device = openvln_nn::default_device();
     let varmap = VarMap::new();
-    let net = CmaNet::new(&config.model, VarBuilder::from_varmap(&varmap, DType::F32, &device))?;
+    let net = CmaNet::new(
+        &config.model,
+        VarBuilder::from_varmap(&varmap, DType::F32, &device),
+    )?;
     reseed(&varmap, config.seed)?;
     let mut adam = Adam::new(&varmap, config.adam)?;
-    let mut curves = CurveWriter::create(&out.join("curves.csv"), &["loss", "distance", "direction", "yaw", "stop", "samples_per_s"])?;
+    let mut curves = CurveWriter::create(
+        &out.join("curves.csv"),
+        &[
+            "loss",
+            "distance",
+            "direction",
+            "yaw",
+            "stop",
+            "samples_per_s",
+        ],
+    )?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
     let mut order: Vec<usize> = (0..episodes.len()).collect();
     let started = Instant::now();
@@ -163,7 +188,8 @@ pub fn train_cma(
         let mut totals = Totals::default();
         for (b, chunk) in order.chunks(config.episodes_per_batch).enumerate() {
             let batch: Vec<&Trajectory> = chunk.iter().map(|&i| episodes[i]).collect();
-            train_batch(&net, &mut adam, &batch, scale, config, &device, &mut totals).map_err(|e| e.within("batch", b + 1).within("epoch", epoch))?;
+            train_batch(&net, &mut adam, &batch, scale, config, &device, &mut totals)
+                .map_err(|e| e.within("batch", b + 1).within("epoch", epoch))?;
         }
         final_loss = totals.mean(totals.loss);
         let rate = totals.samples as f64 / epoch_start.elapsed().as_secs_f64().max(1e-9);
@@ -190,14 +216,20 @@ pub fn train_cma(
         "final_loss": final_loss,
         "train": config,
     });
-    checkpoint::save(out, &varmap, &Sidecar::new(KIND, adam.steps(), &config.model, info), Some(&adam))?;
+    checkpoint::save(
+        out,
+        &varmap,
+        &Sidecar::new(KIND, adam.steps(), &config.model, info),
+        Some(&adam),
+    )?;
     Ok(CmaReport {
         epochs: config.epochs,
         final_loss,
         samples,
         episodes: episodes.len(),
         optimizer_steps: adam.steps(),
-        samples_per_second: (samples * config.epochs) as f64 / started.elapsed().as_secs_f64().max(1e-9),
+        samples_per_second: (samples * config.epochs) as f64
+            / started.elapsed().as_secs_f64().max(1e-9),
     })
 }
 
@@ -221,22 +253,32 @@ fn train_batch(
         let (mut dists, mut labels) = (Vec::new(), Vec::new());
         for t in start..end {
             // Episodes that have ended repeat their last observation; their rows are dropped below.
-            let items: Vec<(_, &InstructionFeatures)> =
-                episodes.iter().map(|e| (&e.steps[t.min(e.steps.len() - 1)].obs, &*e.instruction)).collect();
+            let items: Vec<(_, &InstructionFeatures)> = episodes
+                .iter()
+                .map(|e| (&e.steps[t.min(e.steps.len() - 1)].obs, &*e.instruction))
+                .collect();
             let batch = Batch::new(&items, device)?;
             if text.is_none() {
                 text = Some(net.encode_instruction(&batch)?);
             }
             let (dist, next) = net.step(&batch, text.as_ref().expect("encoded above"), &h)?;
             h = next;
-            let active: Vec<u32> = (0..episodes.len() as u32).filter(|&k| t < episodes[k as usize].steps.len()).collect();
+            let active: Vec<u32> = (0..episodes.len() as u32)
+                .filter(|&k| t < episodes[k as usize].steps.len())
+                .collect();
             labels.extend(active.iter().map(|&k| episodes[k as usize].steps[t].expert));
-            dists.push(if active.len() == episodes.len() { dist } else { select_rows(&dist, &active)? });
+            dists.push(if active.len() == episodes.len() {
+                dist
+            } else {
+                select_rows(&dist, &active)?
+            });
         }
         let dist = concat(&dists)?;
         let (u, stop) = label_tensors(&labels, device)?;
         let loss = imitation_loss(&dist, &u, &stop, None, scale, &config.imitation)?;
-        let stepped = optimise(adam, &loss.total, "imitation", || TrainStep::new("cma", &[("window", w + 1)]))?;
+        let stepped = optimise(adam, &loss.total, "imitation", || {
+            TrainStep::new("cma", &[("window", w + 1)])
+        })?;
         h = h.detach();
         let n = labels.len() as f64;
         totals.samples += labels.len();
@@ -251,12 +293,20 @@ fn train_batch(
 
 fn select_rows(d: &ActionDist, rows: &[u32]) -> candle_core::Result<ActionDist> {
     let idx = Tensor::new(rows, d.mean.device())?;
-    Ok(ActionDist { mean: d.mean.index_select(&idx, 0)?, log_std: d.log_std.index_select(&idx, 0)?, stop_logit: d.stop_logit.index_select(&idx, 0)? })
+    Ok(ActionDist {
+        mean: d.mean.index_select(&idx, 0)?,
+        log_std: d.log_std.index_select(&idx, 0)?,
+        stop_logit: d.stop_logit.index_select(&idx, 0)?,
+    })
 }
 
 fn concat(ds: &[ActionDist]) -> candle_core::Result<ActionDist> {
     let cat = |f: fn(&ActionDist) -> &Tensor| Tensor::cat(&ds.iter().map(f).collect::<Vec<_>>(), 0);
-    Ok(ActionDist { mean: cat(|d| &d.mean)?, log_std: cat(|d| &d.log_std)?, stop_logit: cat(|d| &d.stop_logit)? })
+    Ok(ActionDist {
+        mean: cat(|d| &d.mean)?,
+        log_std: cat(|d| &d.log_std)?,
+        stop_logit: cat(|d| &d.stop_logit)?,
+    })
 }
 
 /// Makes [`CmaPolicy`]s that share one loaded model.
@@ -272,14 +322,27 @@ pub struct CmaFactory {
 impl CmaFactory {
     /// Loads the CMA checkpoint in `dir`. `bank` must hold the features of every instruction the
     /// harness will fly; `scale` must be the action bounds the model was trained with.
-    pub fn load(dir: &Path, bank: Arc<InstructionBank>, scale: ActionScale) -> Result<Self, LearnError> {
+    pub fn load(
+        dir: &Path,
+        bank: Arc<InstructionBank>,
+        scale: ActionScale,
+    ) -> Result<Self, LearnError> {
         let sidecar = checkpoint::read_sidecar(dir, KIND)?;
         let config: CmaConfig = sidecar.config(dir)?;
         let device = openvln_nn::default_device();
         let mut varmap = VarMap::new();
-        let net = CmaNet::new(&config, VarBuilder::from_varmap(&varmap, DType::F32, &device))?;
+        let net = CmaNet::new(
+            &config,
+            VarBuilder::from_varmap(&varmap, DType::F32, &device),
+        )?;
         checkpoint::load_weights(dir, &mut varmap)?;
-        Ok(Self { net: Arc::new(net), bank, scale, device, sidecar })
+        Ok(Self {
+            net: Arc::new(net),
+            bank,
+            scale,
+            device,
+            sidecar,
+        })
     }
 
     pub fn policy(&self) -> CmaPolicy {
@@ -327,14 +390,28 @@ pub struct CmaPolicy {
 impl CmaPolicy {
     fn try_act(&mut self, obs: &Observation) -> Result<Action, LearnError> {
         if self.episode.is_none() {
-            let text = if obs.instruction.is_empty() { &self.instruction } else { &obs.instruction };
+            let text = if obs.instruction.is_empty() {
+                &self.instruction
+            } else {
+                &obs.instruction
+            };
             let instruction = self.bank.get(text)?;
             // The odometry origin is the first observed pose, as when the trajectories were recorded.
-            let context = EpisodeContext { start: obs.state.pose, previous: [0.0; ACTION_DIM] };
+            let context = EpisodeContext {
+                start: obs.state.pose,
+                previous: [0.0; ACTION_DIM],
+            };
             let features = observation_features(obs, &context)?;
-            let text = self.net.encode_instruction(&Batch::new(&[(&features, &instruction)], &self.device)?)?;
+            let text = self
+                .net
+                .encode_instruction(&Batch::new(&[(&features, &instruction)], &self.device)?)?;
             let h = self.net.initial_state(1, &self.device)?;
-            self.episode = Some(EpisodeMemory { instruction, text, h, context });
+            self.episode = Some(EpisodeMemory {
+                instruction,
+                text,
+                h,
+                context,
+            });
         }
         let bounds = crate::samples::action_bounds(&self.scale);
         let ep = self.episode.as_mut().expect("set above");
@@ -359,7 +436,8 @@ impl Policy for CmaPolicy {
     }
 
     fn act(&mut self, observation: &Observation) -> Result<Action, PolicyError> {
-        self.try_act(observation).map_err(|e| PolicyError(format!("CMA policy at step {}: {e}", observation.step)))
+        self.try_act(observation)
+            .map_err(|e| PolicyError(format!("CMA policy at step {}: {e}", observation.step)))
     }
 }
 
@@ -368,12 +446,15 @@ mod tests {
     use super::*;
     use crate::samples::Step;
     use openvln_nn::features::{ObsFeatures, PATCH_DIM, PATCHES, STATE_DIM};
-    use openvln_schemas::{
-        CameraFrame, CameraView, Pose, TargetObject, UavState,
-    };
+    use openvln_schemas::{CameraFrame, CameraView, Pose, TargetObject, UavState};
     use rand::Rng;
 
-    const TEXTS: [&str; 4] = ["fly to the red car", "land on the blue roof", "go past the tower to the tree", "find the bus"];
+    const TEXTS: [&str; 4] = [
+        "fly to the red car",
+        "land on the blue roof",
+        "go past the tower to the tree",
+        "find the bus",
+    ];
 
     fn spec(k: usize) -> EpisodeSpec {
         EpisodeSpec {
@@ -382,14 +463,26 @@ mod tests {
             split: None,
             start: Pose::default(),
             instruction: TEXTS[k].into(),
-            target: TargetObject { instance_id: 1, category: "car".into(), position: [20.0, 0.0, 0.0] },
+            target: TargetObject {
+                instance_id: 1,
+                category: "car".into(),
+                position: [20.0, 0.0, 0.0],
+            },
             reference_path: vec![[0.0; 3], [20.0, 0.0, 0.0]],
         }
     }
 
     /// The expert's label as a simple function of the state vector, so it is learnable.
     fn label(state: &[f32; STATE_DIM]) -> ActionSample {
-        ActionSample { u: [0.5 + 0.3 * state[0], 0.4 * state[1], 0.3 * state[2], 0.2 * state[3]], stop: state[4] > 0.7 }
+        ActionSample {
+            u: [
+                0.5 + 0.3 * state[0],
+                0.4 * state[1],
+                0.3 * state[2],
+                0.2 * state[3],
+            ],
+            stop: state[4] > 0.7,
+        }
     }
 
     fn trajectories(bank: &InstructionBank) -> Vec<Trajectory> {
@@ -399,13 +492,29 @@ mod tests {
                 let steps = (0..5 + 2 * k)
                     .map(|_| {
                         let mut state = [0f32; STATE_DIM];
-                        state.iter_mut().for_each(|s| *s = rng.random_range(-1.0..1.0));
-                        let obs = ObsFeatures { patches: (0..PATCHES * PATCH_DIM).map(|_| rng.random()).collect(), state };
-                        Step { expert: label(&obs.state), obs, target_mask: vec![0.0; PATCHES], pose: Pose::default() }
+                        state
+                            .iter_mut()
+                            .for_each(|s| *s = rng.random_range(-1.0..1.0));
+                        let obs = ObsFeatures {
+                            patches: (0..PATCHES * PATCH_DIM).map(|_| rng.random()).collect(),
+                            state,
+                        };
+                        Step {
+                            expert: label(&obs.state),
+                            obs,
+                            target_mask: vec![0.0; PATCHES],
+                            pose: Pose::default(),
+                        }
                     })
                     .collect::<Vec<_>>();
-                let result = crate::synthetic::successful_result(&format!("e{k}"), steps.len() as u32);
-                Trajectory { spec: spec(k), instruction: bank.get(TEXTS[k]).unwrap(), steps, result }
+                let result =
+                    crate::synthetic::successful_result(&format!("e{k}"), steps.len() as u32);
+                Trajectory {
+                    spec: spec(k),
+                    instruction: bank.get(TEXTS[k]).unwrap(),
+                    steps,
+                    result,
+                }
             })
             .collect()
     }
@@ -414,9 +523,22 @@ mod tests {
         let n = 32 * 32;
         let frames = CameraView::ALL
             .iter()
-            .map(|&view| CameraFrame { view, width: 32, height: 32, rgb: vec![90; 3 * n], depth: vec![40.0; n], instance: vec![0; n] })
+            .map(|&view| CameraFrame {
+                view,
+                width: 32,
+                height: 32,
+                rgb: vec![90; 3 * n],
+                depth: vec![40.0; n],
+                instance: vec![0; n],
+            })
             .collect();
-        Observation { step, state: UavState::default(), frames, instruction: instruction.into(), hint: None }
+        Observation {
+            step,
+            state: UavState::default(),
+            frames,
+            instruction: instruction.into(),
+            hint: None,
+        }
     }
 
     #[test]
@@ -424,8 +546,15 @@ mod tests {
         let bank = Arc::new(InstructionBank::hashed(&TEXTS));
         let data = trajectories(&bank);
         let config = CmaTrainConfig {
-            model: CmaConfig { dim: 32, ..Default::default() },
-            adam: AdamConfig { lr: 3e-3, max_grad_norm: 1.0, ..Default::default() },
+            model: CmaConfig {
+                dim: 32,
+                ..Default::default()
+            },
+            adam: AdamConfig {
+                lr: 3e-3,
+                max_grad_norm: 1.0,
+                ..Default::default()
+            },
             epochs: 12,
             episodes_per_batch: 2,
             truncate: 4,
@@ -434,15 +563,28 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("openvln-cma-train-{}", std::process::id()));
         let mut losses = Vec::new();
         let started = Instant::now();
-        let report = train_cma(&data, &ActionScale::default(), &config, &dir, &mut |_, l| losses.push(l)).unwrap();
-        eprintln!("cma tiny run: {:.2} s, losses {losses:?}", started.elapsed().as_secs_f64());
+        let report = train_cma(
+            &data,
+            &ActionScale::default(),
+            &config,
+            &dir,
+            &mut |_, l| losses.push(l),
+        )
+        .unwrap();
+        eprintln!(
+            "cma tiny run: {:.2} s, losses {losses:?}",
+            started.elapsed().as_secs_f64()
+        );
         assert_eq!(losses.len(), 12);
         assert_eq!(report.samples, 5 + 7 + 9 + 11);
         assert!(report.final_loss < 0.7 * losses[0], "{losses:?}");
         // Three windows of 4 for the longest episodes, two batches per epoch.
         assert!(report.optimizer_steps >= 12 * 4);
         let csv = std::fs::read_to_string(dir.join("curves.csv")).unwrap();
-        assert!(csv.starts_with("step,loss,distance,direction,yaw,stop,samples_per_s\n") && csv.lines().count() == 13);
+        assert!(
+            csv.starts_with("step,loss,distance,direction,yaw,stop,samples_per_s\n")
+                && csv.lines().count() == 13
+        );
 
         let factory = CmaFactory::load(&dir, bank.clone(), ActionScale::default()).unwrap();
         assert_eq!(factory.sidecar.info["trajectories"], 4);
@@ -450,17 +592,26 @@ mod tests {
         let mut policy = factory.make();
         let fly = |p: &mut Box<dyn Policy>, spec: &EpisodeSpec, text: &str| -> Vec<Action> {
             p.reset(spec, 0);
-            (0..3).map(|t| p.act(&observation(text, t)).unwrap()).collect()
+            (0..3)
+                .map(|t| p.act(&observation(text, t)).unwrap())
+                .collect()
         };
         // The spec's instruction is used when the observation carries none.
         let a = fly(&mut policy, &spec(0), "");
         let b = fly(&mut policy, &spec(1), TEXTS[0]);
-        assert!(a.iter().all(|x| [x.forward, x.left, x.up, x.yaw_change].iter().all(|v| v.is_finite())));
+        assert!(a.iter().all(|x| {
+            [x.forward, x.left, x.up, x.yaw_change]
+                .iter()
+                .all(|v| v.is_finite())
+        }));
         assert_eq!(a, b, "reset forgets the episode; deterministic acting");
         // An unknown instruction is the policy's failure, never a STOP.
         policy.reset(&spec(0), 0);
         let e = policy.act(&observation("never seen", 0)).unwrap_err();
-        assert!(e.0.contains("no embedding for instruction 'never seen'"), "{e}");
+        assert!(
+            e.0.contains("no embedding for instruction 'never seen'"),
+            "{e}"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 
@@ -468,12 +619,29 @@ mod tests {
     fn training_is_deterministic_for_a_seed() {
         let bank = InstructionBank::hashed(&TEXTS);
         let data = trajectories(&bank);
-        let model = CmaConfig { dim: 16, ..Default::default() };
-        let config = CmaTrainConfig { model, epochs: 2, episodes_per_batch: 3, truncate: 3, ..Default::default() };
+        let model = CmaConfig {
+            dim: 16,
+            ..Default::default()
+        };
+        let config = CmaTrainConfig {
+            model,
+            epochs: 2,
+            episodes_per_batch: 3,
+            truncate: 3,
+            ..Default::default()
+        };
         let run = |k: u32| {
-            let dir = std::env::temp_dir().join(format!("openvln-cma-det-{}-{k}", std::process::id()));
+            let dir =
+                std::env::temp_dir().join(format!("openvln-cma-det-{}-{k}", std::process::id()));
             let mut losses = Vec::new();
-            train_cma(&data, &ActionScale::default(), &config, &dir, &mut |_, l| losses.push(l)).unwrap();
+            train_cma(
+                &data,
+                &ActionScale::default(),
+                &config,
+                &dir,
+                &mut |_, l| losses.push(l),
+            )
+            .unwrap();
             let _ = std::fs::remove_dir_all(&dir);
             losses
         };
@@ -483,9 +651,13 @@ mod tests {
     #[test]
     fn config_defaults_and_unknown_keys() {
         let c: CmaTrainConfig = toml::from_str("epochs = 3\n[model]\ndim = 32\n").unwrap();
-        assert_eq!((c.epochs, c.model.dim, c.adam.lr, c.truncate), (3, 32, 1e-3, 25));
+        assert_eq!(
+            (c.epochs, c.model.dim, c.adam.lr, c.truncate),
+            (3, 32, 1e-3, 25)
+        );
         assert!(toml::from_str::<CmaTrainConfig>("epoch = 3").is_err());
-        let round: CmaTrainConfig = toml::from_str(&toml::to_string(&CmaTrainConfig::default()).unwrap()).unwrap();
+        let round: CmaTrainConfig =
+            toml::from_str(&toml::to_string(&CmaTrainConfig::default()).unwrap()).unwrap();
         assert_eq!(round, CmaTrainConfig::default());
     }
 
@@ -494,8 +666,15 @@ mod tests {
         let bank = InstructionBank::hashed(&TEXTS);
         let data = trajectories(&bank);
         let config = CmaTrainConfig {
-            model: CmaConfig { dim: 16, ..Default::default() },
-            adam: AdamConfig { lr: 1e30, max_grad_norm: 1.0, ..Default::default() },
+            model: CmaConfig {
+                dim: 16,
+                ..Default::default()
+            },
+            adam: AdamConfig {
+                lr: 1e30,
+                max_grad_norm: 1.0,
+                ..Default::default()
+            },
             epochs: 4,
             episodes_per_batch: 2,
             truncate: 4,
@@ -503,11 +682,28 @@ mod tests {
         };
         let dir = std::env::temp_dir().join(format!("openvln-cma-nan-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let e = train_cma(&data, &ActionScale::default(), &config, &dir, &mut |_, _| {}).unwrap_err().to_string();
-        assert!(e.contains("cma") && e.contains("epoch ") && e.contains("window ") && e.contains('`'), "{e}");
-        assert!(!dir.join(checkpoint::WEIGHTS).exists() && !dir.join(checkpoint::SIDECAR).exists(), "no checkpoint");
+        let e = train_cma(
+            &data,
+            &ActionScale::default(),
+            &config,
+            &dir,
+            &mut |_, _| {},
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("cma") && e.contains("epoch ") && e.contains("window ") && e.contains('`'),
+            "{e}"
+        );
+        assert!(
+            !dir.join(checkpoint::WEIGHTS).exists() && !dir.join(checkpoint::SIDECAR).exists(),
+            "no checkpoint"
+        );
         let csv = std::fs::read_to_string(dir.join("curves.csv")).unwrap();
-        assert!(!csv.to_lowercase().contains("nan") && !csv.contains("inf"), "{csv}");
+        assert!(
+            !csv.to_lowercase().contains("nan") && !csv.contains("inf"),
+            "{csv}"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

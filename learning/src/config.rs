@@ -63,7 +63,11 @@ pub struct InvalidSetting {
 
 impl std::fmt::Display for InvalidSetting {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{} = {} (from {}) must be {}", self.key, self.value, self.origin, self.range)
+        write!(
+            f,
+            "{} = {} (from {}) must be {}",
+            self.key, self.value, self.origin, self.range
+        )
     }
 }
 
@@ -75,19 +79,40 @@ pub struct Range {
 }
 
 /// Finite and > 0.
-pub const POSITIVE: Range = Range { text: "finite and > 0", ok: |v| v.is_finite() && v > 0.0 };
+pub const POSITIVE: Range = Range {
+    text: "finite and > 0",
+    ok: |v| v.is_finite() && v > 0.0,
+};
 /// Finite and >= 0 (weights, coefficients).
-pub const NON_NEGATIVE: Range = Range { text: "finite and >= 0", ok: |v| v.is_finite() && v >= 0.0 };
+pub const NON_NEGATIVE: Range = Range {
+    text: "finite and >= 0",
+    ok: |v| v.is_finite() && v >= 0.0,
+};
 /// A probability or discount, [0, 1].
-pub const UNIT: Range = Range { text: "in [0, 1]", ok: |v| (0.0..=1.0).contains(&v) };
+pub const UNIT: Range = Range {
+    text: "in [0, 1]",
+    ok: |v| (0.0..=1.0).contains(&v),
+};
 /// A held-out share, [0, 1) (some data must remain to train on).
-pub const HELD_OUT: Range = Range { text: "in [0, 1)", ok: |v| (0.0..1.0).contains(&v) };
+pub const HELD_OUT: Range = Range {
+    text: "in [0, 1)",
+    ok: |v| (0.0..1.0).contains(&v),
+};
 /// PPO's clip range, (0, 1].
-pub const CLIP: Range = Range { text: "in (0, 1]", ok: |v| v > 0.0 && v <= 1.0 };
+pub const CLIP: Range = Range {
+    text: "in (0, 1]",
+    ok: |v| v > 0.0 && v <= 1.0,
+};
 /// The verifier cap: > 0, infinity allowed (the uncapped ablation).
-pub const CAP: Range = Range { text: "> 0 (inf allowed: no cap)", ok: |v| v > 0.0 };
+pub const CAP: Range = Range {
+    text: "> 0 (inf allowed: no cap)",
+    ok: |v| v > 0.0,
+};
 /// A log standard deviation in normalised action units, [-10, 2].
-pub const LOG_STD: Range = Range { text: "in [-10, 2]", ok: |v| (-10.0..=2.0).contains(&v) };
+pub const LOG_STD: Range = Range {
+    text: "in [-10, 2]",
+    ok: |v| (-10.0..=2.0).contains(&v),
+};
 
 /// Collects the settings of a config that are outside their ranges, under a key path.
 #[derive(Default)]
@@ -98,7 +123,12 @@ pub struct Checks {
 
 impl Checks {
     fn key(&self, field: &str) -> String {
-        self.path.iter().copied().chain([field]).collect::<Vec<_>>().join(".")
+        self.path
+            .iter()
+            .copied()
+            .chain([field])
+            .collect::<Vec<_>>()
+            .join(".")
     }
 
     /// Checks a nested table `name` with `f`.
@@ -110,7 +140,8 @@ impl Checks {
 
     /// Records `field = value` as outside `range` (a phrase after "must be").
     pub fn fail(&mut self, field: &str, value: impl std::fmt::Debug, range: impl Into<String>) {
-        self.found.push((self.key(field), format!("{value:?}"), range.into()));
+        self.found
+            .push((self.key(field), format!("{value:?}"), range.into()));
     }
 
     pub fn real(&mut self, field: &str, value: f64, range: Range) {
@@ -163,30 +194,51 @@ impl Checks {
 
     /// The problems found, each with its origin.
     pub fn into_invalid(self, origin: impl Fn(&str) -> String) -> Vec<InvalidSetting> {
-        self.found.into_iter().map(|(key, value, range)| InvalidSetting { origin: origin(&key), key, value, range }).collect()
+        self.found
+            .into_iter()
+            .map(|(key, value, range)| InvalidSetting {
+                origin: origin(&key),
+                key,
+                value,
+                range,
+            })
+            .collect()
     }
 }
 
 /// Runs `check` on a section built in code (origin `the caller`): the stages call this so that a
 /// config that never went through the loader is held to the same ranges.
-pub fn check_section(name: &'static str, check: impl FnOnce(&mut Checks)) -> Result<(), LearnError> {
+pub fn check_section(
+    name: &'static str,
+    check: impl FnOnce(&mut Checks),
+) -> Result<(), LearnError> {
     let mut c = Checks::default();
     c.section(name, check);
     let invalid = c.into_invalid(|_| "the caller".into());
-    if invalid.is_empty() { Ok(()) } else { Err(LearnError::Settings(invalid)) }
+    if invalid.is_empty() {
+        Ok(())
+    } else {
+        Err(LearnError::Settings(invalid))
+    }
 }
-
 
 impl TrainConfig {
     pub fn load(path: Option<&Path>) -> Result<Self, LearnError> {
         Self::load_with_env(path, std::env::vars())
     }
 
-    pub fn load_with_env(path: Option<&Path>, env: impl IntoIterator<Item = (String, String)>) -> Result<Self, LearnError> {
+    pub fn load_with_env(
+        path: Option<&Path>,
+        env: impl IntoIterator<Item = (String, String)>,
+    ) -> Result<Self, LearnError> {
         use openvln_simulator::config::{ConfigError, Source, load_over_defaults};
-        let (config, origin) = load_over_defaults(&TrainConfig::default(), path, ENV_PREFIX, env).map_err(|e| match e {
+        let (config, origin) = load_over_defaults(&TrainConfig::default(), path, ENV_PREFIX, env)
+            .map_err(|e| match e {
             ConfigError::Invalid { origin, message } => LearnError::Config { origin, message },
-            e => LearnError::Config { origin: path.map_or("defaults".into(), |p| p.display().to_string()), message: e.to_string() },
+            e => LearnError::Config {
+                origin: path.map_or("defaults".into(), |p| p.display().to_string()),
+                message: e.to_string(),
+            },
         })?;
         let mut c = Checks::default();
         config.check(&mut c);
@@ -195,7 +247,11 @@ impl TrainConfig {
             Source::File(path) => format!("file {path}"),
             Source::Default => "default".into(),
         });
-        if invalid.is_empty() { Ok(config) } else { Err(LearnError::Settings(invalid)) }
+        if invalid.is_empty() {
+            Ok(config)
+        } else {
+            Err(LearnError::Settings(invalid))
+        }
     }
 
     /// Checks every section (see [`Checks`]).
@@ -222,12 +278,21 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("t.toml");
         std::fs::write(&p, "[sft]\nepochs = 3\n[rl.rewards]\nr_level = 3.0\n").unwrap();
-        let c = TrainConfig::load_with_env(Some(&p), [("OPENVLN_TRAIN__RL__REWARDS__R_LEVEL".to_string(), "inf".to_string())]).unwrap();
+        let c = TrainConfig::load_with_env(
+            Some(&p),
+            [(
+                "OPENVLN_TRAIN__RL__REWARDS__R_LEVEL".to_string(),
+                "inf".to_string(),
+            )],
+        )
+        .unwrap();
         assert_eq!(c.sft.epochs, 3);
         assert_eq!(c.rl.rewards.r_level, f64::INFINITY);
         assert_eq!(c.rl.beta, 0.1);
         std::fs::write(&p, "[rl]\nbeta_kl = 3\n").unwrap();
-        let e = TrainConfig::load_with_env(Some(&p), []).unwrap_err().to_string();
+        let e = TrainConfig::load_with_env(Some(&p), [])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("beta_kl"), "{e}");
     }
 
@@ -281,46 +346,124 @@ mod tests {
     fn out_of_range_settings_are_refused_from_a_file_and_from_the_environment() {
         for (k, (key, toml, shown, range)) in REFUSED.into_iter().enumerate() {
             let (table, field) = key.rsplit_once('.').unwrap();
-            let p = file(&format!("bad{k}.toml"), &format!("[{table}]\n{field} = {toml}\n"));
-            let e = TrainConfig::load_with_env(Some(&p), []).expect_err(key).to_string();
+            let p = file(
+                &format!("bad{k}.toml"),
+                &format!("[{table}]\n{field} = {toml}\n"),
+            );
+            let e = TrainConfig::load_with_env(Some(&p), [])
+                .expect_err(key)
+                .to_string();
             let origin = format!("file {}", p.display());
-            assert!(e.contains(&format!("{key} = {shown}")) && e.contains(range) && e.contains(&origin), "{key}: {e}");
+            assert!(
+                e.contains(&format!("{key} = {shown}")) && e.contains(range) && e.contains(&origin),
+                "{key}: {e}"
+            );
             let var = format!("{ENV_PREFIX}{}", key.replace('.', "__").to_uppercase());
-            let e = TrainConfig::load_with_env(None, [(var.clone(), toml.to_string())]).expect_err(key).to_string();
-            assert!(e.contains(&format!("{key} = {shown}")) && e.contains(range) && e.contains(&format!("environment variable {var}")), "{key}: {e}");
+            let e = TrainConfig::load_with_env(None, [(var.clone(), toml.to_string())])
+                .expect_err(key)
+                .to_string();
+            assert!(
+                e.contains(&format!("{key} = {shown}"))
+                    && e.contains(range)
+                    && e.contains(&format!("environment variable {var}")),
+                "{key}: {e}"
+            );
         }
         // Every problem is reported at once; the ablation's uncapped verifier is allowed.
-        let env = [("OPENVLN_TRAIN__SFT__EPOCHS".to_string(), "0".to_string()), ("OPENVLN_TRAIN__RL__CLIP".into(), "-1".into())];
-        let e = TrainConfig::load_with_env(None, env).unwrap_err().to_string();
+        let env = [
+            ("OPENVLN_TRAIN__SFT__EPOCHS".to_string(), "0".to_string()),
+            ("OPENVLN_TRAIN__RL__CLIP".into(), "-1".into()),
+        ];
+        let e = TrainConfig::load_with_env(None, env)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("sft.epochs") && e.contains("rl.clip"), "{e}");
-        let env = [("OPENVLN_TRAIN__RL__REWARDS__R_LEVEL".to_string(), "inf".to_string())];
-        assert_eq!(TrainConfig::load_with_env(None, env).unwrap().rl.rewards.r_level, f64::INFINITY);
+        let env = [(
+            "OPENVLN_TRAIN__RL__REWARDS__R_LEVEL".to_string(),
+            "inf".to_string(),
+        )];
+        assert_eq!(
+            TrainConfig::load_with_env(None, env)
+                .unwrap()
+                .rl
+                .rewards
+                .r_level,
+            f64::INFINITY
+        );
         // The warm-up cannot outlast the run.
-        let p = file("warmup.toml", "[rl]\niterations = 3\ncritic_warmup_iterations = 4\n");
-        let e = TrainConfig::load_with_env(Some(&p), []).unwrap_err().to_string();
-        assert!(e.contains("rl.critic_warmup_iterations = 4") && e.contains("rl.iterations"), "{e}");
+        let p = file(
+            "warmup.toml",
+            "[rl]\niterations = 3\ncritic_warmup_iterations = 4\n",
+        );
+        let e = TrainConfig::load_with_env(Some(&p), [])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("rl.critic_warmup_iterations = 4") && e.contains("rl.iterations"),
+            "{e}"
+        );
     }
 
     #[test]
     fn an_explicit_setting_wins_and_a_partial_table_keeps_its_sections_defaults() {
-        let p = file("partial.toml", "[sft.adam]\nlr = 3e-4\n[cma.adam]\nbeta1 = 0.8\n[rl.adam]\nlr = 2e-4\n");
-        let env = [("OPENVLN_TRAIN__VALUE__ADAM__LR".to_string(), "5e-4".to_string()), ("OPENVLN_TRAIN__RL__ADAM__LR".into(), "3e-5".into())];
+        let p = file(
+            "partial.toml",
+            "[sft.adam]\nlr = 3e-4\n[cma.adam]\nbeta1 = 0.8\n[rl.adam]\nlr = 2e-4\n",
+        );
+        let env = [
+            (
+                "OPENVLN_TRAIN__VALUE__ADAM__LR".to_string(),
+                "5e-4".to_string(),
+            ),
+            ("OPENVLN_TRAIN__RL__ADAM__LR".into(), "3e-5".into()),
+        ];
         let c = TrainConfig::load_with_env(Some(&p), env).unwrap();
         let d = TrainConfig::default();
-        assert_eq!(c.sft.adam, AdamConfig { lr: 3e-4, ..d.sft.adam }, "SFT's clip 1, not Adam's 0.5");
-        assert_eq!(c.cma.adam, AdamConfig { beta1: 0.8, ..d.cma.adam }, "CMA's lr 1e-3 and clip 1");
-        assert_eq!(c.value.adam, AdamConfig { lr: 5e-4, ..d.value.adam });
-        assert_eq!(c.rl.adam, AdamConfig { lr: 3e-5, ..d.rl.adam }, "the environment over the file");
+        assert_eq!(
+            c.sft.adam,
+            AdamConfig {
+                lr: 3e-4,
+                ..d.sft.adam
+            },
+            "SFT's clip 1, not Adam's 0.5"
+        );
+        assert_eq!(
+            c.cma.adam,
+            AdamConfig {
+                beta1: 0.8,
+                ..d.cma.adam
+            },
+            "CMA's lr 1e-3 and clip 1"
+        );
+        assert_eq!(
+            c.value.adam,
+            AdamConfig {
+                lr: 5e-4,
+                ..d.value.adam
+            }
+        );
+        assert_eq!(
+            c.rl.adam,
+            AdamConfig {
+                lr: 3e-5,
+                ..d.rl.adam
+            },
+            "the environment over the file"
+        );
         assert_eq!((c.sft.epochs, c.rl.rewards), (d.sft.epochs, d.rl.rewards));
     }
 
     #[test]
     fn the_defaults_and_the_presets_are_valid() {
-        assert_eq!(TrainConfig::load_with_env(None, []).unwrap(), TrainConfig::default());
+        assert_eq!(
+            TrainConfig::load_with_env(None, []).unwrap(),
+            TrainConfig::default()
+        );
         let presets = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
         for entry in std::fs::read_dir(presets).unwrap() {
             let p = entry.unwrap().path();
-            TrainConfig::load_with_env(Some(&p), []).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            TrainConfig::load_with_env(Some(&p), [])
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         }
     }
 }

@@ -19,9 +19,18 @@ impl CurveWriter {
             std::fs::create_dir_all(dir).map_err(LearnError::io(dir))?;
         }
         let f = std::fs::File::create(path).map_err(LearnError::io(path))?;
-        let mut w = Self { columns: columns.iter().map(|c| c.to_string()).collect(), file: std::io::BufWriter::new(f), path: path.display().to_string() };
+        let mut w = Self {
+            columns: columns.iter().map(|c| c.to_string()).collect(),
+            file: std::io::BufWriter::new(f),
+            path: path.display().to_string(),
+        };
         let header = format!("step,{}\n", columns.join(","));
-        w.file.write_all(header.as_bytes()).map_err(|source| LearnError::Io { path: w.path.clone(), source })?;
+        w.file
+            .write_all(header.as_bytes())
+            .map_err(|source| LearnError::Io {
+                path: w.path.clone(),
+                source,
+            })?;
         Ok(w)
     }
 
@@ -32,17 +41,25 @@ impl CurveWriter {
         let mut cells = vec![String::new(); self.columns.len()];
         for (name, v) in values {
             if !v.is_finite() {
-                return Err(LearnError::Data(format!("{}: step {step}: {name} = {v} is not finite; row not written", self.path)));
+                return Err(LearnError::Data(format!(
+                    "{}: step {step}: {name} = {v} is not finite; row not written",
+                    self.path
+                )));
             }
-            let k = self
-                .columns
-                .iter()
-                .position(|c| c == name)
-                .ok_or_else(|| LearnError::Data(format!("{}: no column '{name}'", self.path)))?;
+            let k =
+                self.columns.iter().position(|c| c == name).ok_or_else(|| {
+                    LearnError::Data(format!("{}: no column '{name}'", self.path))
+                })?;
             cells[k] = format!("{v}");
         }
         let line = format!("{step},{}\n", cells.join(","));
-        self.file.write_all(line.as_bytes()).and_then(|_| self.file.flush()).map_err(|source| LearnError::Io { path: self.path.clone(), source })
+        self.file
+            .write_all(line.as_bytes())
+            .and_then(|_| self.file.flush())
+            .map_err(|source| LearnError::Io {
+                path: self.path.clone(),
+                source,
+            })
     }
 }
 
@@ -52,18 +69,25 @@ mod tests {
 
     #[test]
     fn rows_leave_unmeasured_cells_empty() {
-        let p = std::env::temp_dir().join(format!("openvln-curves-{}/curves.csv", std::process::id()));
+        let p =
+            std::env::temp_dir().join(format!("openvln-curves-{}/curves.csv", std::process::id()));
         let mut w = CurveWriter::create(&p, &["loss", "val_sr"]).unwrap();
         w.row(1, &[("loss", 0.5)]).unwrap();
         w.row(2, &[("loss", 0.25), ("val_sr", 10.0)]).unwrap();
         assert!(w.row(3, &[("lost", 1.0)]).is_err());
         drop(w);
-        assert_eq!(std::fs::read_to_string(&p).unwrap(), "step,loss,val_sr\n1,0.5,\n2,0.25,10\n");
+        assert_eq!(
+            std::fs::read_to_string(&p).unwrap(),
+            "step,loss,val_sr\n1,0.5,\n2,0.25,10\n"
+        );
     }
 
     #[test]
     fn non_finite_values_are_refused() {
-        let p = std::env::temp_dir().join(format!("openvln-curves-nan-{}/curves.csv", std::process::id()));
+        let p = std::env::temp_dir().join(format!(
+            "openvln-curves-nan-{}/curves.csv",
+            std::process::id()
+        ));
         let mut w = CurveWriter::create(&p, &["loss"]).unwrap();
         for v in [f64::NAN, f64::INFINITY] {
             let e = w.row(1, &[("loss", v)]).unwrap_err().to_string();

@@ -20,20 +20,30 @@ pub struct TrainStep {
 
 impl TrainStep {
     pub fn new(stage: &'static str, counters: &[(&'static str, usize)]) -> Self {
-        Self { stage, counters: counters.to_vec() }
+        Self {
+            stage,
+            counters: counters.to_vec(),
+        }
     }
 }
 
 impl TrainStep {
     /// The counters as text, e.g. `iteration 3, epoch 1, minibatch 2`.
     pub fn counters(&self) -> String {
-        self.counters.iter().map(|(name, k)| format!("{name} {k}")).collect::<Vec<_>>().join(", ")
+        self.counters
+            .iter()
+            .map(|(name, k)| format!("{name} {k}"))
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 }
 
 fn at(step: impl FnOnce() -> TrainStep) -> impl FnOnce(NnError) -> LearnError {
     move |e| match e {
-        e @ NnError::NonFinite { .. } => LearnError::NonFinite { at: step(), source: e },
+        e @ NnError::NonFinite { .. } => LearnError::NonFinite {
+            at: step(),
+            source: e,
+        },
         e => e.into(),
     }
 }
@@ -48,18 +58,32 @@ pub struct Stepped {
 
 /// One optimiser step on the scalar `loss` (called `loss_name` in errors); `step` says where the
 /// stage is, for the error.
-pub fn optimise(adam: &mut Adam, loss: &Tensor, loss_name: &str, step: impl FnOnce() -> TrainStep) -> Result<Stepped, LearnError> {
+pub fn optimise(
+    adam: &mut Adam,
+    loss: &Tensor,
+    loss_name: &str,
+    step: impl FnOnce() -> TrainStep,
+) -> Result<Stepped, LearnError> {
     let (loss, grad_norm) = adam.minimise(loss, loss_name).map_err(at(step))?;
     Ok(Stepped { loss, grad_norm })
 }
 
 /// Passes a measured value (a validation loss, a reward) through when it is finite; `kind` says
 /// what it is in the error.
-pub fn check_value(value: f64, kind: NonFiniteKind, name: &str, step: impl FnOnce() -> TrainStep) -> Result<f64, LearnError> {
+pub fn check_value(
+    value: f64,
+    kind: NonFiniteKind,
+    name: &str,
+    step: impl FnOnce() -> TrainStep,
+) -> Result<f64, LearnError> {
     if value.is_finite() {
         return Ok(value);
     }
-    Err(at(step)(NnError::NonFinite { kind, tensor: name.into(), detail: format!("{value}") }))
+    Err(at(step)(NnError::NonFinite {
+        kind,
+        tensor: name.into(),
+        detail: format!("{value}"),
+    }))
 }
 
 impl LearnError {
@@ -82,11 +106,19 @@ mod tests {
 
     #[test]
     fn errors_name_stage_counters_and_tensor() {
-        let e = check_value(f64::NAN, NonFiniteKind::Loss, "validation", || TrainStep::new("sft", &[("epoch", 2)]))
-            .unwrap_err()
-            .within("round", 1);
-        assert_eq!(e.to_string(), "sft training stopped at round 1, epoch 2: loss `validation` is not finite (NaN); no checkpoint written");
-        assert_eq!(check_value(1.5, NonFiniteKind::Loss, "x", || unreachable!()).unwrap(), 1.5);
+        let e = check_value(f64::NAN, NonFiniteKind::Loss, "validation", || {
+            TrainStep::new("sft", &[("epoch", 2)])
+        })
+        .unwrap_err()
+        .within("round", 1);
+        assert_eq!(
+            e.to_string(),
+            "sft training stopped at round 1, epoch 2: loss `validation` is not finite (NaN); no checkpoint written"
+        );
+        assert_eq!(
+            check_value(1.5, NonFiniteKind::Loss, "x", || unreachable!()).unwrap(),
+            1.5
+        );
         let other = LearnError::Data("x".into()).within("iteration", 1);
         assert_eq!(other.to_string(), "x");
     }

@@ -64,14 +64,25 @@ pub struct ImitationLoss {
 }
 
 /// Expert labels of a batch as tensors: `u [B, 4]` and `stop [B]`.
-pub fn label_tensors(labels: &[ActionSample], device: &Device) -> Result<(Tensor, Tensor), LearnError> {
+pub fn label_tensors(
+    labels: &[ActionSample],
+    device: &Device,
+) -> Result<(Tensor, Tensor), LearnError> {
     let u: Vec<f32> = labels.iter().flat_map(|l| l.u).collect();
-    let stop: Vec<f32> = labels.iter().map(|l| if l.stop { 1.0 } else { 0.0 }).collect();
-    Ok((Tensor::from_vec(u, (labels.len(), ACTION_DIM), device)?, Tensor::from_vec(stop, labels.len(), device)?))
+    let stop: Vec<f32> = labels
+        .iter()
+        .map(|l| if l.stop { 1.0 } else { 0.0 })
+        .collect();
+    Ok((
+        Tensor::from_vec(u, (labels.len(), ACTION_DIM), device)?,
+        Tensor::from_vec(stop, labels.len(), device)?,
+    ))
 }
 
 fn masked_mean(x: &Tensor, mask: &Tensor) -> candle_core::Result<Tensor> {
-    (x * mask)?.sum_all()?.broadcast_div(&mask.sum_all()?.clamp(1.0, f64::INFINITY)?)
+    (x * mask)?
+        .sum_all()?
+        .broadcast_div(&mask.sum_all()?.clamp(1.0, f64::INFINITY)?)
 }
 
 pub fn imitation_loss(
@@ -84,20 +95,42 @@ pub fn imitation_loss(
 ) -> Result<ImitationLoss, LearnError> {
     let device = dist.mean.device();
     let go = (1.0 - expert_stop)?;
-    let metres = Tensor::new(&[scale.horizontal_m as f32, scale.horizontal_m as f32, scale.vertical_m as f32], device)?;
+    let metres = Tensor::new(
+        &[
+            scale.horizontal_m as f32,
+            scale.horizontal_m as f32,
+            scale.vertical_m as f32,
+        ],
+        device,
+    )?;
     let predicted = dist.mean.narrow(1, 0, 3)?.broadcast_mul(&metres)?;
     let expert = expert_u.narrow(1, 0, 3)?.broadcast_mul(&metres)?;
-    let (pn, en) = (predicted.sqr()?.sum(D::Minus1)?.sqrt()?, expert.sqr()?.sum(D::Minus1)?.sqrt()?);
+    let (pn, en) = (
+        predicted.sqr()?.sum(D::Minus1)?.sqrt()?,
+        expert.sqr()?.sum(D::Minus1)?.sqrt()?,
+    );
     let distance = masked_mean(&((&pn - &en)?.abs()? / scale.horizontal_m)?, &go)?;
-    let cos = (&predicted * &expert)?.sum(D::Minus1)?.div(&((&pn * &en)? + 1e-6)?)?;
+    let cos = (&predicted * &expert)?
+        .sum(D::Minus1)?
+        .div(&((&pn * &en)? + 1e-6)?)?;
     let direction = masked_mean(&(1.0 - cos)?, &go)?;
-    let yaw = masked_mean(&(dist.mean.narrow(1, 3, 1)? - expert_u.narrow(1, 3, 1)?)?.abs()?.squeeze(1)?, &go)?;
-    let held = ActionDist { mean: dist.mean.detach(), log_std: dist.log_std.clone(), stop_logit: dist.stop_logit.clone() };
+    let yaw = masked_mean(
+        &(dist.mean.narrow(1, 3, 1)? - expert_u.narrow(1, 3, 1)?)?
+            .abs()?
+            .squeeze(1)?,
+        &go,
+    )?;
+    let held = ActionDist {
+        mean: dist.mean.detach(),
+        log_std: dist.log_std.clone(),
+        stop_logit: dist.stop_logit.clone(),
+    };
     let nll = masked_mean(&held.gaussian_log_prob(expert_u)?.neg()?, &go)?;
     let bce = ((expert_stop * softplus(&dist.stop_logit.neg()?)?)? * config.stop_positive_weight)?
         .add(&(&go * softplus(&dist.stop_logit)?)?)?
         .mean_all()?;
-    let mut total = ((&distance * config.distance_weight)? + (&direction * config.direction_weight)?)?;
+    let mut total =
+        ((&distance * config.distance_weight)? + (&direction * config.direction_weight)?)?;
     total = ((total + (&yaw * config.yaw_weight)?)? + (&bce * config.stop_weight)?)?;
     total = (total + (&nll * config.log_std_weight)?)?;
     let mut g = 0.0;
@@ -107,7 +140,14 @@ pub fn imitation_loss(
         total = (total + (gl * config.grounding_weight)?)?;
     }
     let f = |t: &Tensor| -> Result<f64, LearnError> { Ok(t.to_scalar::<f32>()? as f64) };
-    Ok(ImitationLoss { distance: f(&distance)?, direction: f(&direction)?, yaw: f(&yaw)?, stop: f(&bce)?, grounding: g, total })
+    Ok(ImitationLoss {
+        distance: f(&distance)?,
+        direction: f(&direction)?,
+        yaw: f(&yaw)?,
+        stop: f(&bce)?,
+        grounding: g,
+        total,
+    })
 }
 
 #[cfg(test)]
@@ -125,9 +165,20 @@ mod tests {
         // Step 0: expert flies 10 m forward (u = 1), predicted 5 m forward; step 1: expert stops.
         let u = Tensor::new(&[[1f32, 0.0, 0.0, 0.1], [0.0, 0.0, 0.0, 0.0]], &dev).unwrap();
         let stop = Tensor::new(&[0f32, 1.0], &dev).unwrap();
-        let l = imitation_loss(&dist, &u, &stop, None, &ActionScale::default(), &ImitationConfig::default()).unwrap();
+        let l = imitation_loss(
+            &dist,
+            &u,
+            &stop,
+            None,
+            &ActionScale::default(),
+            &ImitationConfig::default(),
+        )
+        .unwrap();
         assert!(l.direction.abs() < 1e-5, "same direction");
-        assert!((l.distance - 0.5).abs() < 1e-5, "5 m short of 10 m is half the bound");
+        assert!(
+            (l.distance - 0.5).abs() < 1e-5,
+            "5 m short of 10 m is half the bound"
+        );
         assert!(l.yaw.abs() < 1e-6);
         assert!(l.stop < 1e-6, "confident and right");
     }

@@ -13,7 +13,9 @@ use openvln_benchmark::policy::{Policy, PolicyError, PolicyFactory};
 use openvln_nn::action::{ACTION_DIM, ActionScale};
 use openvln_nn::checkpoint::read_sidecar;
 use openvln_nn::distribution::{ActionSample, DistRow};
-use openvln_nn::features::{Batch, EpisodeContext, InstructionFeatures, ObsFeatures, observation_features};
+use openvln_nn::features::{
+    Batch, EpisodeContext, InstructionFeatures, ObsFeatures, observation_features,
+};
 use openvln_nn::policy::{POLICY_KIND, PolicyModel};
 use openvln_schemas::{Action, CameraFrame, CameraView, EpisodeSpec, Observation, Pose};
 use rand::SeedableRng;
@@ -36,16 +38,33 @@ pub struct GuidanceConfig {
 
 impl Default for GuidanceConfig {
     fn default() -> Self {
-        Self { candidates: 8, clearance_m: 3.0 }
+        Self {
+            candidates: 8,
+            clearance_m: 3.0,
+        }
     }
 }
 
 /// The distribution of one observation under `model`, with its backbone features.
-pub fn policy_row(model: &PolicyModel, obs: &ObsFeatures, ins: &InstructionFeatures) -> Result<(DistRow, f32), LearnError> {
-    let out = model.net.forward(&Batch::new(&[(obs, ins)], &model.device())?)?;
+pub fn policy_row(
+    model: &PolicyModel,
+    obs: &ObsFeatures,
+    ins: &InstructionFeatures,
+) -> Result<(DistRow, f32), LearnError> {
+    let out = model
+        .net
+        .forward(&Batch::new(&[(obs, ins)], &model.device())?)?;
     let row = out.dist.rows()?[0];
-    if !row.mean.iter().chain(&row.log_std).chain([&row.stop_logit]).all(|v| v.is_finite()) {
-        return Err(LearnError::Data(format!("the policy produced a non-finite distribution {row:?}")));
+    if !row
+        .mean
+        .iter()
+        .chain(&row.log_std)
+        .chain([&row.stop_logit])
+        .all(|v| v.is_finite())
+    {
+        return Err(LearnError::Data(format!(
+            "the policy produced a non-finite distribution {row:?}"
+        )));
     }
     Ok((row, out.critic.to_vec1::<f32>()?[0]))
 }
@@ -68,11 +87,19 @@ pub struct LearnedFactory {
 impl LearnedFactory {
     /// Loads a policy checkpoint. A checkpoint trained with other action bounds than `scale` is
     /// refused: its normalised outputs would mean other distances.
-    pub fn load(dir: &Path, bank: Arc<InstructionBank>, scale: ActionScale) -> Result<Self, LearnError> {
+    pub fn load(
+        dir: &Path,
+        bank: Arc<InstructionBank>,
+        scale: ActionScale,
+    ) -> Result<Self, LearnError> {
         let (model, sidecar) = PolicyModel::load(dir, &openvln_nn::default_device())?;
         if let Some(trained) = sidecar.info.get("action_scale") {
-            let trained: ActionScale = serde_json::from_value(trained.clone())
-                .map_err(|e| LearnError::Data(format!("{}: bad action_scale in the sidecar: {e}", dir.display())))?;
+            let trained: ActionScale = serde_json::from_value(trained.clone()).map_err(|e| {
+                LearnError::Data(format!(
+                    "{}: bad action_scale in the sidecar: {e}",
+                    dir.display()
+                ))
+            })?;
             if trained != scale {
                 return Err(LearnError::Data(format!(
                     "{} was trained with action bounds {trained:?}, but the simulator config has {scale:?}",
@@ -80,21 +107,46 @@ impl LearnedFactory {
                 )));
             }
         }
-        Ok(Self { name: format!("checkpoint:{}", dir.display()), model: Arc::new(model), guide: None, bank, scale })
+        Ok(Self {
+            name: format!("checkpoint:{}", dir.display()),
+            model: Arc::new(model),
+            guide: None,
+            bank,
+            scale,
+        })
     }
 
-    pub fn from_model(name: &str, model: PolicyModel, bank: Arc<InstructionBank>, scale: ActionScale) -> Self {
-        Self { name: name.into(), model: Arc::new(model), guide: None, bank, scale }
+    pub fn from_model(
+        name: &str,
+        model: PolicyModel,
+        bank: Arc<InstructionBank>,
+        scale: ActionScale,
+    ) -> Self {
+        Self {
+            name: name.into(),
+            model: Arc::new(model),
+            guide: None,
+            bank,
+            scale,
+        }
     }
 
     /// Turns on value-guided selection with the value model in `value_dir` (its encoder is loaded
     /// from the path recorded in its sidecar).
-    pub fn with_guidance(mut self, value_dir: &Path, config: GuidanceConfig) -> Result<Self, LearnError> {
+    pub fn with_guidance(
+        mut self,
+        value_dir: &Path,
+        config: GuidanceConfig,
+    ) -> Result<Self, LearnError> {
         let device = self.model.device();
         let value = ValueModel::load(value_dir, &device)?;
         let (encoder, _) = PolicyModel::load(&value.encoder_dir, &device)?;
         self.name = format!("{}+value", self.name);
-        self.guide = Some(Arc::new(Guide { value, encoder, config }));
+        self.guide = Some(Arc::new(Guide {
+            value,
+            encoder,
+            config,
+        }));
         Ok(self)
     }
 }
@@ -145,16 +197,24 @@ impl LearnedPolicy {
                 i
             }
         };
-        let context = *self.context.get_or_insert(EpisodeContext { start: obs.state.pose, previous: [0.0; ACTION_DIM] });
+        let context = *self.context.get_or_insert(EpisodeContext {
+            start: obs.state.pose,
+            previous: [0.0; ACTION_DIM],
+        });
         let features = observation_features(obs, &context)?;
         let (row, _) = policy_row(&self.model, &features, &ins)?;
         let mode = row.mode();
         let chosen = match (&self.guide, mode.stop) {
-            (Some(g), false) => self.guided(g.clone(), &row, obs, &features, &ins, &context)?.unwrap_or(mode),
+            (Some(g), false) => self
+                .guided(g.clone(), &row, obs, &features, &ins, &context)?
+                .unwrap_or(mode),
             _ => mode,
         };
         // The harness clamps the action; the state vector records the clamped one, as in training.
-        let action = clamp_action(self.scale.action(&chosen.u, chosen.stop), &action_bounds(&self.scale))?;
+        let action = clamp_action(
+            self.scale.action(&chosen.u, chosen.stop),
+            &action_bounds(&self.scale),
+        )?;
         if let (Some(c), false) = (self.context.as_mut(), action.stop) {
             c.previous = self.scale.normalise(&action);
         }
@@ -171,8 +231,17 @@ impl LearnedPolicy {
         context: &EpisodeContext,
     ) -> Result<Option<ActionSample>, LearnError> {
         let mut candidates = vec![row.mode()];
-        candidates.extend((1..g.config.candidates).map(|_| ActionSample { stop: false, ..row.sample(&mut self.rng) }));
-        candidates.retain(|c| feasible(&self.scale.action(&c.u, false), &obs.frames, g.config.clearance_m));
+        candidates.extend((1..g.config.candidates).map(|_| ActionSample {
+            stop: false,
+            ..row.sample(&mut self.rng)
+        }));
+        candidates.retain(|c| {
+            feasible(
+                &self.scale.action(&c.u, false),
+                &obs.frames,
+                g.config.clearance_m,
+            )
+        });
         if candidates.is_empty() {
             return Ok(None);
         }
@@ -184,7 +253,10 @@ impl LearnedPolicy {
                 let a = clamp_action(self.scale.action(&c.u, false), &action_bounds(&self.scale))?;
                 let pose = a.target_from(&obs.state.pose);
                 let next = Pose::level(pose.position, pose.yaw);
-                let ctx = EpisodeContext { previous: self.scale.normalise(&a), ..*context };
+                let ctx = EpisodeContext {
+                    previous: self.scale.normalise(&a),
+                    ..*context
+                };
                 let moved = ObsFeatures {
                     patches: features.patches.clone(),
                     state: openvln_nn::features::state_vector(&next, obs.step + 1, obs.hint, &ctx),
@@ -193,9 +265,16 @@ impl LearnedPolicy {
             })
             .collect::<Result<_, PolicyError>>()?;
         let items: Vec<_> = moved.iter().map(|m| (m, ins)).collect();
-        let f = g.encoder.net.backbone.forward(&Batch::new(&items, &g.encoder.device())?)?.features;
+        let f = g
+            .encoder
+            .net
+            .backbone
+            .forward(&Batch::new(&items, &g.encoder.device())?)?
+            .features;
         let v = g.value.values(&f)?;
-        let best = (0..v.len()).max_by(|&a, &b| v[a].total_cmp(&v[b])).expect("non-empty");
+        let best = (0..v.len())
+            .max_by(|&a, &b| v[a].total_cmp(&v[b]))
+            .expect("non-empty");
         Ok(Some(candidates[best]))
     }
 }
@@ -222,7 +301,9 @@ pub fn feasible(action: &Action, frames: &[CameraFrame], clearance_m: f64) -> bo
             _ => (CameraView::Rear, l, -u, -f),
         }
     };
-    let Some(frame) = frames.iter().find(|fr| fr.view == view) else { return true };
+    let Some(frame) = frames.iter().find(|fr| fr.view == view) else {
+        return true;
+    };
     if z <= 0.0 {
         return true;
     }
@@ -244,7 +325,8 @@ impl Policy for LearnedPolicy {
     }
 
     fn act(&mut self, obs: &Observation) -> Result<Action, PolicyError> {
-        self.try_act(obs).map_err(|e| PolicyError(format!("learned policy at step {}: {e}", obs.step)))
+        self.try_act(obs)
+            .map_err(|e| PolicyError(format!("learned policy at step {}: {e}", obs.step)))
     }
 }
 
@@ -255,7 +337,14 @@ mod tests {
     fn frames(depth: f32) -> Vec<CameraFrame> {
         CameraView::ALL
             .iter()
-            .map(|&view| CameraFrame { view, width: 8, height: 8, rgb: vec![0; 192], depth: vec![depth; 64], instance: vec![0; 64] })
+            .map(|&view| CameraFrame {
+                view,
+                width: 8,
+                height: 8,
+                rgb: vec![0; 192],
+                depth: vec![depth; 64],
+                instance: vec![0; 64],
+            })
             .collect()
     }
 
@@ -266,7 +355,10 @@ mod tests {
         let forward = Action::fly(8.0, 0.0, 0.0, 0.0);
         assert!(feasible(&forward, &open, 3.0));
         assert!(!feasible(&forward, &wall, 3.0));
-        assert!(feasible(&Action::fly(2.0, 0.0, 0.0, 0.0), &wall, 3.0), "short hop before the wall");
+        assert!(
+            feasible(&Action::fly(2.0, 0.0, 0.0, 0.0), &wall, 3.0),
+            "short hop before the wall"
+        );
         let mut left_wall = open.clone();
         left_wall[1].depth = vec![4.0; 64];
         assert!(!feasible(&Action::fly(0.0, 6.0, 0.0, 0.0), &left_wall, 3.0));

@@ -49,15 +49,36 @@ pub struct RunData {
 fn write_summary(out: &Path, summary: &impl Serialize) -> Result<(), LearnError> {
     let p = out.join("summary.json");
     std::fs::create_dir_all(out).map_err(LearnError::io(out))?;
-    std::fs::write(&p, serde_json::to_string_pretty(summary).expect("summaries serialise")).map_err(LearnError::io(&p))
+    std::fs::write(
+        &p,
+        serde_json::to_string_pretty(summary).expect("summaries serialise"),
+    )
+    .map_err(LearnError::io(&p))
 }
 
-fn expert_trajectories(data: &RunData, level: openvln_schemas::AssistanceLevel, seed: u64, progress: Progress) -> Result<Vec<Trajectory>, LearnError> {
+fn expert_trajectories(
+    data: &RunData,
+    level: openvln_schemas::AssistanceLevel,
+    seed: u64,
+    progress: Progress,
+) -> Result<Vec<Trajectory>, LearnError> {
     let done = std::sync::atomic::AtomicU64::new(0);
     let total = data.train.len() as u64;
-    collect(&data.sim, &data.train, &data.bank, level, None, seed, &|| {
-        progress("expert flights", done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, total)
-    })
+    collect(
+        &data.sim,
+        &data.train,
+        &data.bank,
+        level,
+        None,
+        seed,
+        &|| {
+            progress(
+                "expert flights",
+                done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
+                total,
+            )
+        },
+    )
 }
 
 #[derive(Debug, Serialize)]
@@ -70,7 +91,12 @@ pub struct SftSummary {
 }
 
 /// Stage 1: SFT with optional DAgger rounds; writes the policy checkpoint to `out`.
-pub fn run_sft(data: &RunData, config: &SftConfig, out: &Path, progress: Progress) -> Result<SftSummary, LearnError> {
+pub fn run_sft(
+    data: &RunData,
+    config: &SftConfig,
+    out: &Path,
+    progress: Progress,
+) -> Result<SftSummary, LearnError> {
     check_section("sft", |c| config.check(c))?;
     let t0 = Instant::now();
     let scale = action_scale(&data.sim.episode);
@@ -84,20 +110,51 @@ pub fn run_sft(data: &RunData, config: &SftConfig, out: &Path, progress: Progres
     let t1 = Instant::now();
     let total = (config.epochs + config.dagger_rounds * config.dagger_epochs) as u64;
     let mut on_epoch = |e: usize, _loss: f64| progress("sft epochs", e as u64, total);
-    let mut fits = vec![fit(&model, &mut adam, &train, &validation, &scale, config, config.epochs, &mut curves, 0, &mut on_epoch)?];
+    let mut fits = vec![fit(
+        &model,
+        &mut adam,
+        &train,
+        &validation,
+        &scale,
+        config,
+        config.epochs,
+        &mut curves,
+        0,
+        &mut on_epoch,
+    )?];
     let mut offset = config.epochs;
     for round in 0..config.dagger_rounds {
         let tc = Instant::now();
         let learner = |obs: &_, ins: &_, _seed: u64| Ok(policy_row(&model, obs, ins)?.0.mode());
         let learner: &Learner = &learner;
         let episodes: Vec<EpisodeSpec> = train.iter().map(|t| t.spec.clone()).collect();
-        let extra = collect(&data.sim, &episodes, &data.bank, config.level, Some((learner, config.dagger_beta)), config.seed + 1 + round as u64, &|| {})?;
+        let extra = collect(
+            &data.sim,
+            &episodes,
+            &data.bank,
+            config.level,
+            Some((learner, config.dagger_beta)),
+            config.seed + 1 + round as u64,
+            &|| {},
+        )?;
         collect_seconds += tc.elapsed().as_secs_f64();
         train.extend(extra);
-        fits.push(fit(&model, &mut adam, &train, &validation, &scale, config, config.dagger_epochs, &mut curves, offset, &mut on_epoch)?);
+        fits.push(fit(
+            &model,
+            &mut adam,
+            &train,
+            &validation,
+            &scale,
+            config,
+            config.dagger_epochs,
+            &mut curves,
+            offset,
+            &mut on_epoch,
+        )?);
         offset += config.dagger_epochs;
     }
-    let train_seconds = t1.elapsed().as_secs_f64() - (collect_seconds - (t1 - t0).as_secs_f64()).max(0.0);
+    let train_seconds =
+        t1.elapsed().as_secs_f64() - (collect_seconds - (t1 - t0).as_secs_f64()).max(0.0);
     let info = serde_json::json!({
         "stage": "sft", "seed": config.seed, "episodes": data.train.len(), "dagger_rounds": config.dagger_rounds, "action_scale": scale,
     });
@@ -121,7 +178,14 @@ pub struct ValueSummary {
 }
 
 /// Stage 2: the value model on the frozen features of the policy in `encoder_dir`.
-pub fn run_value(data: &RunData, encoder_dir: &Path, config: &ValueTrainConfig, level: openvln_schemas::AssistanceLevel, out: &Path, progress: Progress) -> Result<ValueSummary, LearnError> {
+pub fn run_value(
+    data: &RunData,
+    encoder_dir: &Path,
+    config: &ValueTrainConfig,
+    level: openvln_schemas::AssistanceLevel,
+    out: &Path,
+    progress: Progress,
+) -> Result<ValueSummary, LearnError> {
     check_section("value", |c| config.check(c))?;
     let t0 = Instant::now();
     let (encoder, _) = PolicyModel::load(encoder_dir, &default_device())?;
@@ -131,10 +195,25 @@ pub fn run_value(data: &RunData, encoder_dir: &Path, config: &ValueTrainConfig, 
     let mut curves = CurveWriter::create(&out.join("curves.csv"), &VALUE_COLUMNS)?;
     let total = config.epochs as u64;
     let encoder_abs = std::fs::canonicalize(encoder_dir).map_err(LearnError::io(encoder_dir))?;
-    let (model, adam, quality) =
-        train_value(&encoder, &encoder_abs, &train, &validation, config, &mut curves, &mut |e, _| progress("value epochs", e as u64, total))?;
-    model.save(out, &adam, serde_json::json!({"stage": "value", "seed": config.seed}))?;
-    let summary = ValueSummary { trajectories: n, quality, seconds: t0.elapsed().as_secs_f64() };
+    let (model, adam, quality) = train_value(
+        &encoder,
+        &encoder_abs,
+        &train,
+        &validation,
+        config,
+        &mut curves,
+        &mut |e, _| progress("value epochs", e as u64, total),
+    )?;
+    model.save(
+        out,
+        &adam,
+        serde_json::json!({"stage": "value", "seed": config.seed}),
+    )?;
+    let summary = ValueSummary {
+        trajectories: n,
+        quality,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
     write_summary(out, &summary)?;
     Ok(summary)
 }
@@ -153,26 +232,58 @@ pub struct RlSummary {
 }
 
 /// Validation SR and SPL of a policy (deterministic) on the validation slice.
-pub fn validate(data: &RunData, policy: &PolicyModel, level: openvln_schemas::AssistanceLevel) -> Result<(f64, f64), LearnError> {
+pub fn validate(
+    data: &RunData,
+    policy: &PolicyModel,
+    level: openvln_schemas::AssistanceLevel,
+) -> Result<(f64, f64), LearnError> {
     if data.validation.is_empty() {
-        return Err(LearnError::Data("validation: the validation slice is empty".into()));
+        return Err(LearnError::Data(
+            "validation: the validation slice is empty".into(),
+        ));
     }
-    let factory = LearnedFactory::from_model("validation", policy.duplicate()?, Arc::clone(&data.bank), action_scale(&data.sim.episode));
-    let results = evaluate(&data.sim, &data.validation, &factory as &dyn PolicyFactory, level, 0, &|_| Ok(()))
-        .into_result()
-        .map_err(|e| LearnError::Data(format!("validation: {e}")))?;
+    let factory = LearnedFactory::from_model(
+        "validation",
+        policy.duplicate()?,
+        Arc::clone(&data.bank),
+        action_scale(&data.sim.episode),
+    );
+    let results = evaluate(
+        &data.sim,
+        &data.validation,
+        &factory as &dyn PolicyFactory,
+        level,
+        0,
+        &|_| Ok(()),
+    )
+    .into_result()
+    .map_err(|e| LearnError::Data(format!("validation: {e}")))?;
     // A policy that cannot act is broken, not merely unsuccessful.
     if let Some(r) = results.iter().find(|r| r.error.is_some()) {
-        return Err(LearnError::Data(format!("validation episode {}: {}", r.episode_id, r.error.as_deref().unwrap_or_default())));
+        return Err(LearnError::Data(format!(
+            "validation episode {}: {}",
+            r.episode_id,
+            r.error.as_deref().unwrap_or_default()
+        )));
     }
     let metrics: Vec<_> = results.iter().map(|r| r.metrics).collect();
     let table = SummaryTable::from_metrics(&metrics);
     // The slice is not empty, so both means exist.
-    Ok((table.full.success_rate_pct.unwrap_or_default(), table.full.spl_pct.unwrap_or_default()))
+    Ok((
+        table.full.success_rate_pct.unwrap_or_default(),
+        table.full.spl_pct.unwrap_or_default(),
+    ))
 }
 
 /// Stage 4: PPO + KL fine-tuning of the SFT policy in `sft_dir` with the value model in `value_dir`.
-pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfig, out: &Path, progress: Progress) -> Result<RlSummary, LearnError> {
+pub fn run_rl(
+    data: &RunData,
+    sft_dir: &Path,
+    value_dir: &Path,
+    config: &RlConfig,
+    out: &Path,
+    progress: Progress,
+) -> Result<RlSummary, LearnError> {
     check_section("rl", |c| config.check(c))?;
     let t0 = Instant::now();
     let device = default_device();
@@ -207,10 +318,30 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
         val.push((0, sr0));
     }
     for it in 1..=config.iterations {
-        let episodes: Vec<EpisodeSpec> = data.train.choose_multiple(&mut rng, config.episodes_per_iteration).cloned().collect();
+        let episodes: Vec<EpisodeSpec> = data
+            .train
+            .choose_multiple(&mut rng, config.episodes_per_iteration)
+            .cloned()
+            .collect();
         let tr = Instant::now();
-        let models = RolloutModels { policy: &policy, reference: &reference, value: &value, experts: &experts, rewards: config.rewards, scale, gamma: config.gamma };
-        let rollouts = collect_rollouts(&data.sim, &models, &episodes, &data.bank, config.level, config.max_steps, config.seed.wrapping_mul(1000).wrapping_add(it as u64))?;
+        let models = RolloutModels {
+            policy: &policy,
+            reference: &reference,
+            value: &value,
+            experts: &experts,
+            rewards: config.rewards,
+            scale,
+            gamma: config.gamma,
+        };
+        let rollouts = collect_rollouts(
+            &data.sim,
+            &models,
+            &episodes,
+            &data.bank,
+            config.level,
+            config.max_steps,
+            config.seed.wrapping_mul(1000).wrapping_add(it as u64),
+        )?;
         rollout_s += tr.elapsed().as_secs_f64();
         for r in &rollouts {
             timing.simulation += r.timing.simulation;
@@ -220,15 +351,28 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
         }
         let tu = Instant::now();
         let critic_only = it <= config.critic_warmup_iterations;
-        let stats =
-            update(&policy, &reference, &mut adam, &rollouts, config, critic_only, config.seed + it as u64).map_err(|e| e.within("iteration", it))?;
+        let stats = update(
+            &policy,
+            &reference,
+            &mut adam,
+            &rollouts,
+            config,
+            critic_only,
+            config.seed + it as u64,
+        )
+        .map_err(|e| e.within("iteration", it))?;
         update_s += tu.elapsed().as_secs_f64();
         let steps: usize = rollouts.iter().map(|r| r.steps.len()).sum();
         env_steps += steps;
         let per_episode = |f: &dyn Fn(&crate::rollout::RolloutStep) -> f64| {
-            rollouts.iter().map(|r| r.steps.iter().map(f).sum::<f64>()).sum::<f64>() / rollouts.len() as f64
+            rollouts
+                .iter()
+                .map(|r| r.steps.iter().map(f).sum::<f64>())
+                .sum::<f64>()
+                / rollouts.len() as f64
         };
-        let sr = 100.0 * rollouts.iter().filter(|r| r.result.metrics.success).count() as f64 / rollouts.len() as f64;
+        let sr = 100.0 * rollouts.iter().filter(|r| r.result.metrics.success).count() as f64
+            / rollouts.len() as f64;
         let mut row = vec![
             ("reward", per_episode(&|s| s.reward)),
             ("reward_verifier", per_episode(&|s| s.terms.verifier)),
@@ -273,13 +417,29 @@ pub fn run_rl(data: &RunData, sft_dir: &Path, value_dir: &Path, config: &RlConfi
 }
 
 /// The CMA baseline: imitation on every training episode given in `data.train`.
-pub fn run_cma(data: &RunData, config: &CmaTrainConfig, out: &Path, progress: Progress) -> Result<serde_json::Value, LearnError> {
+pub fn run_cma(
+    data: &RunData,
+    config: &CmaTrainConfig,
+    out: &Path,
+    progress: Progress,
+) -> Result<serde_json::Value, LearnError> {
     check_section("cma", |c| config.check(c))?;
     let t0 = Instant::now();
-    let trajs = expert_trajectories(data, openvln_schemas::AssistanceLevel::L1, config.seed, progress)?;
+    let trajs = expert_trajectories(
+        data,
+        openvln_schemas::AssistanceLevel::L1,
+        config.seed,
+        progress,
+    )?;
     let collect_seconds = t0.elapsed().as_secs_f64();
     let total = config.epochs as u64;
-    let report = train_cma(&trajs, &action_scale(&data.sim.episode), config, out, &mut |e, _| progress("cma epochs", e as u64, total))?;
+    let report = train_cma(
+        &trajs,
+        &action_scale(&data.sim.episode),
+        config,
+        out,
+        &mut |e, _| progress("cma epochs", e as u64, total),
+    )?;
     let summary = serde_json::json!({"trajectories": trajs.len(), "collect_seconds": collect_seconds, "report": report, "seconds": t0.elapsed().as_secs_f64()});
     write_summary(out, &summary)?;
     Ok(summary)

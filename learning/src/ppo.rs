@@ -3,8 +3,8 @@
 //! the ratio times the step reward R_t). Every line of the update is in [`update`], CleanRL style.
 
 use candle_core::{Device, Tensor};
-use openvln_nn::distribution::ActionDist;
 use openvln_nn::NonFiniteKind;
+use openvln_nn::distribution::ActionDist;
 use openvln_nn::features::Batch;
 use openvln_nn::optim::{Adam, AdamConfig};
 use openvln_nn::policy::PolicyModel;
@@ -14,7 +14,9 @@ use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
-use crate::config::{CAP, CLIP, Checks, LOG_STD, MAX_BATCH, MAX_EPISODES, MAX_EPOCHS, MAX_STEPS, NON_NEGATIVE, UNIT};
+use crate::config::{
+    CAP, CLIP, Checks, LOG_STD, MAX_BATCH, MAX_EPISODES, MAX_EPOCHS, MAX_STEPS, NON_NEGATIVE, UNIT,
+};
 use crate::guard::{TrainStep, check_value, optimise};
 use crate::rollout::Rollout;
 use crate::verifier::RewardConfig;
@@ -127,9 +129,18 @@ impl RlConfig {
         c.count("minibatch", self.minibatch, 2, MAX_BATCH);
         c.count("iterations", self.iterations, 1, MAX_EPOCHS);
         if self.critic_warmup_iterations > self.iterations {
-            c.fail("critic_warmup_iterations", self.critic_warmup_iterations, format!("<= rl.iterations ({})", self.iterations));
+            c.fail(
+                "critic_warmup_iterations",
+                self.critic_warmup_iterations,
+                format!("<= rl.iterations ({})", self.iterations),
+            );
         }
-        c.count("episodes_per_iteration", self.episodes_per_iteration, 1, 10_000);
+        c.count(
+            "episodes_per_iteration",
+            self.episodes_per_iteration,
+            1,
+            10_000,
+        );
         c.count("max_steps", self.max_steps, 1, MAX_STEPS);
         if let Some(s) = self.exploration_log_std {
             c.real("exploration_log_std", s, LOG_STD);
@@ -143,18 +154,36 @@ impl RlConfig {
             c.real("collision_penalty", r.collision_penalty, NON_NEGATIVE);
         });
         c.count("eval_every", self.eval_every, 0, MAX_EPOCHS);
-        c.count("validation_episodes", self.validation_episodes, 0, MAX_EPISODES);
+        c.count(
+            "validation_episodes",
+            self.validation_episodes,
+            0,
+            MAX_EPISODES,
+        );
     }
 }
 
 /// Generalised advantage estimation over one rollout. `bootstrap` is the critic's value after
 /// the last step when it was cut short (ignored when the last step is terminal).
-pub fn gae(rewards: &[f64], values: &[f64], last_terminal: bool, bootstrap: f64, gamma: f64, lambda: f64) -> (Vec<f64>, Vec<f64>) {
+pub fn gae(
+    rewards: &[f64],
+    values: &[f64],
+    last_terminal: bool,
+    bootstrap: f64,
+    gamma: f64,
+    lambda: f64,
+) -> (Vec<f64>, Vec<f64>) {
     let n = rewards.len();
     let mut adv = vec![0.0; n];
     let mut running = 0.0;
     for t in (0..n).rev() {
-        let next_value = if t + 1 < n { values[t + 1] } else if last_terminal { 0.0 } else { bootstrap };
+        let next_value = if t + 1 < n {
+            values[t + 1]
+        } else if last_terminal {
+            0.0
+        } else {
+            bootstrap
+        };
         let delta = rewards[t] + gamma * next_value - values[t];
         running = delta + gamma * lambda * running;
         adv[t] = running;
@@ -165,12 +194,21 @@ pub fn gae(rewards: &[f64], values: &[f64], last_terminal: bool, bootstrap: f64,
 
 /// PPO's clipped surrogate loss, mean over the batch: max(-A r, -A clip(r, 1-e, 1+e)).
 /// Returns the loss and the fraction of samples where clipping was active.
-pub fn clipped_surrogate(log_ratio: &Tensor, advantages: &Tensor, clip: f64) -> Result<(Tensor, f64), LearnError> {
+pub fn clipped_surrogate(
+    log_ratio: &Tensor,
+    advantages: &Tensor,
+    clip: f64,
+) -> Result<(Tensor, f64), LearnError> {
     let ratio = log_ratio.exp()?;
     let unclipped = (advantages.neg()? * &ratio)?;
     let clipped = (advantages.neg()? * ratio.clamp(1.0 - clip, 1.0 + clip)?)?;
     let loss = unclipped.maximum(&clipped)?.mean_all()?;
-    let frac = ((&ratio - 1.0)?.abs()?.gt(clip)?.to_dtype(candle_core::DType::F32)?.mean_all()?).to_scalar::<f32>()? as f64;
+    let frac = ((&ratio - 1.0)?
+        .abs()?
+        .gt(clip)?
+        .to_dtype(candle_core::DType::F32)?
+        .mean_all()?)
+    .to_scalar::<f32>()? as f64;
     Ok((loss, frac))
 }
 
@@ -208,24 +246,51 @@ pub fn update(
     seed: u64,
 ) -> Result<UpdateStats, LearnError> {
     if config.update_epochs == 0 {
-        return Err(LearnError::Data("rl.update_epochs must be at least 1".into()));
+        return Err(LearnError::Data(
+            "rl.update_epochs must be at least 1".into(),
+        ));
     }
     let device: Device = policy.device();
     // 1. Advantages and returns per rollout.
     let mut flat = Vec::new();
     for (k, r) in rollouts.iter().enumerate() {
         for (t, s) in r.steps.iter().enumerate() {
-            check_value(s.reward, NonFiniteKind::Value, "reward", || TrainStep::new("rl", &[("rollout", k + 1), ("step", t + 1)]))?;
+            check_value(s.reward, NonFiniteKind::Value, "reward", || {
+                TrainStep::new("rl", &[("rollout", k + 1), ("step", t + 1)])
+            })?;
         }
         let rewards: Vec<f64> = r.steps.iter().map(|s| s.reward).collect();
         let values: Vec<f64> = r.steps.iter().map(|s| s.critic as f64).collect();
         let terminal = r.steps.last().is_some_and(|s| s.terminal);
         let (adv, ret) = match config.objective {
-            Objective::Gae => gae(&rewards, &values, terminal, r.bootstrap as f64, config.gamma, config.gae_lambda),
-            Objective::Literal => (rewards.clone(), gae(&rewards, &values, terminal, r.bootstrap as f64, config.gamma, 1.0).1),
+            Objective::Gae => gae(
+                &rewards,
+                &values,
+                terminal,
+                r.bootstrap as f64,
+                config.gamma,
+                config.gae_lambda,
+            ),
+            Objective::Literal => (
+                rewards.clone(),
+                gae(
+                    &rewards,
+                    &values,
+                    terminal,
+                    r.bootstrap as f64,
+                    config.gamma,
+                    1.0,
+                )
+                .1,
+            ),
         };
         for (k, (a, g)) in adv.into_iter().zip(ret).enumerate() {
-            flat.push(Flat { rollout: r, step: k, advantage: a, ret: g });
+            flat.push(Flat {
+                rollout: r,
+                step: k,
+                advantage: a,
+                ret: g,
+            });
         }
     }
     if flat.is_empty() {
@@ -234,8 +299,14 @@ pub fn update(
     if config.normalize_advantages && config.objective == Objective::Gae && flat.len() > 1 {
         let n = flat.len() as f64;
         let mean = flat.iter().map(|f| f.advantage).sum::<f64>() / n;
-        let std = (flat.iter().map(|f| (f.advantage - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-        flat.iter_mut().for_each(|f| f.advantage = (f.advantage - mean) / (std + 1e-8));
+        let std = (flat
+            .iter()
+            .map(|f| (f.advantage - mean).powi(2))
+            .sum::<f64>()
+            / (n - 1.0))
+            .sqrt();
+        flat.iter_mut()
+            .for_each(|f| f.advantage = (f.advantage - mean) / (std + 1e-8));
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut order: Vec<usize> = (0..flat.len()).collect();
@@ -245,36 +316,74 @@ pub fn update(
         for (minibatch, chunk) in order.chunks(config.minibatch.max(2)).enumerate() {
             let mb: Vec<&Flat> = chunk.iter().map(|&i| &flat[i]).collect();
             let steps: Vec<_> = mb.iter().map(|f| &f.rollout.steps[f.step]).collect();
-            let items: Vec<_> = mb.iter().map(|f| (&f.rollout.steps[f.step].obs, f.rollout.instruction.as_ref())).collect();
+            let items: Vec<_> = mb
+                .iter()
+                .map(|f| (&f.rollout.steps[f.step].obs, f.rollout.instruction.as_ref()))
+                .collect();
             let batch = Batch::new(&items, &device)?;
             let b = mb.len();
-            let u = Tensor::from_vec(steps.iter().flat_map(|s| s.sample.u).collect::<Vec<f32>>(), (b, 4), &device)?;
-            let stop = Tensor::from_vec(steps.iter().map(|s| if s.sample.stop { 1f32 } else { 0.0 }).collect::<Vec<_>>(), b, &device)?;
-            let old_log_prob = Tensor::from_vec(steps.iter().map(|s| s.log_prob).collect::<Vec<_>>(), b, &device)?;
-            let adv = Tensor::from_vec(mb.iter().map(|f| f.advantage as f32).collect::<Vec<_>>(), b, &device)?;
-            let returns = Tensor::from_vec(mb.iter().map(|f| f.ret as f32).collect::<Vec<_>>(), b, &device)?;
+            let u = Tensor::from_vec(
+                steps.iter().flat_map(|s| s.sample.u).collect::<Vec<f32>>(),
+                (b, 4),
+                &device,
+            )?;
+            let stop = Tensor::from_vec(
+                steps
+                    .iter()
+                    .map(|s| if s.sample.stop { 1f32 } else { 0.0 })
+                    .collect::<Vec<_>>(),
+                b,
+                &device,
+            )?;
+            let old_log_prob = Tensor::from_vec(
+                steps.iter().map(|s| s.log_prob).collect::<Vec<_>>(),
+                b,
+                &device,
+            )?;
+            let adv = Tensor::from_vec(
+                mb.iter().map(|f| f.advantage as f32).collect::<Vec<_>>(),
+                b,
+                &device,
+            )?;
+            let returns = Tensor::from_vec(
+                mb.iter().map(|f| f.ret as f32).collect::<Vec<_>>(),
+                b,
+                &device,
+            )?;
             let reference = reference.net.forward(&batch)?.dist;
-            let reference = ActionDist { mean: reference.mean.detach(), log_std: reference.log_std.detach(), stop_logit: reference.stop_logit.detach() };
+            let reference = ActionDist {
+                mean: reference.mean.detach(),
+                log_std: reference.log_std.detach(),
+                stop_logit: reference.stop_logit.detach(),
+            };
             // 2. The new policy's log-probs of the rollout's actions.
             let out = policy.net.forward(&batch)?;
             let log_ratio = (out.dist.log_prob(&u, &stop)? - &old_log_prob)?;
             // 3. Clipped surrogate, KL to the reference policy, critic regression, entropy.
             let (policy_loss, clip_fraction) = clipped_surrogate(&log_ratio, &adv, config.clip)?;
             let kl_ref = out.dist.kl(&reference)?.mean_all()?;
-            let critic = if critic_only { policy.net.critic_of(&out.backbone.features.detach())? } else { out.critic.clone() };
+            let critic = if critic_only {
+                policy.net.critic_of(&out.backbone.features.detach())?
+            } else {
+                out.critic.clone()
+            };
             let value_loss = ((&critic - &returns)?.sqr()?.mean_all()? * 0.5)?;
             let entropy = out.dist.entropy()?.mean_all()?;
             let critic_loss = (&value_loss * config.value_coef)?;
             let loss = if critic_only {
                 critic_loss
             } else {
-                (((&policy_loss + (&kl_ref * config.beta)?)? + critic_loss)? - (&entropy * config.entropy_coef)?)?
+                (((&policy_loss + (&kl_ref * config.beta)?)? + critic_loss)?
+                    - (&entropy * config.entropy_coef)?)?
             };
             // 4. One clipped Adam step (refused when anything is non-finite).
             let at = || TrainStep::new("rl", &[("epoch", epoch), ("minibatch", minibatch + 1)]);
-            let grad_norm = optimise(adam, &loss, if critic_only { "critic" } else { "ppo" }, at)?.grad_norm;
+            let grad_norm =
+                optimise(adam, &loss, if critic_only { "critic" } else { "ppo" }, at)?.grad_norm;
             // Diagnostics: approx KL(old || new) = E[(r - 1) - log r] (Schulman's k3).
-            let approx_kl = ((log_ratio.exp()? - 1.0)? - &log_ratio)?.mean_all()?.to_scalar::<f32>()? as f64;
+            let approx_kl = ((log_ratio.exp()? - 1.0)? - &log_ratio)?
+                .mean_all()?
+                .to_scalar::<f32>()? as f64;
             let s = |t: &Tensor| -> Result<f64, LearnError> { Ok(t.to_scalar::<f32>()? as f64) };
             stats.policy_loss += s(&policy_loss)?;
             stats.kl_ref += s(&kl_ref)?;
@@ -351,7 +460,13 @@ mod tests {
                         }
                     })
                     .collect();
-                Rollout { instruction: t.instruction.clone(), steps, bootstrap: 0.0, result: t.result.clone(), timing: Default::default() }
+                Rollout {
+                    instruction: t.instruction.clone(),
+                    steps,
+                    bootstrap: 0.0,
+                    result: t.result.clone(),
+                    timing: Default::default(),
+                }
             })
             .collect()
     }
@@ -359,19 +474,57 @@ mod tests {
     #[test]
     fn the_first_minibatch_sees_ratio_one_and_zero_kl() {
         let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
-        let config = RlConfig { update_epochs: 1, minibatch: 64, adam: AdamConfig { lr: 0.0, ..Default::default() }, ..Default::default() };
+        let config = RlConfig {
+            update_epochs: 1,
+            minibatch: 64,
+            adam: AdamConfig {
+                lr: 0.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
         let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
-        let s = update(&policy, &policy.duplicate().unwrap(), &mut adam, &rollouts(&policy), &config, false, 0).unwrap();
-        assert!(s.approx_kl.abs() < 1e-5 && s.clip_fraction == 0.0 && s.kl_ref.abs() < 1e-5, "{s:?}");
+        let s = update(
+            &policy,
+            &policy.duplicate().unwrap(),
+            &mut adam,
+            &rollouts(&policy),
+            &config,
+            false,
+            0,
+        )
+        .unwrap();
+        assert!(
+            s.approx_kl.abs() < 1e-5 && s.clip_fraction == 0.0 && s.kl_ref.abs() < 1e-5,
+            "{s:?}"
+        );
     }
 
     #[test]
     fn updates_raise_the_probability_of_rewarded_actions() {
         let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
         let data = rollouts(&policy);
-        let config = RlConfig { update_epochs: 4, minibatch: 64, beta: 0.0, adam: AdamConfig { lr: 1e-3, ..Default::default() }, ..Default::default() };
+        let config = RlConfig {
+            update_epochs: 4,
+            minibatch: 64,
+            beta: 0.0,
+            adam: AdamConfig {
+                lr: 1e-3,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
         let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
-        update(&policy, &policy.duplicate().unwrap(), &mut adam, &data, &config, false, 0).unwrap();
+        update(
+            &policy,
+            &policy.duplicate().unwrap(),
+            &mut adam,
+            &data,
+            &config,
+            false,
+            0,
+        )
+        .unwrap();
         // Sum over steps of sign(reward) * (new log-prob - old log-prob) must be positive.
         let mut gain = 0.0;
         for r in &data {
@@ -387,11 +540,28 @@ mod tests {
     fn critic_warmup_leaves_the_policy_alone() {
         let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
         let data = rollouts(&policy);
-        let config = RlConfig { update_epochs: 3, adam: AdamConfig { lr: 1e-2, ..Default::default() }, ..Default::default() };
+        let config = RlConfig {
+            update_epochs: 3,
+            adam: AdamConfig {
+                lr: 1e-2,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
         let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
-        let probe = |p: &PolicyModel| policy_row(p, &data[0].steps[0].obs, &data[0].instruction).unwrap();
+        let probe =
+            |p: &PolicyModel| policy_row(p, &data[0].steps[0].obs, &data[0].instruction).unwrap();
         let (before, critic_before) = probe(&policy);
-        update(&policy, &policy.duplicate().unwrap(), &mut adam, &data, &config, true, 0).unwrap();
+        update(
+            &policy,
+            &policy.duplicate().unwrap(),
+            &mut adam,
+            &data,
+            &config,
+            true,
+            0,
+        )
+        .unwrap();
         let (after, critic_after) = probe(&policy);
         assert_eq!(before, after);
         assert_ne!(critic_before, critic_after);
@@ -426,13 +596,37 @@ mod tests {
     fn the_literal_objective_uses_the_step_rewards_as_advantages() {
         let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
         let data = rollouts(&policy);
-        let config = RlConfig { objective: Objective::Literal, update_epochs: 1, adam: AdamConfig { lr: 0.0, ..Default::default() }, ..Default::default() };
+        let config = RlConfig {
+            objective: Objective::Literal,
+            update_epochs: 1,
+            adam: AdamConfig {
+                lr: 0.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
         let mut adam = Adam::new(&policy.varmap, config.adam).unwrap();
         // At ratio 1 the clipped surrogate is -mean(A); literal A = R_t (not normalised).
-        let s = update(&policy, &policy.duplicate().unwrap(), &mut adam, &data, &config, false, 0).unwrap();
-        let rewards: Vec<f64> = data.iter().flat_map(|r| r.steps.iter().map(|s| s.reward)).collect();
+        let s = update(
+            &policy,
+            &policy.duplicate().unwrap(),
+            &mut adam,
+            &data,
+            &config,
+            false,
+            0,
+        )
+        .unwrap();
+        let rewards: Vec<f64> = data
+            .iter()
+            .flat_map(|r| r.steps.iter().map(|s| s.reward))
+            .collect();
         let want = -rewards.iter().sum::<f64>() / rewards.len() as f64;
-        assert!((s.policy_loss - want).abs() < 1e-5, "{} vs {want}", s.policy_loss);
+        assert!(
+            (s.policy_loss - want).abs() < 1e-5,
+            "{} vs {want}",
+            s.policy_loss
+        );
     }
 
     #[test]
@@ -443,15 +637,39 @@ mod tests {
         let var = policy.varmap.data().lock().unwrap()["log_std"].clone();
         var.set(&(var.as_tensor() * f64::NAN).unwrap()).unwrap();
         let mut adam = Adam::new(&policy.varmap, AdamConfig::default()).unwrap();
-        let e = update(&policy, &reference, &mut adam, &data, &RlConfig::default(), false, 0).unwrap_err().to_string();
-        assert!(e.contains("rl") && e.contains("epoch 1, minibatch 1") && e.contains("loss `ppo`"), "{e}");
+        let e = update(
+            &policy,
+            &reference,
+            &mut adam,
+            &data,
+            &RlConfig::default(),
+            false,
+            0,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("rl") && e.contains("epoch 1, minibatch 1") && e.contains("loss `ppo`"),
+            "{e}"
+        );
         assert_eq!(adam.steps(), 0);
         // An infinite reward (r_level = inf on identical features) is named before any update.
         let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
         let mut data = rollouts(&policy);
         data[1].steps[2].reward = f64::INFINITY;
         let mut adam = Adam::new(&policy.varmap, AdamConfig::default()).unwrap();
-        let e = update(&policy, &reference, &mut adam, &data, &RlConfig::default(), false, 0).unwrap_err().within("iteration", 7).to_string();
+        let e = update(
+            &policy,
+            &reference,
+            &mut adam,
+            &data,
+            &RlConfig::default(),
+            false,
+            0,
+        )
+        .unwrap_err()
+        .within("iteration", 7)
+        .to_string();
         assert!(e.starts_with("rl training stopped at iteration 7, rollout 2, step 3: value `reward` is not finite (inf)"), "{e}");
     }
 }

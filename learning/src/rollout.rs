@@ -10,7 +10,9 @@ use std::time::Instant;
 use openvln_benchmark::eval::{clamp_action, episode_seed};
 use openvln_nn::action::{ACTION_DIM, ActionScale};
 use openvln_nn::distribution::ActionSample;
-use openvln_nn::features::{Batch, EpisodeContext, InstructionFeatures, ObsFeatures, observation_features};
+use openvln_nn::features::{
+    Batch, EpisodeContext, InstructionFeatures, ObsFeatures, observation_features,
+};
 use openvln_nn::policy::PolicyModel;
 use openvln_schemas::{AssistanceLevel, EndReason, EpisodeResult, EpisodeSpec};
 use openvln_simulator::config::SimConfig;
@@ -44,12 +46,19 @@ pub struct ExpertReferences {
 impl ExpertReferences {
     /// `f` centred (when configured) for the verifier's cosine.
     pub fn prepare(&self, f: &[f32], config: &RewardConfig) -> Vec<f32> {
-        if config.center_features { f.iter().zip(&self.mean).map(|(a, m)| a - m).collect() } else { f.to_vec() }
+        if config.center_features {
+            f.iter().zip(&self.mean).map(|(a, m)| a - m).collect()
+        } else {
+            f.to_vec()
+        }
     }
 }
 
 /// Expert references of `trajectories` (features from the frozen `encoder`).
-pub fn expert_references(encoder: &PolicyModel, trajectories: &[Trajectory]) -> Result<ExpertReferences, LearnError> {
+pub fn expert_references(
+    encoder: &PolicyModel,
+    trajectories: &[Trajectory],
+) -> Result<ExpertReferences, LearnError> {
     let device = encoder.device();
     let dim = encoder.config.backbone.dim;
     let mut sum = vec![0f64; dim];
@@ -63,7 +72,13 @@ pub fn expert_references(encoder: &PolicyModel, trajectories: &[Trajectory]) -> 
             n += 1;
         }
         let positions = t.steps.iter().map(|s| s.pose.position).collect();
-        episodes.insert(t.spec.id.clone(), ExpertReference { positions, features });
+        episodes.insert(
+            t.spec.id.clone(),
+            ExpertReference {
+                positions,
+                features,
+            },
+        );
     }
     let mean = sum.iter().map(|m| (m / n.max(1) as f64) as f32).collect();
     Ok(ExpertReferences { episodes, mean })
@@ -118,9 +133,18 @@ pub struct RolloutModels<'a> {
 }
 
 /// Frozen features (of the clock-free inputs) and value of one observation.
-fn frozen(models: &RolloutModels, obs: &ObsFeatures, ins: &InstructionFeatures) -> Result<(Vec<f32>, f64), LearnError> {
+fn frozen(
+    models: &RolloutModels,
+    obs: &ObsFeatures,
+    ins: &InstructionFeatures,
+) -> Result<(Vec<f32>, f64), LearnError> {
     let input = obs.without_clock();
-    let f = models.reference.net.backbone.forward(&Batch::new(&[(&input, ins)], &models.reference.device())?)?.features;
+    let f = models
+        .reference
+        .net
+        .backbone
+        .forward(&Batch::new(&[(&input, ins)], &models.reference.device())?)?
+        .features;
     let v = models.value.values(&f)?[0] as f64;
     Ok((f.flatten_all()?.to_vec1()?, v))
 }
@@ -136,7 +160,10 @@ pub fn rollout_episode(
     seed: u64,
 ) -> Result<Rollout, LearnError> {
     use rand::SeedableRng;
-    let expert = models.experts.episodes.get(&spec.id).ok_or_else(|| LearnError::Data(format!("no expert reference for episode {}", spec.id)))?;
+    let expert =
+        models.experts.episodes.get(&spec.id).ok_or_else(|| {
+            LearnError::Data(format!("no expert reference for episode {}", spec.id))
+        })?;
     let bounds = env.config().episode.clone();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut timing = RolloutTiming::default();
@@ -144,7 +171,10 @@ pub fn rollout_episode(
     let clock = Instant::now();
     let mut obs = env.reset(spec.clone(), level)?;
     timing.simulation += clock.elapsed().as_secs_f64();
-    let mut context = EpisodeContext { start: obs.state.pose, previous: [0.0; ACTION_DIM] };
+    let mut context = EpisodeContext {
+        start: obs.state.pose,
+        previous: [0.0; ACTION_DIM],
+    };
     let clock = Instant::now();
     let mut features = observation_features(&obs, &context)?;
     timing.features += clock.elapsed().as_secs_f64();
@@ -174,7 +204,12 @@ pub fn rollout_episode(
         let terminal = out.done && out.end_reason != Some(EndReason::StepLimit);
         let ended = if out.done { Some(env.result()?) } else { None };
         let success = ended.as_ref().is_some_and(|r| r.metrics.success);
-        let (fs, fw) = (models.experts.prepare(&f_next, &models.rewards), models.experts.prepare(&expert.features[waypoint], &models.rewards));
+        let (fs, fw) = (
+            models.experts.prepare(&f_next, &models.rewards),
+            models
+                .experts
+                .prepare(&expert.features[waypoint], &models.rewards),
+        );
         let outcome = StepOutcome {
             f_next: &fs,
             f_waypoint: &fw,
@@ -194,13 +229,23 @@ pub fn rollout_episode(
             terminal,
         });
         if out.done || steps.len() >= max_steps {
-            let bootstrap = if terminal { 0.0 } else { policy_row(models.policy, &next, &instruction)?.1 };
+            let bootstrap = if terminal {
+                0.0
+            } else {
+                policy_row(models.policy, &next, &instruction)?.1
+            };
             timing.total = started.elapsed().as_secs_f64();
             let result = match ended {
                 Some(r) => r,
                 None => env.result()?,
             };
-            return Ok(Rollout { instruction, steps, bootstrap, result, timing });
+            return Ok(Rollout {
+                instruction,
+                steps,
+                bootstrap,
+                result,
+                timing,
+            });
         }
         (features, v_now, obs) = (next, v_next, out.observation);
     }
@@ -226,7 +271,15 @@ pub fn collect_rollouts(
             |env, &i| {
                 let env = env.as_mut().map_err(|e| LearnError::Data(e.to_string()))?;
                 let spec = &episodes[i];
-                let r = rollout_episode(env, models, spec, bank.get(&spec.instruction)?, level, max_steps, episode_seed(&spec.id, seed ^ i as u64))?;
+                let r = rollout_episode(
+                    env,
+                    models,
+                    spec,
+                    bank.get(&spec.instruction)?,
+                    level,
+                    max_steps,
+                    episode_seed(&spec.id, seed ^ i as u64),
+                )?;
                 Ok((i, r))
             },
         )

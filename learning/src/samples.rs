@@ -9,7 +9,9 @@ use std::sync::Arc;
 use openvln_benchmark::eval::{clamp_action, episode_seed};
 use openvln_nn::action::{ACTION_DIM, ActionScale};
 use openvln_nn::distribution::ActionSample;
-use openvln_nn::features::{EpisodeContext, InstructionFeatures, ObsFeatures, observation_features, target_mask};
+use openvln_nn::features::{
+    EpisodeContext, InstructionFeatures, ObsFeatures, observation_features, target_mask,
+};
 use openvln_schemas::{AssistanceLevel, EpisodeResult, EpisodeSpec, Pose};
 use openvln_simulator::config::{EpisodeConfig, SimConfig};
 use openvln_simulator::env::Env;
@@ -42,7 +44,11 @@ pub struct Trajectory {
 
 /// The action bounds of a simulator config as the networks' scale.
 pub fn action_scale(bounds: &EpisodeConfig) -> ActionScale {
-    ActionScale { horizontal_m: bounds.max_horizontal_m, vertical_m: bounds.max_vertical_m, yaw_rad: bounds.max_yaw_change_deg.to_radians() }
+    ActionScale {
+        horizontal_m: bounds.max_horizontal_m,
+        vertical_m: bounds.max_vertical_m,
+        yaw_rad: bounds.max_yaw_change_deg.to_radians(),
+    }
 }
 
 /// The inverse of [`action_scale`]: the episode bounds that `clamp_action` reads (the other
@@ -57,14 +63,29 @@ pub fn action_bounds(scale: &ActionScale) -> EpisodeConfig {
 }
 
 /// The expert's label at a state.
-pub fn expert_label(spec: &EpisodeSpec, state: &openvln_schemas::UavState, bounds: &EpisodeConfig) -> ActionSample {
+pub fn expert_label(
+    spec: &EpisodeSpec,
+    state: &openvln_schemas::UavState,
+    bounds: &EpisodeConfig,
+) -> ActionSample {
     let a = follow_reference(state, &spec.reference_path, bounds);
     let scale = action_scale(bounds);
-    if a.stop { ActionSample { u: [0.0; ACTION_DIM], stop: true } } else { ActionSample { u: scale.normalise(&a), stop: false } }
+    if a.stop {
+        ActionSample {
+            u: [0.0; ACTION_DIM],
+            stop: true,
+        }
+    } else {
+        ActionSample {
+            u: scale.normalise(&a),
+            stop: false,
+        }
+    }
 }
 
 /// The learner used for DAgger mixing: features in, action out.
-pub type Learner<'a> = dyn Fn(&ObsFeatures, &InstructionFeatures, u64) -> Result<ActionSample, LearnError> + Sync + 'a;
+pub type Learner<'a> =
+    dyn Fn(&ObsFeatures, &InstructionFeatures, u64) -> Result<ActionSample, LearnError> + Sync + 'a;
 
 /// Flies one episode, recording every step (the final observation after the last step is not
 /// recorded: it has no action).
@@ -80,7 +101,10 @@ pub fn fly_episode(
     let scale = action_scale(&bounds);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut obs = env.reset(spec.clone(), level)?;
-    let mut context = EpisodeContext { start: obs.state.pose, previous: [0.0; ACTION_DIM] };
+    let mut context = EpisodeContext {
+        start: obs.state.pose,
+        previous: [0.0; ACTION_DIM],
+    };
     let mut steps = Vec::new();
     loop {
         let features = observation_features(&obs, &context)?;
@@ -91,13 +115,23 @@ pub fn fly_episode(
             _ => expert,
         };
         let action = clamp_action(scale.action(&flown.u, flown.stop), &bounds)?;
-        steps.push(Step { obs: features, target_mask: mask, expert, pose: obs.state.pose });
+        steps.push(Step {
+            obs: features,
+            target_mask: mask,
+            expert,
+            pose: obs.state.pose,
+        });
         if !action.stop {
             context.previous = scale.normalise(&action);
         }
         let out = env.step(action)?;
         if out.done {
-            return Ok(Trajectory { spec: spec.clone(), instruction, steps, result: env.result()? });
+            return Ok(Trajectory {
+                spec: spec.clone(),
+                instruction,
+                steps,
+                result: env.result()?,
+            });
         }
         obs = out.observation;
     }
@@ -123,7 +157,14 @@ pub fn collect(
             |env, &i| {
                 let env = env.as_mut().map_err(|e| LearnError::Data(e.to_string()))?;
                 let spec = &episodes[i];
-                let t = fly_episode(env, spec, bank.get(&spec.instruction)?, level, learner, episode_seed(&spec.id, seed))?;
+                let t = fly_episode(
+                    env,
+                    spec,
+                    bank.get(&spec.instruction)?,
+                    level,
+                    learner,
+                    episode_seed(&spec.id, seed),
+                )?;
                 on_done();
                 Ok((i, t))
             },

@@ -57,7 +57,11 @@ impl Default for SftConfig {
     fn default() -> Self {
         Self {
             model: PolicyConfig::default(),
-            adam: AdamConfig { lr: 1e-3, max_grad_norm: 1.0, ..AdamConfig::default() },
+            adam: AdamConfig {
+                lr: 1e-3,
+                max_grad_norm: 1.0,
+                ..AdamConfig::default()
+            },
             imitation: ImitationConfig::default(),
             epochs: 12,
             batch_size: 64,
@@ -94,14 +98,28 @@ pub struct LabelledBatch {
     pub target_mask: Tensor,
 }
 
-pub fn labelled_batch(items: &[(&Step, &Trajectory)], device: &Device) -> Result<LabelledBatch, LearnError> {
-    let inputs: Vec<_> = items.iter().map(|(s, t)| (&s.obs, t.instruction.as_ref())).collect();
+pub fn labelled_batch(
+    items: &[(&Step, &Trajectory)],
+    device: &Device,
+) -> Result<LabelledBatch, LearnError> {
+    let inputs: Vec<_> = items
+        .iter()
+        .map(|(s, t)| (&s.obs, t.instruction.as_ref()))
+        .collect();
     let batch = Batch::new(&inputs, device)?;
     let labels: Vec<_> = items.iter().map(|(s, _)| s.expert).collect();
     let (expert_u, expert_stop) = label_tensors(&labels, device)?;
-    let masks: Vec<f32> = items.iter().flat_map(|(s, _)| s.target_mask.iter().copied()).collect();
+    let masks: Vec<f32> = items
+        .iter()
+        .flat_map(|(s, _)| s.target_mask.iter().copied())
+        .collect();
     let target_mask = Tensor::from_vec(masks, (items.len(), PATCHES), device)?;
-    Ok(LabelledBatch { batch, expert_u, expert_stop, target_mask })
+    Ok(LabelledBatch {
+        batch,
+        expert_u,
+        expert_stop,
+        target_mask,
+    })
 }
 
 /// Summary of a fit.
@@ -133,7 +151,10 @@ pub fn fit(
     on_epoch: &mut dyn FnMut(usize, f64),
 ) -> Result<FitReport, LearnError> {
     let device = model.device();
-    let items: Vec<(&Step, &Trajectory)> = train.iter().flat_map(|t| t.steps.iter().map(move |s| (s, t))).collect();
+    let items: Vec<(&Step, &Trajectory)> = train
+        .iter()
+        .flat_map(|t| t.steps.iter().map(move |s| (s, t)))
+        .collect();
     if items.is_empty() {
         return Err(LearnError::Data("no training steps".into()));
     }
@@ -158,8 +179,17 @@ pub fn fit(
                 scale,
                 &config.imitation,
             )?;
-            sum += optimise(adam, &loss.total, "imitation", || TrainStep::new("sft", &[("epoch", e), ("minibatch", b + 1)]))?.loss;
-            for (p, v) in parts.iter_mut().zip([loss.distance, loss.direction, loss.yaw, loss.stop, loss.grounding]) {
+            sum += optimise(adam, &loss.total, "imitation", || {
+                TrainStep::new("sft", &[("epoch", e), ("minibatch", b + 1)])
+            })?
+            .loss;
+            for (p, v) in parts.iter_mut().zip([
+                loss.distance,
+                loss.direction,
+                loss.yaw,
+                loss.stop,
+                loss.grounding,
+            ]) {
                 *p += v;
             }
             n += 1;
@@ -174,11 +204,20 @@ pub fn fit(
             true => None,
             false => {
                 let v = evaluate_loss(model, validation, scale, config, &device)?;
-                Some(check_value(v, NonFiniteKind::Loss, "validation", || TrainStep::new("sft", &[("epoch", e)]))?)
+                Some(check_value(v, NonFiniteKind::Loss, "validation", || {
+                    TrainStep::new("sft", &[("epoch", e)])
+                })?)
             }
         };
         let p = parts.map(|v| v / n as f64);
-        let mut row = vec![("loss", mean), ("distance", p[0]), ("direction", p[1]), ("yaw", p[2]), ("stop", p[3]), ("grounding", p[4])];
+        let mut row = vec![
+            ("loss", mean),
+            ("distance", p[0]),
+            ("direction", p[1]),
+            ("yaw", p[2]),
+            ("stop", p[3]),
+            ("grounding", p[4]),
+        ];
         if let Some(v) = val_loss {
             row.push(("val_loss", v));
         }
@@ -204,22 +243,44 @@ pub fn evaluate_loss(
     config: &SftConfig,
     device: &Device,
 ) -> Result<f64, LearnError> {
-    let items: Vec<(&Step, &Trajectory)> = trajectories.iter().flat_map(|t| t.steps.iter().map(move |s| (s, t))).collect();
+    let items: Vec<(&Step, &Trajectory)> = trajectories
+        .iter()
+        .flat_map(|t| t.steps.iter().map(move |s| (s, t)))
+        .collect();
     let (mut sum, mut n) = (0.0, 0);
     for chunk in items.chunks(config.batch_size.max(1)) {
         let lb = labelled_batch(chunk, device)?;
         let out = model.net.forward(&lb.batch)?;
-        let l = imitation_loss(&out.dist, &lb.expert_u, &lb.expert_stop, Some((&out.backbone.grounding, &lb.target_mask)), scale, &config.imitation)?;
+        let l = imitation_loss(
+            &out.dist,
+            &lb.expert_u,
+            &lb.expert_stop,
+            Some((&out.backbone.grounding, &lb.target_mask)),
+            scale,
+            &config.imitation,
+        )?;
         sum += l.total.to_scalar::<f32>()? as f64 * chunk.len() as f64;
         n += chunk.len();
     }
     Ok(sum / n.max(1) as f64)
 }
 
-pub const SFT_COLUMNS: [&str; 7] = ["loss", "distance", "direction", "yaw", "stop", "grounding", "val_loss"];
+pub const SFT_COLUMNS: [&str; 7] = [
+    "loss",
+    "distance",
+    "direction",
+    "yaw",
+    "stop",
+    "grounding",
+    "val_loss",
+];
 
 /// Splits trajectories into (train, validation) by a seeded shuffle.
-pub fn split_validation(mut trajectories: Vec<Trajectory>, fraction: f64, seed: u64) -> (Vec<Trajectory>, Vec<Trajectory>) {
+pub fn split_validation(
+    mut trajectories: Vec<Trajectory>,
+    fraction: f64,
+    seed: u64,
+) -> (Vec<Trajectory>, Vec<Trajectory>) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed.wrapping_add(17));
     trajectories.shuffle(&mut rng);
     let n_val = ((trajectories.len() as f64) * fraction).round() as usize;
@@ -236,20 +297,56 @@ mod tests {
     #[test]
     fn a_tiny_run_lowers_the_loss_and_round_trips() {
         let trajs = synthetic_trajectories(6, 8, 1);
-        let config = SftConfig { epochs: 15, batch_size: 16, ..Default::default() };
+        let config = SftConfig {
+            epochs: 15,
+            batch_size: 16,
+            ..Default::default()
+        };
         let model = PolicyModel::new(config.model, 1, &Device::Cpu).unwrap();
         let mut adam = Adam::new(&model.varmap, config.adam).unwrap();
         let dir = std::env::temp_dir().join(format!("openvln-sft-{}", std::process::id()));
         let mut curves = CurveWriter::create(&dir.join("curves.csv"), &SFT_COLUMNS).unwrap();
-        let r = fit(&model, &mut adam, &trajs, &trajs[..1], &ActionScale::default(), &config, 15, &mut curves, 0, &mut |_, _| {}).unwrap();
+        let r = fit(
+            &model,
+            &mut adam,
+            &trajs,
+            &trajs[..1],
+            &ActionScale::default(),
+            &config,
+            15,
+            &mut curves,
+            0,
+            &mut |_, _| {},
+        )
+        .unwrap();
         assert!(r.final_loss < 0.7 * r.first_loss, "{r:?}");
-        model.save(&dir, adam.steps(), serde_json::json!({}), Some(&adam)).unwrap();
+        model
+            .save(&dir, adam.steps(), serde_json::json!({}), Some(&adam))
+            .unwrap();
         let (loaded, side) = PolicyModel::load(&dir, &Device::Cpu).unwrap();
         assert_eq!(side.step, adam.steps());
         let items: Vec<_> = trajs[0].steps.iter().map(|s| (s, &trajs[0])).collect();
         let lb = labelled_batch(&items, &Device::Cpu).unwrap();
-        let a = model.net.forward(&lb.batch).unwrap().dist.mean.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        let b = loaded.net.forward(&lb.batch).unwrap().dist.mean.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let a = model
+            .net
+            .forward(&lb.batch)
+            .unwrap()
+            .dist
+            .mean
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let b = loaded
+            .net
+            .forward(&lb.batch)
+            .unwrap()
+            .dist
+            .mean
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         assert_eq!(a, b);
     }
 
@@ -261,26 +358,60 @@ mod tests {
     #[test]
     fn a_non_finite_loss_stops_the_fit_naming_stage_step_and_tensor() {
         let trajs = synthetic_trajectories(4, 6, 2);
-        let config = SftConfig { batch_size: 8, ..Default::default() };
+        let config = SftConfig {
+            batch_size: 8,
+            ..Default::default()
+        };
         let dir = std::env::temp_dir().join(format!("openvln-sft-nan-{}", std::process::id()));
         let run = |model: &PolicyModel, adam: AdamConfig| {
             let mut adam = Adam::new(&model.varmap, adam).unwrap();
             let mut curves = CurveWriter::create(&dir.join("curves.csv"), &SFT_COLUMNS).unwrap();
-            let e = fit(model, &mut adam, &trajs, &trajs[..1], &ActionScale::default(), &config, 3, &mut curves, 0, &mut |_, _| {});
+            let e = fit(
+                model,
+                &mut adam,
+                &trajs,
+                &trajs[..1],
+                &ActionScale::default(),
+                &config,
+                3,
+                &mut curves,
+                0,
+                &mut |_, _| {},
+            );
             e.expect_err("a non-finite run fails").to_string()
         };
         // An injected NaN: the first loss is NaN, nothing is logged.
         let model = PolicyModel::new(config.model, 1, &Device::Cpu).unwrap();
         nan_into(&model, "log_std");
         let e = run(&model, config.adam);
-        assert!(e.contains("sft") && e.contains("epoch 1, minibatch 1") && e.contains("loss `imitation`"), "{e}");
+        assert!(
+            e.contains("sft")
+                && e.contains("epoch 1, minibatch 1")
+                && e.contains("loss `imitation`"),
+            "{e}"
+        );
         let csv = std::fs::read_to_string(dir.join("curves.csv")).unwrap();
         assert_eq!(csv.lines().count(), 1, "header only: {csv}");
         // A learning rate of 1e30 blows up within the first epochs; the error names a tensor.
         let model = PolicyModel::new(config.model, 1, &Device::Cpu).unwrap();
-        let e = run(&model, AdamConfig { lr: 1e30, ..config.adam });
-        assert!(e.contains("sft") && e.contains("epoch ") && e.contains("minibatch ") && e.contains('`'), "{e}");
+        let e = run(
+            &model,
+            AdamConfig {
+                lr: 1e30,
+                ..config.adam
+            },
+        );
+        assert!(
+            e.contains("sft")
+                && e.contains("epoch ")
+                && e.contains("minibatch ")
+                && e.contains('`'),
+            "{e}"
+        );
         let csv = std::fs::read_to_string(dir.join("curves.csv")).unwrap();
-        assert!(!csv.to_lowercase().contains("nan") && !csv.contains("inf"), "{csv}");
+        assert!(
+            !csv.to_lowercase().contains("nan") && !csv.contains("inf"),
+            "{csv}"
+        );
     }
 }

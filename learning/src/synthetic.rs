@@ -4,7 +4,8 @@
 use openvln_nn::distribution::ActionSample;
 use openvln_nn::features::{ObsFeatures, PATCH_DIM, PATCHES, STATE_DIM};
 use openvln_schemas::{
-    AssistanceLevel, Difficulty, EndReason, EpisodeMetrics, EpisodeResult, EpisodeSpec, Pose, TargetObject,
+    AssistanceLevel, Difficulty, EndReason, EpisodeMetrics, EpisodeResult, EpisodeSpec, Pose,
+    TargetObject,
 };
 use rand::{Rng, SeedableRng};
 
@@ -29,7 +30,11 @@ pub fn spec(id: &str) -> EpisodeSpec {
              will go by the tall grey building on your right and the black car on your left. Stop above \
              the red car number {id}."
         ),
-        target: TargetObject { instance_id: 1, category: "car".into(), position: [50.0, 0.0, 2.0] },
+        target: TargetObject {
+            instance_id: 1,
+            category: "car".into(),
+            position: [50.0, 0.0, 2.0],
+        },
         reference_path: vec![[0.0, 0.0, 5.0], [50.0, 0.0, 5.0]],
     }
 }
@@ -67,21 +72,39 @@ pub fn synthetic_trajectories(n: usize, steps: usize, seed: u64) -> Vec<Trajecto
             let steps = (0..steps)
                 .map(|t| {
                     let mut state = [0f32; STATE_DIM];
-                    state.iter_mut().for_each(|s| *s = rng.random_range(-1.0..1.0));
+                    state
+                        .iter_mut()
+                        .for_each(|s| *s = rng.random_range(-1.0..1.0));
                     let mut mask = vec![0f32; PATCHES];
                     mask[rng.random_range(0..PATCHES)] = 0.5;
                     let stop = t + 1 == steps;
-                    let u = [0.5 + 0.4 * state[0], 0.4 * state[1], 0.3 * state[2], 0.2 * state[4]];
+                    let u = [
+                        0.5 + 0.4 * state[0],
+                        0.4 * state[1],
+                        0.3 * state[2],
+                        0.2 * state[4],
+                    ];
                     Step {
-                        obs: ObsFeatures { patches: (0..PATCHES * PATCH_DIM).map(|_| rng.random()).collect(), state },
+                        obs: ObsFeatures {
+                            patches: (0..PATCHES * PATCH_DIM).map(|_| rng.random()).collect(),
+                            state,
+                        },
                         target_mask: mask,
-                        expert: ActionSample { u: if stop { [0.0; 4] } else { u }, stop },
+                        expert: ActionSample {
+                            u: if stop { [0.0; 4] } else { u },
+                            stop,
+                        },
                         pose: Pose::level([5.0 * t as f64, 0.0, 5.0], 0.0),
                     }
                 })
                 .collect::<Vec<Step>>();
             let result = successful_result(&spec.id, steps.len() as u32);
-            Trajectory { instruction: bank.get(&spec.instruction).unwrap(), spec, steps, result }
+            Trajectory {
+                instruction: bank.get(&spec.instruction).unwrap(),
+                spec,
+                steps,
+                result,
+            }
         })
         .collect()
 }
@@ -101,4 +124,3 @@ pub fn scripted_specs(config: &SimConfig, n: usize) -> Result<Vec<EpisodeSpec>, 
     }
     Ok(out)
 }
-

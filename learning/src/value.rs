@@ -68,7 +68,11 @@ impl Default for ValueTrainConfig {
     fn default() -> Self {
         Self {
             model: ValueConfig::default(),
-            adam: AdamConfig { lr: 1e-3, max_grad_norm: 1.0, ..AdamConfig::default() },
+            adam: AdamConfig {
+                lr: 1e-3,
+                max_grad_norm: 1.0,
+                ..AdamConfig::default()
+            },
             epochs: 60,
             episodes_per_batch: 16,
             gamma: 0.99,
@@ -111,19 +115,40 @@ pub struct ValueModel {
 }
 
 impl ValueModel {
-    pub fn new(config: ValueConfig, encoder_dir: PathBuf, seed: u64, device: &Device) -> Result<Self, LearnError> {
+    pub fn new(
+        config: ValueConfig,
+        encoder_dir: PathBuf,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Self, LearnError> {
         let varmap = VarMap::new();
-        let net = ValueNet::new(&config, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
+        let net = ValueNet::new(
+            &config,
+            VarBuilder::from_varmap(&varmap, DType::F32, device),
+        )?;
         reseed(&varmap, seed)?;
-        Ok(Self { config, varmap, net, encoder_dir })
+        Ok(Self {
+            config,
+            varmap,
+            net,
+            encoder_dir,
+        })
     }
 
     pub fn load(dir: &Path, device: &Device) -> Result<Self, LearnError> {
         let side = checkpoint::read_sidecar(dir, VALUE_KIND)?;
         let config: ValueConfig = side.config(dir)?;
-        let encoder = side.info.get("encoder").and_then(|e| e.as_str()).map(PathBuf::from).ok_or_else(|| {
-            LearnError::Data(format!("{}: sidecar names no encoder checkpoint", dir.display()))
-        })?;
+        let encoder = side
+            .info
+            .get("encoder")
+            .and_then(|e| e.as_str())
+            .map(PathBuf::from)
+            .ok_or_else(|| {
+                LearnError::Data(format!(
+                    "{}: sidecar names no encoder checkpoint",
+                    dir.display()
+                ))
+            })?;
         let mut m = Self::new(config, encoder, 0, device)?;
         checkpoint::load_weights(dir, &mut m.varmap)?;
         Ok(m)
@@ -132,7 +157,12 @@ impl ValueModel {
     pub fn save(&self, dir: &Path, adam: &Adam, info: serde_json::Value) -> Result<(), LearnError> {
         let mut info = info;
         info["encoder"] = serde_json::Value::String(self.encoder_dir.display().to_string());
-        checkpoint::save(dir, &self.varmap, &Sidecar::new(VALUE_KIND, adam.steps(), &self.config, info), Some(adam))?;
+        checkpoint::save(
+            dir,
+            &self.varmap,
+            &Sidecar::new(VALUE_KIND, adam.steps(), &self.config, info),
+            Some(adam),
+        )?;
         Ok(())
     }
 
@@ -144,18 +174,33 @@ impl ValueModel {
 
 /// Frozen-encoder features of every step of a trajectory, `[T, D]` (no gradient), computed from
 /// the clock-free inputs (`ObsFeatures::without_clock`).
-pub fn trajectory_features(encoder: &PolicyModel, t: &Trajectory, device: &Device) -> Result<Tensor, LearnError> {
+pub fn trajectory_features(
+    encoder: &PolicyModel,
+    t: &Trajectory,
+    device: &Device,
+) -> Result<Tensor, LearnError> {
     let mut parts = Vec::new();
     for chunk in t.steps.chunks(64) {
         let inputs: Vec<_> = chunk.iter().map(|s| s.obs.without_clock()).collect();
         let items: Vec<_> = inputs.iter().map(|o| (o, t.instruction.as_ref())).collect();
-        parts.push(encoder.net.backbone.forward(&Batch::new(&items, device)?)?.features.detach());
+        parts.push(
+            encoder
+                .net
+                .backbone
+                .forward(&Batch::new(&items, device)?)?
+                .features
+                .detach(),
+        );
     }
     Ok(Tensor::cat(&parts, 0)?)
 }
 
 /// The loss of one trajectory's values `v [T]` (see the module docs) and its parts.
-pub fn value_loss(v: &Tensor, success: bool, config: &ValueTrainConfig) -> Result<(Tensor, f64, f64), LearnError> {
+pub fn value_loss(
+    v: &Tensor,
+    success: bool,
+    config: &ValueTrainConfig,
+) -> Result<(Tensor, f64, f64), LearnError> {
     let t = v.dims()[0];
     let device = v.device();
     let mut anchor = v.get(0)?.sqr()?;
@@ -167,13 +212,16 @@ pub fn value_loss(v: &Tensor, success: bool, config: &ValueTrainConfig) -> Resul
     if t >= 2 {
         let margin = config.margin_scale / (t - 1) as f64;
         let rise = (v.narrow(0, 1, t - 1)? - v.narrow(0, 0, t - 1)?)?;
-        let discounts: Vec<f32> = (0..t - 1).map(|k| config.gamma.powi(k as i32) as f32).collect();
+        let discounts: Vec<f32> = (0..t - 1)
+            .map(|k| config.gamma.powi(k as i32) as f32)
+            .collect();
         let norm: f32 = discounts.iter().sum();
         let w = (Tensor::from_vec(discounts, t - 1, device)? / norm as f64)?;
         let ranking = ((rise.neg()? + margin)?.relu()? * &w)?.sum_all()?;
         let literal = ((rise.neg()?) * &w)?.sum_all()?;
         ranking_value = ranking.to_scalar::<f32>()? as f64;
-        total = ((total + (ranking * config.ranking_weight)?)? + (literal * config.literal_weight)?)?;
+        total =
+            ((total + (ranking * config.ranking_weight)?)? + (literal * config.literal_weight)?)?;
     }
     Ok((total, ranking_value, anchor.to_scalar::<f32>()? as f64))
 }
@@ -197,10 +245,21 @@ pub fn quality(model: &ValueModel, features: &[Tensor]) -> Result<ValueQuality, 
         end += *v.last().expect("non-empty") as f64;
     }
     let n = features.len().max(1) as f64;
-    Ok(ValueQuality { monotone_pct: 100.0 * rising as f64 / pairs.max(1) as f64, mean_start: start / n, mean_end: end / n })
+    Ok(ValueQuality {
+        monotone_pct: 100.0 * rising as f64 / pairs.max(1) as f64,
+        mean_start: start / n,
+        mean_end: end / n,
+    })
 }
 
-pub const VALUE_COLUMNS: [&str; 6] = ["value_loss", "ranking", "anchor", "val_monotone_pct", "val_start", "val_end"];
+pub const VALUE_COLUMNS: [&str; 6] = [
+    "value_loss",
+    "ranking",
+    "anchor",
+    "val_monotone_pct",
+    "val_start",
+    "val_end",
+];
 
 /// Trains a value model on `train` trajectories with features from `encoder`; `encoder_dir` is
 /// recorded so the value model can be loaded with its encoder later. Stops with
@@ -216,15 +275,34 @@ pub fn train_value(
     on_epoch: &mut dyn FnMut(usize, f64),
 ) -> Result<(ValueModel, Adam, ValueQuality), LearnError> {
     let device = encoder.device();
-    let cfg = ValueConfig { input: encoder.config.backbone.dim, ..config.model };
+    let cfg = ValueConfig {
+        input: encoder.config.backbone.dim,
+        ..config.model
+    };
     let model = ValueModel::new(cfg, encoder_dir.to_path_buf(), config.seed, &device)?;
     let mut adam = Adam::new(&model.varmap, config.adam)?;
-    let feats: Vec<Tensor> = train.iter().filter(|t| !t.steps.is_empty()).map(|t| trajectory_features(encoder, t, &device)).collect::<Result<_, _>>()?;
-    let success: Vec<bool> = train.iter().filter(|t| !t.steps.is_empty()).map(|t| t.result.metrics.success).collect();
-    let val: Vec<Tensor> = validation.iter().filter(|t| !t.steps.is_empty()).map(|t| trajectory_features(encoder, t, &device)).collect::<Result<_, _>>()?;
+    let feats: Vec<Tensor> = train
+        .iter()
+        .filter(|t| !t.steps.is_empty())
+        .map(|t| trajectory_features(encoder, t, &device))
+        .collect::<Result<_, _>>()?;
+    let success: Vec<bool> = train
+        .iter()
+        .filter(|t| !t.steps.is_empty())
+        .map(|t| t.result.metrics.success)
+        .collect();
+    let val: Vec<Tensor> = validation
+        .iter()
+        .filter(|t| !t.steps.is_empty())
+        .map(|t| trajectory_features(encoder, t, &device))
+        .collect::<Result<_, _>>()?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
     let mut order: Vec<usize> = (0..feats.len()).collect();
-    let mut q = ValueQuality { monotone_pct: 0.0, mean_start: 0.0, mean_end: 0.0 };
+    let mut q = ValueQuality {
+        monotone_pct: 0.0,
+        mean_start: 0.0,
+        mean_end: 0.0,
+    };
     for epoch in 0..config.epochs {
         order.shuffle(&mut rng);
         let (mut sum, mut rank, mut anch, mut n) = (0.0, 0.0, 0.0, 0);
@@ -242,10 +320,18 @@ pub fn train_value(
             sum += optimise(&mut adam, &loss, "value", at)?.loss * chunk.len() as f64;
         }
         let n = n.max(1) as f64;
-        let mut row = vec![("value_loss", sum / n), ("ranking", rank / n), ("anchor", anch / n)];
+        let mut row = vec![
+            ("value_loss", sum / n),
+            ("ranking", rank / n),
+            ("anchor", anch / n),
+        ];
         if !val.is_empty() {
             q = quality(&model, &val)?;
-            row.extend([("val_monotone_pct", q.monotone_pct), ("val_start", q.mean_start), ("val_end", q.mean_end)]);
+            row.extend([
+                ("val_monotone_pct", q.monotone_pct),
+                ("val_start", q.mean_start),
+                ("val_end", q.mean_end),
+            ]);
         }
         curves.row(epoch as u64 + 1, &row)?;
         on_epoch(epoch + 1, sum / n);
@@ -281,12 +367,29 @@ mod tests {
         let encoder = PolicyModel::new(Default::default(), 3, &Device::Cpu).unwrap();
         let dir = std::env::temp_dir().join(format!("openvln-value-{}", std::process::id()));
         let mut curves = CurveWriter::create(&dir.join("curves.csv"), &VALUE_COLUMNS).unwrap();
-        let config = ValueTrainConfig { epochs: 80, ..Default::default() };
-        let (model, adam, q) = train_value(&encoder, &dir, &trajs, &[], &config, &mut curves, &mut |_, _| {}).unwrap();
+        let config = ValueTrainConfig {
+            epochs: 80,
+            ..Default::default()
+        };
+        let (model, adam, q) = train_value(
+            &encoder,
+            &dir,
+            &trajs,
+            &[],
+            &config,
+            &mut curves,
+            &mut |_, _| {},
+        )
+        .unwrap();
         // Synthetic steps are random, but the state vector differs per step, so the training set is
         // fit: values rise and hit the anchors.
-        assert!(q.monotone_pct > 90.0 && q.mean_start < 0.2 && q.mean_end > 0.8, "{q:?}");
-        model.save(&dir.join("ckpt"), &adam, serde_json::json!({})).unwrap();
+        assert!(
+            q.monotone_pct > 90.0 && q.mean_start < 0.2 && q.mean_end > 0.8,
+            "{q:?}"
+        );
+        model
+            .save(&dir.join("ckpt"), &adam, serde_json::json!({}))
+            .unwrap();
         let back = ValueModel::load(&dir.join("ckpt"), &Device::Cpu).unwrap();
         let f = trajectory_features(&encoder, &trajs[0], &Device::Cpu).unwrap();
         assert_eq!(model.values(&f).unwrap(), back.values(&f).unwrap());
@@ -298,11 +401,35 @@ mod tests {
         let encoder = PolicyModel::new(Default::default(), 3, &Device::Cpu).unwrap();
         let dir = std::env::temp_dir().join(format!("openvln-value-nan-{}", std::process::id()));
         let mut curves = CurveWriter::create(&dir.join("curves.csv"), &VALUE_COLUMNS).unwrap();
-        let mut config = ValueTrainConfig { epochs: 5, episodes_per_batch: 2, ..Default::default() };
+        let mut config = ValueTrainConfig {
+            epochs: 5,
+            episodes_per_batch: 2,
+            ..Default::default()
+        };
         config.adam.lr = 1e30;
-        let e = train_value(&encoder, &dir, &trajs, &[], &config, &mut curves, &mut |_, _| {}).err().expect("fails").to_string();
-        assert!(e.contains("value") && e.contains("epoch ") && e.contains("minibatch ") && e.contains('`'), "{e}");
+        let e = train_value(
+            &encoder,
+            &dir,
+            &trajs,
+            &[],
+            &config,
+            &mut curves,
+            &mut |_, _| {},
+        )
+        .err()
+        .expect("fails")
+        .to_string();
+        assert!(
+            e.contains("value")
+                && e.contains("epoch ")
+                && e.contains("minibatch ")
+                && e.contains('`'),
+            "{e}"
+        );
         let csv = std::fs::read_to_string(dir.join("curves.csv")).unwrap();
-        assert!(!csv.to_lowercase().contains("nan") && !csv.contains("inf"), "{csv}");
+        assert!(
+            !csv.to_lowercase().contains("nan") && !csv.contains("inf"),
+            "{csv}"
+        );
     }
 }

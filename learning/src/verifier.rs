@@ -39,7 +39,14 @@ pub struct RewardConfig {
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        Self { r_level: 5.0, verifier_weight: 0.2, value_weight: 5.0, success_bonus: 5.0, collision_penalty: 2.0, center_features: true }
+        Self {
+            r_level: 5.0,
+            verifier_weight: 0.2,
+            value_weight: 5.0,
+            success_bonus: 5.0,
+            collision_penalty: 2.0,
+            center_features: true,
+        }
     }
 }
 
@@ -54,7 +61,9 @@ pub struct RewardTerms {
 
 impl RewardTerms {
     pub fn total(&self, c: &RewardConfig) -> f64 {
-        c.verifier_weight * self.verifier + c.value_weight * self.value + c.success_bonus * self.success
+        c.verifier_weight * self.verifier
+            + c.value_weight * self.value
+            + c.success_bonus * self.success
             - c.collision_penalty * self.collision
     }
 }
@@ -72,13 +81,19 @@ pub fn cosine(a: &[f32], b: &[f32]) -> f64 {
 /// min(r_level, 1 / (1 - cos(F_s, F_w))). Identical features give `r_level` (infinity if uncapped).
 pub fn verifier_reward(state_features: &[f32], waypoint_features: &[f32], r_level: f64) -> f64 {
     let gap = 1.0 - cosine(state_features, waypoint_features);
-    if gap <= 0.0 { r_level } else { (1.0 / gap).min(r_level) }
+    if gap <= 0.0 {
+        r_level
+    } else {
+        (1.0 / gap).min(r_level)
+    }
 }
 
 /// The reference waypoint for a UAV at `position`: the expert state after the one nearest to it.
 pub fn reference_waypoint(expert_positions: &[[f64; 3]], position: &[f64; 3]) -> usize {
     let d = |p: &[f64; 3]| (0..3).map(|i| (p[i] - position[i]).powi(2)).sum::<f64>();
-    let nearest = (0..expert_positions.len()).min_by(|&a, &b| d(&expert_positions[a]).total_cmp(&d(&expert_positions[b]))).unwrap_or(0);
+    let nearest = (0..expert_positions.len())
+        .min_by(|&a, &b| d(&expert_positions[a]).total_cmp(&d(&expert_positions[b])))
+        .unwrap_or(0);
     (nearest + 1).min(expert_positions.len().saturating_sub(1))
 }
 
@@ -131,13 +146,29 @@ mod tests {
     #[test]
     fn value_and_outcome_terms() {
         let c = RewardConfig::default();
-        let o = StepOutcome { f_next: &[1.0], f_waypoint: &[1.0], value_before: 0.25, value_after: 0.5, success: true, collided: false };
+        let o = StepOutcome {
+            f_next: &[1.0],
+            f_waypoint: &[1.0],
+            value_before: 0.25,
+            value_after: 0.5,
+            success: true,
+            collided: false,
+        };
         let t = step_terms(&o, 0.9, &c);
         assert!((t.value - (0.9 * 0.5 - 0.25)).abs() < 1e-12);
         assert_eq!(t.success, 1.0);
         assert!((t.total(&c) - (0.2 * 5.0 + 5.0 * 0.2 + 5.0)).abs() < 1e-12);
-        let crash = StepOutcome { f_next: &[1.0, 0.0], f_waypoint: &[0.0, 1.0], value_before: 0.5, value_after: 0.4, success: false, collided: true };
-        assert!((step_terms(&crash, 1.0, &c).total(&c) - (0.2 * 1.0 - 5.0 * 0.1 - 2.0)).abs() < 1e-9);
+        let crash = StepOutcome {
+            f_next: &[1.0, 0.0],
+            f_waypoint: &[0.0, 1.0],
+            value_before: 0.5,
+            value_after: 0.4,
+            success: false,
+            collided: true,
+        };
+        assert!(
+            (step_terms(&crash, 1.0, &c).total(&c) - (0.2 * 1.0 - 5.0 * 0.1 - 2.0)).abs() < 1e-9
+        );
     }
 
     #[test]
@@ -145,6 +176,10 @@ mod tests {
         let path = [[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [20.0, 0.0, 0.0]];
         assert_eq!(reference_waypoint(&path, &[1.0, 2.0, 0.0]), 1);
         assert_eq!(reference_waypoint(&path, &[11.0, 0.0, 0.0]), 2);
-        assert_eq!(reference_waypoint(&path, &[50.0, 0.0, 0.0]), 2, "clamped at the end");
+        assert_eq!(
+            reference_waypoint(&path, &[50.0, 0.0, 0.0]),
+            2,
+            "clamped at the end"
+        );
     }
 }

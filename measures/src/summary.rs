@@ -129,10 +129,22 @@ mod tests {
     #[test]
     fn empty_subsets_have_no_values_not_zeros() {
         let t = SummaryTable::from_metrics(&[episode(true, true, 3.0, 1.0, Difficulty::Easy)]);
-        assert_eq!(t.hard, Summary { count: 0, success_rate_pct: None, oracle_success_rate_pct: None, navigation_error_m: None, spl_pct: None });
+        assert_eq!(
+            t.hard,
+            Summary {
+                count: 0,
+                success_rate_pct: None,
+                oracle_success_rate_pct: None,
+                navigation_error_m: None,
+                spl_pct: None
+            }
+        );
         assert_eq!(SummaryTable::from_metrics(&[]), SummaryTable::default());
         let json = serde_json::to_string(&t).unwrap();
-        assert!(json.contains("\"hard\":{\"count\":0,\"success_rate_pct\":null"), "{json}");
+        assert!(
+            json.contains("\"hard\":{\"count\":0,\"success_rate_pct\":null"),
+            "{json}"
+        );
         assert_eq!(serde_json::from_str::<SummaryTable>(&json).unwrap(), t);
     }
 

@@ -31,19 +31,32 @@ pub struct Sidecar {
 
 impl Sidecar {
     pub fn new(kind: &str, step: u64, config: &impl Serialize, info: serde_json::Value) -> Self {
-        Self { kind: kind.into(), version: FORMAT_VERSION, step, config: serde_json::to_value(config).expect("configs serialise"), info }
+        Self {
+            kind: kind.into(),
+            version: FORMAT_VERSION,
+            step,
+            config: serde_json::to_value(config).expect("configs serialise"),
+            info,
+        }
     }
 
     pub fn config<T: serde::de::DeserializeOwned>(&self, dir: &Path) -> Result<T, NnError> {
-        serde_json::from_value(self.config.clone())
-            .map_err(|e| NnError::Sidecar { path: dir.join(SIDECAR).display().to_string(), message: e.to_string() })
+        serde_json::from_value(self.config.clone()).map_err(|e| NnError::Sidecar {
+            path: dir.join(SIDECAR).display().to_string(),
+            message: e.to_string(),
+        })
     }
 }
 
 /// Writes weights, sidecar and (optionally) optimizer state into `dir`, creating it. Refuses,
 /// before writing anything, when a weight or an optimizer moment is not finite (the error names
 /// the tensor).
-pub fn save(dir: &Path, varmap: &VarMap, sidecar: &Sidecar, optimizer: Option<&Adam>) -> Result<(), NnError> {
+pub fn save(
+    dir: &Path,
+    varmap: &VarMap,
+    sidecar: &Sidecar,
+    optimizer: Option<&Adam>,
+) -> Result<(), NnError> {
     for (name, var) in sorted_vars(varmap) {
         check_finite(NonFiniteKind::Parameter, &name, var.as_tensor())?;
     }
@@ -56,7 +69,11 @@ pub fn save(dir: &Path, varmap: &VarMap, sidecar: &Sidecar, optimizer: Option<&A
         opt.save(&dir.join(OPTIMIZER))?;
     }
     let path = dir.join(SIDECAR);
-    std::fs::write(&path, serde_json::to_string_pretty(sidecar).expect("sidecar serialises")).map_err(NnError::io(&path))?;
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(sidecar).expect("sidecar serialises"),
+    )
+    .map_err(NnError::io(&path))?;
     Ok(())
 }
 
@@ -64,13 +81,25 @@ pub fn save(dir: &Path, varmap: &VarMap, sidecar: &Sidecar, optimizer: Option<&A
 pub fn read_sidecar(dir: &Path, expected_kind: &str) -> Result<Sidecar, NnError> {
     let path = dir.join(SIDECAR);
     let text = std::fs::read_to_string(&path).map_err(NnError::io(&path))?;
-    let s: Sidecar =
-        serde_json::from_str(&text).map_err(|e| NnError::Sidecar { path: path.display().to_string(), message: e.to_string() })?;
+    let s: Sidecar = serde_json::from_str(&text).map_err(|e| NnError::Sidecar {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })?;
     if s.version != FORMAT_VERSION {
-        return Err(NnError::Sidecar { path: path.display().to_string(), message: format!("format version {} (this build reads {FORMAT_VERSION})", s.version) });
+        return Err(NnError::Sidecar {
+            path: path.display().to_string(),
+            message: format!(
+                "format version {} (this build reads {FORMAT_VERSION})",
+                s.version
+            ),
+        });
     }
     if s.kind != expected_kind {
-        return Err(NnError::WrongKind { path: dir.display().to_string(), found: s.kind, expected: expected_kind.into() });
+        return Err(NnError::WrongKind {
+            path: dir.display().to_string(),
+            found: s.kind,
+            expected: expected_kind.into(),
+        });
     }
     Ok(s)
 }
@@ -80,7 +109,10 @@ pub fn read_sidecar(dir: &Path, expected_kind: &str) -> Result<Sidecar, NnError>
 pub fn load_weights(dir: &Path, varmap: &mut VarMap) -> Result<(), NnError> {
     let path = dir.join(WEIGHTS);
     if !path.exists() {
-        return Err(NnError::Io { path: path.display().to_string(), source: std::io::ErrorKind::NotFound.into() });
+        return Err(NnError::Io {
+            path: path.display().to_string(),
+            source: std::io::ErrorKind::NotFound.into(),
+        });
     }
     varmap.load(&path)?;
     Ok(())
@@ -97,19 +129,35 @@ mod tests {
 
     fn policy() -> (VarMap, PolicyNet) {
         let vm = VarMap::new();
-        let net = PolicyNet::new(&PolicyConfig::default(), VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)).unwrap();
+        let net = PolicyNet::new(
+            &PolicyConfig::default(),
+            VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu),
+        )
+        .unwrap();
         (vm, net)
     }
 
     fn out(net: &PolicyNet, b: &Batch) -> Vec<f32> {
-        net.forward(b).unwrap().dist.mean.flatten_all().unwrap().to_vec1().unwrap()
+        net.forward(b)
+            .unwrap()
+            .dist
+            .mean
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap()
     }
 
     #[test]
     fn policy_round_trips() {
         let dir = std::env::temp_dir().join(format!("openvln-ckpt-{}", std::process::id()));
         let (vm, net) = policy();
-        let side = Sidecar::new("policy", 7, &PolicyConfig::default(), serde_json::json!({"stage": "sft"}));
+        let side = Sidecar::new(
+            "policy",
+            7,
+            &PolicyConfig::default(),
+            serde_json::json!({"stage": "sft"}),
+        );
         save(&dir, &vm, &side, None).unwrap();
         let read = read_sidecar(&dir, "policy").unwrap();
         assert_eq!(read, side);
@@ -121,8 +169,13 @@ mod tests {
         assert_eq!(config, PolicyConfig::default());
         assert_eq!(out(&net, &b), out(&net2, &b));
         let err = read_sidecar(&dir, "value").unwrap_err().to_string();
-        assert!(err.contains("holds a policy model, expected value"), "{err}");
-        let missing = read_sidecar(&dir.join("nope"), "policy").unwrap_err().to_string();
+        assert!(
+            err.contains("holds a policy model, expected value"),
+            "{err}"
+        );
+        let missing = read_sidecar(&dir.join("nope"), "policy")
+            .unwrap_err()
+            .to_string();
         assert!(missing.contains("model.json"), "{missing}");
     }
 
@@ -132,10 +185,17 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let (vm, _net) = policy();
         let bad = vm.data().lock().unwrap()["log_std"].clone();
-        bad.set(&Tensor::new(&[0f32, f32::NAN, 0.0, 0.0], &Device::Cpu).unwrap()).unwrap();
+        bad.set(&Tensor::new(&[0f32, f32::NAN, 0.0, 0.0], &Device::Cpu).unwrap())
+            .unwrap();
         let side = Sidecar::new("policy", 1, &PolicyConfig::default(), serde_json::json!({}));
         let err = save(&dir, &vm, &side, None).unwrap_err().to_string();
-        assert!(err.contains("log_std") && err.contains("not finite"), "{err}");
-        assert!(!dir.join(WEIGHTS).exists() && !dir.join(SIDECAR).exists(), "nothing written");
+        assert!(
+            err.contains("log_std") && err.contains("not finite"),
+            "{err}"
+        );
+        assert!(
+            !dir.join(WEIGHTS).exists() && !dir.join(SIDECAR).exists(),
+            "nothing written"
+        );
     }
 }

@@ -3,16 +3,27 @@ pub enum NnError {
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: invalid checkpoint sidecar: {message}")]
     Sidecar { path: String, message: String },
     #[error("checkpoint {path} holds a {found} model, expected {expected}")]
-    WrongKind { path: String, found: String, expected: String },
+    WrongKind {
+        path: String,
+        found: String,
+        expected: String,
+    },
     #[error("invalid input: {0}")]
     Input(String),
     /// A loss, gradient, parameter or optimiser moment holds NaN or an infinity.
     #[error("{kind} `{tensor}` is not finite ({detail})")]
-    NonFinite { kind: NonFiniteKind, tensor: String, detail: String },
+    NonFinite {
+        kind: NonFiniteKind,
+        tensor: String,
+        detail: String,
+    },
 }
 
 /// What [`NnError::NonFinite`] found non-finite.
@@ -47,6 +58,9 @@ impl std::fmt::Display for NonFiniteKind {
 
 impl NnError {
     pub(crate) fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> NnError + '_ {
-        move |source| NnError::Io { path: path.display().to_string(), source }
+        move |source| NnError::Io {
+            path: path.display().to_string(),
+            source,
+        }
     }
 }

@@ -37,7 +37,13 @@ pub struct AdamConfig {
 
 impl Default for AdamConfig {
     fn default() -> Self {
-        Self { lr: 1e-4, beta1: 0.9, beta2: 0.999, eps: 1e-8, max_grad_norm: 0.5 }
+        Self {
+            lr: 1e-4,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            max_grad_norm: 0.5,
+        }
     }
 }
 
@@ -46,9 +52,21 @@ impl AdamConfig {
     /// training config's lr range (0, 1]; without it any finite lr >= 0 passes.
     pub fn problems(&self, strict: bool) -> Vec<(&'static str, f64, &'static str)> {
         let mut out = Vec::new();
-        let lr_ok = if strict { self.lr > 0.0 && self.lr <= 1.0 } else { self.lr.is_finite() && self.lr >= 0.0 };
+        let lr_ok = if strict {
+            self.lr > 0.0 && self.lr <= 1.0
+        } else {
+            self.lr.is_finite() && self.lr >= 0.0
+        };
         if !lr_ok {
-            out.push(("lr", self.lr, if strict { "in (0, 1]" } else { "finite and >= 0" }));
+            out.push((
+                "lr",
+                self.lr,
+                if strict {
+                    "in (0, 1]"
+                } else {
+                    "finite and >= 0"
+                },
+            ));
         }
         for (name, v) in [("beta1", self.beta1), ("beta2", self.beta2)] {
             if !(0.0..1.0).contains(&v) {
@@ -59,7 +77,11 @@ impl AdamConfig {
             out.push(("eps", self.eps, "in (0, 1]"));
         }
         if !(self.max_grad_norm.is_finite() && self.max_grad_norm >= 0.0) {
-            out.push(("max_grad_norm", self.max_grad_norm, "finite and >= 0 (0 disables clipping)"));
+            out.push((
+                "max_grad_norm",
+                self.max_grad_norm,
+                "finite and >= 0 (0 disables clipping)",
+            ));
         }
         out
     }
@@ -68,7 +90,11 @@ impl AdamConfig {
 /// Whether every element of `t` is finite, by one reduction: `0 * x` is 0 for a finite `x` and
 /// NaN for NaN and the infinities, so the sum is 0 exactly when all are finite.
 pub fn all_finite(t: &Tensor) -> Result<bool, NnError> {
-    Ok((t * 0.0)?.sum_all()?.to_dtype(DType::F64)?.to_scalar::<f64>()? == 0.0)
+    Ok((t * 0.0)?
+        .sum_all()?
+        .to_dtype(DType::F64)?
+        .to_scalar::<f64>()?
+        == 0.0)
 }
 
 /// Fails with [`NnError::NonFinite`] naming `kind` and `name` unless `t` is all finite.
@@ -79,7 +105,11 @@ pub fn check_finite(kind: NonFiniteKind, name: &str, t: &Tensor) -> Result<(), N
     let values = t.flatten_all()?.to_dtype(DType::F64)?.to_vec1::<f64>()?;
     let nan = values.iter().filter(|v| v.is_nan()).count();
     let inf = values.iter().filter(|v| v.is_infinite()).count();
-    Err(NnError::NonFinite { kind, tensor: name.into(), detail: format!("{nan} NaN and {inf} infinite of {} values", values.len()) })
+    Err(NnError::NonFinite {
+        kind,
+        tensor: name.into(),
+        detail: format!("{nan} NaN and {inf} infinite of {} values", values.len()),
+    })
 }
 
 /// Fails with [`NnError::NonFinite`] unless the scalar `loss` is finite; returns its value.
@@ -88,13 +118,23 @@ pub fn check_loss(name: &str, loss: &Tensor) -> Result<f64, NnError> {
     if value.is_finite() {
         Ok(value)
     } else {
-        Err(NnError::NonFinite { kind: NonFiniteKind::Loss, tensor: name.into(), detail: format!("{value}") })
+        Err(NnError::NonFinite {
+            kind: NonFiniteKind::Loss,
+            tensor: name.into(),
+            detail: format!("{value}"),
+        })
     }
 }
 
 /// Every variable of `varmap` in name order.
 pub fn sorted_vars(varmap: &VarMap) -> Vec<(String, Var)> {
-    let mut vars: Vec<(String, Var)> = varmap.data().lock().expect("varmap lock").iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    let mut vars: Vec<(String, Var)> = varmap
+        .data()
+        .lock()
+        .expect("varmap lock")
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
     vars.sort_by(|a, b| a.0.cmp(&b.0));
     vars
 }
@@ -112,12 +152,23 @@ impl Adam {
     /// Refuses a config outside the ranges documented on [`AdamConfig`].
     pub fn new(varmap: &VarMap, config: AdamConfig) -> Result<Self, NnError> {
         if let Some((name, value, range)) = config.problems(false).first() {
-            return Err(NnError::Input(format!("Adam {name} = {value:?} must be {range}")));
+            return Err(NnError::Input(format!(
+                "Adam {name} = {value:?} must be {range}"
+            )));
         }
         let vars = sorted_vars(varmap);
-        let m = vars.iter().map(|(_, v)| v.as_tensor().zeros_like()).collect::<Result<Vec<_>, _>>()?;
+        let m = vars
+            .iter()
+            .map(|(_, v)| v.as_tensor().zeros_like())
+            .collect::<Result<Vec<_>, _>>()?;
         let v = m.clone();
-        Ok(Self { config, vars, m, v, step: 0 })
+        Ok(Self {
+            config,
+            vars,
+            m,
+            v,
+            step: 0,
+        })
     }
 
     pub fn steps(&self) -> u64 {
@@ -138,19 +189,31 @@ impl Adam {
     /// the update would make a parameter or a second moment non-finite: the error names it.
     pub fn step(&mut self, grads: &GradStore) -> Result<f64, NnError> {
         let c = self.config;
-        let gs: Vec<Option<&Tensor>> = self.vars.iter().map(|(_, v)| grads.get(v.as_tensor())).collect();
+        let gs: Vec<Option<&Tensor>> = self
+            .vars
+            .iter()
+            .map(|(_, v)| grads.get(v.as_tensor()))
+            .collect();
         let mut sq = 0f64;
         for ((name, _), g) in self.vars.iter().zip(&gs) {
             let Some(g) = g else { continue };
             // In f64, so only a NaN or infinite element (never an overflowing square) is non-finite.
-            let s = g.to_dtype(DType::F64)?.sqr()?.sum_all()?.to_scalar::<f64>()?;
+            let s = g
+                .to_dtype(DType::F64)?
+                .sqr()?
+                .sum_all()?
+                .to_scalar::<f64>()?;
             if !s.is_finite() {
                 check_finite(NonFiniteKind::Gradient, name, g)?;
             }
             sq += s;
         }
         let norm = sq.sqrt();
-        let scale = if c.max_grad_norm > 0.0 && norm > c.max_grad_norm { c.max_grad_norm / (norm + 1e-6) } else { 1.0 };
+        let scale = if c.max_grad_norm > 0.0 && norm > c.max_grad_norm {
+            c.max_grad_norm / (norm + 1e-6)
+        } else {
+            1.0
+        };
         let t = (self.step + 1) as i32;
         let (bc1, bc2) = (1.0 - c.beta1.powi(t), 1.0 - c.beta2.powi(t));
         let mut updates = Vec::new();
@@ -178,8 +241,16 @@ impl Adam {
     /// Fails unless both moments of every parameter are finite.
     pub fn check_state(&self) -> Result<(), NnError> {
         for (i, (name, _)) in self.vars.iter().enumerate() {
-            check_finite(NonFiniteKind::OptimizerState, &format!("m.{name}"), &self.m[i])?;
-            check_finite(NonFiniteKind::OptimizerState, &format!("v.{name}"), &self.v[i])?;
+            check_finite(
+                NonFiniteKind::OptimizerState,
+                &format!("m.{name}"),
+                &self.m[i],
+            )?;
+            check_finite(
+                NonFiniteKind::OptimizerState,
+                &format!("v.{name}"),
+                &self.v[i],
+            )?;
         }
         Ok(())
     }
@@ -192,16 +263,26 @@ impl Adam {
             map.insert(format!("m.{name}"), self.m[i].clone());
             map.insert(format!("v.{name}"), self.v[i].clone());
         }
-        map.insert("step".into(), Tensor::new(&[self.step as f64], &Device::Cpu)?);
+        map.insert(
+            "step".into(),
+            Tensor::new(&[self.step as f64], &Device::Cpu)?,
+        );
         candle_core::safetensors::save(&map, path)?;
         Ok(())
     }
 
     pub fn load(&mut self, path: &Path) -> Result<(), NnError> {
-        let device = self.vars.first().map(|(_, v)| v.device().clone()).unwrap_or(Device::Cpu);
+        let device = self
+            .vars
+            .first()
+            .map(|(_, v)| v.device().clone())
+            .unwrap_or(Device::Cpu);
         let map = candle_core::safetensors::load(path, &device)?;
         let get = |k: &str| {
-            map.get(k).cloned().ok_or_else(|| NnError::Sidecar { path: path.display().to_string(), message: format!("optimizer state lacks {k}") })
+            map.get(k).cloned().ok_or_else(|| NnError::Sidecar {
+                path: path.display().to_string(),
+                message: format!("optimizer state lacks {k}"),
+            })
         };
         for (i, (name, _)) in self.vars.iter().enumerate() {
             self.m[i] = get(&format!("m.{name}"))?;
@@ -228,10 +309,21 @@ mod tests {
     #[test]
     fn first_step_moves_by_lr_and_clipping_bounds_the_gradient() {
         let (vm, w) = quadratic();
-        let mut adam = Adam::new(&vm, AdamConfig { lr: 0.1, max_grad_norm: 1.0, ..Default::default() }).unwrap();
+        let mut adam = Adam::new(
+            &vm,
+            AdamConfig {
+                lr: 0.1,
+                max_grad_norm: 1.0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let grads = w.sqr().unwrap().sum_all().unwrap().backward().unwrap();
         let norm = adam.step(&grads).unwrap();
-        assert!((norm - (2.0f64 * 36.0).sqrt()).abs() < 1e-4, "norm of (6, 6)");
+        assert!(
+            (norm - (2.0f64 * 36.0).sqrt()).abs() < 1e-4,
+            "norm of (6, 6)"
+        );
         // Bias-corrected Adam's first step is lr * sign(g), whatever the clipping scale.
         let w1 = vm.all_vars()[0].as_tensor().to_vec1::<f32>().unwrap();
         assert!(w1.iter().all(|x| (x - 2.9).abs() < 1e-5), "{w1:?}");
@@ -243,22 +335,39 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let run = |resume: bool| {
             let (vm, w) = quadratic();
-            let mut adam = Adam::new(&vm, AdamConfig { lr: 0.05, ..Default::default() }).unwrap();
+            let mut adam = Adam::new(
+                &vm,
+                AdamConfig {
+                    lr: 0.05,
+                    ..Default::default()
+                },
+            )
+            .unwrap();
             for k in 0..6 {
                 if resume && k == 3 {
                     adam.save(&dir.join("opt.safetensors")).unwrap();
                     vm.save(dir.join("w.safetensors")).unwrap();
                     let (mut vm2, w2) = quadratic();
                     vm2.load(dir.join("w.safetensors")).unwrap();
-                    let mut adam2 = Adam::new(&vm2, AdamConfig { lr: 0.05, ..Default::default() }).unwrap();
+                    let mut adam2 = Adam::new(
+                        &vm2,
+                        AdamConfig {
+                            lr: 0.05,
+                            ..Default::default()
+                        },
+                    )
+                    .unwrap();
                     adam2.load(&dir.join("opt.safetensors")).unwrap();
                     assert_eq!(adam2.steps(), 3);
                     for _ in 3..6 {
-                        adam2.step(&w2.sqr().unwrap().sum_all().unwrap().backward().unwrap()).unwrap();
+                        adam2
+                            .step(&w2.sqr().unwrap().sum_all().unwrap().backward().unwrap())
+                            .unwrap();
                     }
                     return vm2.all_vars()[0].as_tensor().to_vec1::<f32>().unwrap();
                 }
-                adam.step(&w.sqr().unwrap().sum_all().unwrap().backward().unwrap()).unwrap();
+                adam.step(&w.sqr().unwrap().sum_all().unwrap().backward().unwrap())
+                    .unwrap();
             }
             vm.all_vars()[0].as_tensor().to_vec1::<f32>().unwrap()
         };
@@ -268,12 +377,30 @@ mod tests {
     #[test]
     fn a_non_finite_gradient_stops_before_the_parameters_change() {
         let (vm, w) = quadratic();
-        let mut adam = Adam::new(&vm, AdamConfig { lr: 0.1, ..Default::default() }).unwrap();
+        let mut adam = Adam::new(
+            &vm,
+            AdamConfig {
+                lr: 0.1,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         // d/dw sqrt(w - 3) at w = 3 is infinite.
-        let grads = (&w - 3.0).unwrap().sqrt().unwrap().sum_all().unwrap().backward().unwrap();
+        let grads = (&w - 3.0)
+            .unwrap()
+            .sqrt()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
         let err = adam.step(&grads).unwrap_err().to_string();
         assert!(err.contains("gradient") && err.contains("`w`"), "{err}");
-        assert_eq!(vm.all_vars()[0].as_tensor().to_vec1::<f32>().unwrap(), [3.0, 3.0], "untouched");
+        assert_eq!(
+            vm.all_vars()[0].as_tensor().to_vec1::<f32>().unwrap(),
+            [3.0, 3.0],
+            "untouched"
+        );
         assert_eq!(adam.steps(), 0);
     }
 
@@ -281,7 +408,14 @@ mod tests {
     fn a_step_that_overflows_a_parameter_is_refused() {
         let (vm, w) = quadratic();
         // A constant gradient: every step adds about lr, so w overflows f32 after a few steps.
-        let mut adam = Adam::new(&vm, AdamConfig { lr: 1e38, ..Default::default() }).unwrap();
+        let mut adam = Adam::new(
+            &vm,
+            AdamConfig {
+                lr: 1e38,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let grads = w.neg().unwrap().sum_all().unwrap().backward().unwrap();
         let mut last = Ok(0.0);
         for _ in 0..20 {
@@ -291,8 +425,19 @@ mod tests {
             }
         }
         let err = last.unwrap_err().to_string();
-        assert!(err.contains("parameter `w`") && err.contains("not finite"), "{err}");
-        assert!(vm.all_vars()[0].as_tensor().to_vec1::<f32>().unwrap().iter().all(|x| x.is_finite()), "never set");
+        assert!(
+            err.contains("parameter `w`") && err.contains("not finite"),
+            "{err}"
+        );
+        assert!(
+            vm.all_vars()[0]
+                .as_tensor()
+                .to_vec1::<f32>()
+                .unwrap()
+                .iter()
+                .all(|x| x.is_finite()),
+            "never set"
+        );
     }
 
     #[test]
@@ -301,8 +446,14 @@ mod tests {
         let mut adam = Adam::new(&vm, AdamConfig::default()).unwrap();
         let loss = (w.sum_all().unwrap() * f64::NAN).unwrap();
         let err = adam.minimise(&loss, "toy loss").unwrap_err().to_string();
-        assert!(err.contains("loss `toy loss`") && err.contains("NaN"), "{err}");
-        assert!(adam.minimise(&w.sqr().unwrap().sum_all().unwrap(), "toy loss").is_ok());
+        assert!(
+            err.contains("loss `toy loss`") && err.contains("NaN"),
+            "{err}"
+        );
+        assert!(
+            adam.minimise(&w.sqr().unwrap().sum_all().unwrap(), "toy loss")
+                .is_ok()
+        );
         assert_eq!(adam.steps(), 1);
     }
 
@@ -310,13 +461,34 @@ mod tests {
     fn new_refuses_an_unusable_config() {
         let (vm, _) = quadratic();
         for bad in [
-            AdamConfig { lr: f64::INFINITY, ..Default::default() },
-            AdamConfig { lr: f64::NAN, ..Default::default() },
-            AdamConfig { lr: -1.0, ..Default::default() },
-            AdamConfig { beta1: 1.0, ..Default::default() },
-            AdamConfig { beta2: -0.1, ..Default::default() },
-            AdamConfig { eps: 0.0, ..Default::default() },
-            AdamConfig { max_grad_norm: f64::NAN, ..Default::default() },
+            AdamConfig {
+                lr: f64::INFINITY,
+                ..Default::default()
+            },
+            AdamConfig {
+                lr: f64::NAN,
+                ..Default::default()
+            },
+            AdamConfig {
+                lr: -1.0,
+                ..Default::default()
+            },
+            AdamConfig {
+                beta1: 1.0,
+                ..Default::default()
+            },
+            AdamConfig {
+                beta2: -0.1,
+                ..Default::default()
+            },
+            AdamConfig {
+                eps: 0.0,
+                ..Default::default()
+            },
+            AdamConfig {
+                max_grad_norm: f64::NAN,
+                ..Default::default()
+            },
         ] {
             assert!(Adam::new(&vm, bad).is_err(), "{bad:?}");
         }

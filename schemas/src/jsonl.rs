@@ -11,45 +11,92 @@ use crate::lines::{BoundedLines, Line, MAX_FILE_LINE_BYTES};
 #[derive(Debug, thiserror::Error)]
 pub enum JsonlError {
     #[error("cannot open {path}: {source}")]
-    Open { path: String, source: std::io::Error },
+    Open {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}:{line}: cannot read line: {source}")]
-    Read { path: String, line: usize, source: std::io::Error },
+    Read {
+        path: String,
+        line: usize,
+        source: std::io::Error,
+    },
     #[error("{path}:{line}: malformed {what}: {message}")]
-    Malformed { path: String, line: usize, what: &'static str, message: String },
+    Malformed {
+        path: String,
+        line: usize,
+        what: &'static str,
+        message: String,
+    },
     #[error("{path} contains no {what}")]
     Empty { path: String, what: &'static str },
     #[error("cannot write {path}: {source}")]
-    Write { path: String, source: std::io::Error },
+    Write {
+        path: String,
+        source: std::io::Error,
+    },
 }
 
 /// Reads every line of `path` as a `T` (`what` names it in errors, e.g. "episode"). Blank lines are
 /// skipped; anything else must parse, and the error names the file and line.
 pub fn read<T: DeserializeOwned>(path: &Path, what: &'static str) -> Result<Vec<T>, JsonlError> {
-    Ok(read_numbered(path, what)?.into_iter().map(|(_, v)| v).collect())
+    Ok(read_numbered(path, what)?
+        .into_iter()
+        .map(|(_, v)| v)
+        .collect())
 }
 
 /// [`read`], keeping each value's 1-based line number for later checks to cite. Lines are read
 /// as bytes under [`MAX_FILE_LINE_BYTES`]: a line that is not UTF-8 or too long is an error that
 /// names it, and never held in memory whole.
-pub fn read_numbered<T: DeserializeOwned>(path: &Path, what: &'static str) -> Result<Vec<(usize, T)>, JsonlError> {
+pub fn read_numbered<T: DeserializeOwned>(
+    path: &Path,
+    what: &'static str,
+) -> Result<Vec<(usize, T)>, JsonlError> {
     let name = path.display().to_string();
-    let file = std::fs::File::open(path).map_err(|source| JsonlError::Open { path: name.clone(), source })?;
+    let file = std::fs::File::open(path).map_err(|source| JsonlError::Open {
+        path: name.clone(),
+        source,
+    })?;
     parse_numbered(BufReader::new(file), &name, what)
 }
 
 /// [`read_numbered`] over bytes already at hand (`name` is the file they came from, for errors).
-pub fn parse_numbered<T: DeserializeOwned>(input: impl BufRead, name: &str, what: &'static str) -> Result<Vec<(usize, T)>, JsonlError> {
+pub fn parse_numbered<T: DeserializeOwned>(
+    input: impl BufRead,
+    name: &str,
+    what: &'static str,
+) -> Result<Vec<(usize, T)>, JsonlError> {
     let name = name.to_string();
-    let malformed = |line, message: String| JsonlError::Malformed { path: name.clone(), line, what, message };
+    let malformed = |line, message: String| JsonlError::Malformed {
+        path: name.clone(),
+        line,
+        what,
+        message,
+    };
     let mut out = Vec::new();
     let mut last = 0;
     for item in BoundedLines::new(input, MAX_FILE_LINE_BYTES) {
-        let (k, line) = item.map_err(|source| JsonlError::Read { path: name.clone(), line: last + 1, source })?;
+        let (k, line) = item.map_err(|source| JsonlError::Read {
+            path: name.clone(),
+            line: last + 1,
+            source,
+        })?;
         last = k;
         let line = match line {
             Line::Text(text) => text,
-            Line::NotUtf8 { valid_up_to } => return Err(malformed(k, format!("not valid UTF-8 (first bad byte at offset {valid_up_to})"))),
-            Line::TooLong { bytes } => return Err(malformed(k, format!("line of {bytes} bytes, longer than {MAX_FILE_LINE_BYTES}"))),
+            Line::NotUtf8 { valid_up_to } => {
+                return Err(malformed(
+                    k,
+                    format!("not valid UTF-8 (first bad byte at offset {valid_up_to})"),
+                ));
+            }
+            Line::TooLong { bytes } => {
+                return Err(malformed(
+                    k,
+                    format!("line of {bytes} bytes, longer than {MAX_FILE_LINE_BYTES}"),
+                ));
+            }
         };
         if line.trim().is_empty() {
             continue;
@@ -66,7 +113,10 @@ pub fn parse_numbered<T: DeserializeOwned>(input: impl BufRead, name: &str, what
 /// Writes one line per value, atomically: into a temporary file beside `path`, then renamed over
 /// it, so a reader never sees half a file and a failed write leaves the old one.
 pub fn write<T: Serialize>(path: &Path, values: &[T]) -> Result<(), JsonlError> {
-    let err = |source| JsonlError::Write { path: path.display().to_string(), source };
+    let err = |source| JsonlError::Write {
+        path: path.display().to_string(),
+        source,
+    };
     write_atomic(path, &encode(values).map_err(|e| err(e.into()))?).map_err(err)
 }
 
@@ -82,8 +132,14 @@ pub fn encode<T: Serialize>(values: &[T]) -> Result<Vec<u8>, serde_json::Error> 
 
 /// Writes `bytes` to `path` through a temporary sibling and a rename (synced first).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let name = path.file_name().ok_or_else(|| std::io::Error::other("not a file path"))?;
-    let tmp = path.with_file_name(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
+    let name = path
+        .file_name()
+        .ok_or_else(|| std::io::Error::other("not a file path"))?;
+    let tmp = path.with_file_name(format!(
+        ".{}.tmp-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -108,8 +164,16 @@ impl Appender {
     /// is first truncated to its last complete line.
     pub fn open(path: &Path) -> Result<Self, JsonlError> {
         let name = path.display().to_string();
-        let err = |source| JsonlError::Write { path: name.clone(), source };
-        let mut file = std::fs::OpenOptions::new().create(true).read(true).append(true).open(path).map_err(err)?;
+        let err = |source| JsonlError::Write {
+            path: name.clone(),
+            source,
+        };
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .read(true)
+            .append(true)
+            .open(path)
+            .map_err(err)?;
         let len = file.metadata().map_err(err)?.len();
         // Only the last byte is read unless the last line is cut, which is rare.
         let mut last = [0u8];
@@ -126,7 +190,10 @@ impl Appender {
     }
 
     pub fn append<T: Serialize>(&mut self, value: &T) -> Result<(), JsonlError> {
-        let err = |source| JsonlError::Write { path: self.path.clone(), source };
+        let err = |source| JsonlError::Write {
+            path: self.path.clone(),
+            source,
+        };
         let mut line = serde_json::to_vec(value).map_err(|e| err(e.into()))?;
         line.push(b'\n');
         self.file.write_all(&line).map_err(err)?;
@@ -146,7 +213,11 @@ mod tests {
             split: None,
             start: Pose::level([1.0, 2.0, 0.5], 0.0),
             instruction: "fly to the red water tower".into(),
-            target: TargetObject { instance_id: 7, category: "water tower".into(), position: [10.0, 10.0, 5.0] },
+            target: TargetObject {
+                instance_id: 7,
+                category: "water tower".into(),
+                position: [10.0, 10.0, 5.0],
+            },
             reference_path: vec![[1.0, 2.0, 0.5], [10.0, 10.0, 12.0]],
         }
     }
@@ -157,21 +228,39 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let good = dir.join("good.jsonl");
         write(&good, &[spec(), spec()]).unwrap();
-        assert_eq!(read::<EpisodeSpec>(&good, "episode").unwrap(), vec![spec(), spec()]);
+        assert_eq!(
+            read::<EpisodeSpec>(&good, "episode").unwrap(),
+            vec![spec(), spec()]
+        );
 
         let bad = dir.join("bad.jsonl");
         let text = std::fs::read_to_string(&good).unwrap();
         let truncated = &text[..text.len() - 20];
         std::fs::write(&bad, truncated).unwrap();
-        let e = read::<EpisodeSpec>(&bad, "episode").unwrap_err().to_string();
+        let e = read::<EpisodeSpec>(&bad, "episode")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("bad.jsonl:2") && e.contains("malformed"), "{e}");
 
         std::fs::write(&bad, "\n\n").unwrap();
-        assert!(matches!(read::<EpisodeSpec>(&bad, "episode"), Err(JsonlError::Empty { .. })));
-        assert!(read::<EpisodeSpec>(&dir.join("missing.jsonl"), "episode").unwrap_err().to_string().contains("missing.jsonl"));
+        assert!(matches!(
+            read::<EpisodeSpec>(&bad, "episode"),
+            Err(JsonlError::Empty { .. })
+        ));
+        assert!(
+            read::<EpisodeSpec>(&dir.join("missing.jsonl"), "episode")
+                .unwrap_err()
+                .to_string()
+                .contains("missing.jsonl")
+        );
         std::fs::write(&bad, b"\n\xff\xfe\n").unwrap();
-        let e = read::<EpisodeSpec>(&bad, "episode").unwrap_err().to_string();
-        assert!(e.contains("bad.jsonl:2") && e.contains("not valid UTF-8"), "{e}");
+        let e = read::<EpisodeSpec>(&bad, "episode")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("bad.jsonl:2") && e.contains("not valid UTF-8"),
+            "{e}"
+        );
     }
 
     proptest::proptest! {
@@ -202,6 +291,9 @@ mod tests {
         std::fs::write(&path, text).unwrap();
         let mut a = Appender::open(&path).unwrap();
         a.append(&spec()).unwrap();
-        assert_eq!(read::<EpisodeSpec>(&path, "episode").unwrap(), vec![spec(), spec()]);
+        assert_eq!(
+            read::<EpisodeSpec>(&path, "episode").unwrap(),
+            vec![spec(), spec()]
+        );
     }
 }

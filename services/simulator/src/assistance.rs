@@ -133,13 +133,21 @@ fn nearest_index(path: &[Vec3], p: &Vector3<f64>) -> usize {
 
 /// Distance from `p` to the nearest point of the reference path.
 pub fn distance_to_path(path: &[Vec3], p: &Vector3<f64>) -> f64 {
-    path.get(nearest_index(path, p)).map_or(f64::INFINITY, |q| (Vector3::from(*q) - p).norm())
+    path.get(nearest_index(path, p))
+        .map_or(f64::INFINITY, |q| (Vector3::from(*q) - p).norm())
 }
 
 /// The hint the reference path gives at `state`. `altitude` is the height above the surface below.
-pub fn reference_hint(cfg: &AssistanceConfig, state: &UavState, altitude: f64, path: &[Vec3]) -> Hint {
+pub fn reference_hint(
+    cfg: &AssistanceConfig,
+    state: &UavState,
+    altitude: f64,
+    path: &[Vec3],
+) -> Hint {
     let p = state.pose.position_vector();
-    let Some(end) = path.last().map(|e| Vector3::from(*e)) else { return Hint::Cruise };
+    let Some(end) = path.last().map(|e| Vector3::from(*e)) else {
+        return Hint::Cruise;
+    };
     let i = nearest_index(path, &p);
     let ahead = path[i..]
         .iter()
@@ -155,12 +163,20 @@ pub fn reference_hint(cfg: &AssistanceConfig, state: &UavState, altitude: f64, p
         return Hint::Land;
     }
     if v.z.abs() > cfg.vertical_m.min(horizontal) {
-        return if v.z > 0.0 { Hint::Ascend } else { Hint::Descend };
+        return if v.z > 0.0 {
+            Hint::Ascend
+        } else {
+            Hint::Descend
+        };
     }
     if horizontal > 1.0 {
         let turn = wrap_angle(v.y.atan2(v.x) - state.pose.yaw);
         if turn.abs() > cfg.turn_deg.to_radians() {
-            return if turn > 0.0 { Hint::TurnLeft } else { Hint::TurnRight };
+            return if turn > 0.0 {
+                Hint::TurnLeft
+            } else {
+                Hint::TurnRight
+            };
         }
     }
     Hint::Cruise
@@ -197,7 +213,9 @@ pub fn help_needed(
     if distance_to_path(path, &state.pose.position_vector()) > cfg.drift_m {
         return Some(HelpReason::Drifting);
     }
-    let seen = frames.iter().any(|f| f.instance.iter().filter(|&&i| i == target_instance).count() >= cfg.target_min_pixels);
+    let seen = frames.iter().any(|f| {
+        f.instance.iter().filter(|&&i| i == target_instance).count() >= cfg.target_min_pixels
+    });
     seen.then_some(HelpReason::TargetInView)
 }
 
@@ -225,7 +243,10 @@ mod tests {
     use openvln_schemas::Pose;
 
     fn at(p: Vec3, yaw: f64) -> UavState {
-        UavState { pose: Pose::level(p, yaw), ..Default::default() }
+        UavState {
+            pose: Pose::level(p, yaw),
+            ..Default::default()
+        }
     }
 
     /// Up 20 m, east 100 m, north 100 m, then down 15 m.
@@ -250,20 +271,45 @@ mod tests {
     fn hints_follow_the_reference_path() {
         let c = AssistanceConfig::default();
         let p = path();
-        assert_eq!(reference_hint(&c, &at([0.0, 0.0, 0.5], 0.0), 0.5, &p), Hint::TakeOff);
-        assert_eq!(reference_hint(&c, &at([0.0, 0.0, 8.0], 0.0), 8.0, &p), Hint::Ascend);
-        assert_eq!(reference_hint(&c, &at([50.0, 0.0, 20.0], 0.0), 20.0, &p), Hint::Cruise);
+        assert_eq!(
+            reference_hint(&c, &at([0.0, 0.0, 0.5], 0.0), 0.5, &p),
+            Hint::TakeOff
+        );
+        assert_eq!(
+            reference_hint(&c, &at([0.0, 0.0, 8.0], 0.0), 8.0, &p),
+            Hint::Ascend
+        );
+        assert_eq!(
+            reference_hint(&c, &at([50.0, 0.0, 20.0], 0.0), 20.0, &p),
+            Hint::Cruise
+        );
         // Facing east at the corner where the path turns north: left.
-        assert_eq!(reference_hint(&c, &at([99.0, 0.0, 20.0], 0.0), 20.0, &p), Hint::TurnLeft);
+        assert_eq!(
+            reference_hint(&c, &at([99.0, 0.0, 20.0], 0.0), 20.0, &p),
+            Hint::TurnLeft
+        );
         // Facing north while the path goes east: right.
-        assert_eq!(reference_hint(&c, &at([50.0, 0.0, 20.0], 1.57), 20.0, &p), Hint::TurnRight);
-        assert_eq!(reference_hint(&c, &at([100.0, 99.0, 20.0], 1.57), 20.0, &p), Hint::Land);
+        assert_eq!(
+            reference_hint(&c, &at([50.0, 0.0, 20.0], 1.57), 20.0, &p),
+            Hint::TurnRight
+        );
+        assert_eq!(
+            reference_hint(&c, &at([100.0, 99.0, 20.0], 1.57), 20.0, &p),
+            Hint::Land
+        );
     }
 
     fn frame(view: CameraView, depth: f32, target_pixels: usize) -> CameraFrame {
         let mut instance = vec![0; 64];
         instance[..target_pixels].fill(42);
-        CameraFrame { view, width: 8, height: 8, rgb: vec![0; 192], depth: vec![depth; 64], instance }
+        CameraFrame {
+            view,
+            width: 8,
+            height: 8,
+            rgb: vec![0; 192],
+            depth: vec![depth; 64],
+            instance,
+        }
     }
 
     #[test]
@@ -273,22 +319,41 @@ mod tests {
         let on_path = at([50.0, 0.0, 20.0], 0.0);
         let clear: Vec<_> = CameraView::ALL.iter().map(|&v| frame(v, 50.0, 0)).collect();
         assert_eq!(help_needed(&c, &clear, &on_path, &p, 42), None);
-        assert_eq!(hint_for_level(AssistanceLevel::L2, &c, &clear, &on_path, 20.0, &p, 42), None);
-        assert_eq!(hint_for_level(AssistanceLevel::L1, &c, &clear, &on_path, 20.0, &p, 42), Some(Hint::Cruise));
+        assert_eq!(
+            hint_for_level(AssistanceLevel::L2, &c, &clear, &on_path, 20.0, &p, 42),
+            None
+        );
+        assert_eq!(
+            hint_for_level(AssistanceLevel::L1, &c, &clear, &on_path, 20.0, &p, 42),
+            Some(Hint::Cruise)
+        );
 
         let mut wall = clear.clone();
         wall[0] = frame(CameraView::Front, 9.0, 0);
-        assert_eq!(help_needed(&c, &wall, &on_path, &p, 42), Some(HelpReason::ObstacleNear));
+        assert_eq!(
+            help_needed(&c, &wall, &on_path, &p, 42),
+            Some(HelpReason::ObstacleNear)
+        );
         let mut rear = clear.clone();
         rear[3] = frame(CameraView::Rear, 1.0, 0);
-        assert_eq!(help_needed(&c, &rear, &on_path, &p, 42), None, "rear view never triggers");
+        assert_eq!(
+            help_needed(&c, &rear, &on_path, &p, 42),
+            None,
+            "rear view never triggers"
+        );
 
         let off_path = at([50.0, 30.0, 20.0], 0.0);
-        assert_eq!(help_needed(&c, &clear, &off_path, &p, 42), Some(HelpReason::Drifting));
+        assert_eq!(
+            help_needed(&c, &clear, &off_path, &p, 42),
+            Some(HelpReason::Drifting)
+        );
 
         let mut seen = clear.clone();
         seen[1] = frame(CameraView::Left, 50.0, 4);
-        assert_eq!(help_needed(&c, &seen, &on_path, &p, 42), Some(HelpReason::TargetInView));
+        assert_eq!(
+            help_needed(&c, &seen, &on_path, &p, 42),
+            Some(HelpReason::TargetInView)
+        );
         seen[1] = frame(CameraView::Left, 50.0, 3);
         assert_eq!(help_needed(&c, &seen, &on_path, &p, 42), None);
     }
@@ -297,6 +362,17 @@ mod tests {
     fn l3_never_helps() {
         let c = AssistanceConfig::default();
         let frames: Vec<_> = CameraView::ALL.iter().map(|&v| frame(v, 1.0, 64)).collect();
-        assert_eq!(hint_for_level(AssistanceLevel::L3, &c, &frames, &at([0.0; 3], 0.0), 0.0, &path(), 42), None);
+        assert_eq!(
+            hint_for_level(
+                AssistanceLevel::L3,
+                &c,
+                &frames,
+                &at([0.0; 3], 0.0),
+                0.0,
+                &path(),
+                42
+            ),
+            None
+        );
     }
 }

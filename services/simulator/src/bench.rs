@@ -11,10 +11,10 @@ use rayon::prelude::*;
 use crate::camera::{Camera, CameraConfig, query_pipeline};
 use crate::config::SimConfig;
 use crate::env::{Env, SimError};
-use crate::scripted::fly_scripted;
 use crate::flight::{Airframe, Controller, Reference};
 use crate::planner::Obstacles;
 use crate::route::scripted_episode;
+use crate::scripted::fly_scripted;
 use crate::world::World;
 
 /// One measured figure.
@@ -38,13 +38,21 @@ pub struct BenchOptions {
 
 impl Default for BenchOptions {
     fn default() -> Self {
-        Self { scene: 0, poses: 200, episodes: 4, physics_steps: 20_000 }
+        Self {
+            scene: 0,
+            poses: 200,
+            episodes: 4,
+            physics_steps: 20_000,
+        }
     }
 }
 
 /// A rayon pool of `threads` threads (measurements install their work in one).
 pub fn pool(threads: usize) -> rayon::ThreadPool {
-    rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool")
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("thread pool")
 }
 
 /// Draws allowed per wanted pose: most of a city is open air, so running out means the scene is
@@ -55,7 +63,12 @@ const DRAWS_PER_POSE: usize = 1000;
 fn sample_poses(world: &World, n: usize) -> Result<Vec<Pose>, SimError> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let [w, h] = world.scene().size;
-    let obstacles = Obstacles { world, uav: None, pad: None, radius: 0.3 };
+    let obstacles = Obstacles {
+        world,
+        uav: None,
+        pad: None,
+        radius: 0.3,
+    };
     let mut poses = Vec::with_capacity(n);
     let budget = n.saturating_mul(DRAWS_PER_POSE);
     let mut draws = 0;
@@ -71,9 +84,16 @@ fn sample_poses(world: &World, n: usize) -> Result<Vec<Pose>, SimError> {
             });
         }
         draws += 1;
-        let p = Vector3::new(rng.random_range(0.0..w as f64), rng.random_range(0.0..h as f64), rng.random_range(10.0..60.0));
+        let p = Vector3::new(
+            rng.random_range(0.0..w as f64),
+            rng.random_range(0.0..h as f64),
+            rng.random_range(10.0..60.0),
+        );
         if obstacles.point_is_free(&p, 1.0) {
-            poses.push(Pose::level(p.into(), rng.random_range(-std::f64::consts::PI..std::f64::consts::PI)));
+            poses.push(Pose::level(
+                p.into(),
+                rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            ));
         }
     }
     Ok(poses)
@@ -85,7 +105,12 @@ fn bare_ray_casts(world: &World, camera: &Camera, poses: &[Pose]) -> (f64, usize
     let range = camera.config().max_range_m as f32;
     let rays: Vec<Vec<_>> = poses
         .iter()
-        .map(|p| openvln_schemas::CameraView::ALL.iter().flat_map(|&v| camera.world_rays(p, v)).collect::<Vec<_>>())
+        .map(|p| {
+            openvln_schemas::CameraView::ALL
+                .iter()
+                .flat_map(|&v| camera.world_rays(p, v))
+                .collect::<Vec<_>>()
+        })
         .collect();
     let start = Instant::now();
     let mut total = 0usize;
@@ -94,7 +119,9 @@ fn bare_ray_casts(world: &World, camera: &Camera, poses: &[Pose]) -> (f64, usize
             .par_chunks(w)
             .map(|row| {
                 let q = query_pipeline(world, None);
-                row.iter().map(|r| q.cast_ray(r, range, true).map_or(range, |h| h.1)).sum::<f32>()
+                row.iter()
+                    .map(|r| q.cast_ray(r, range, true).map_or(range, |h| h.1))
+                    .sum::<f32>()
             })
             .sum();
         std::hint::black_box(sum);
@@ -122,13 +149,19 @@ fn scripted_episodes(world: &World, n: usize) -> Vec<EpisodeSpec> {
 }
 
 /// Flies scripted episodes to the end; returns (decision steps, seconds).
-fn fly(config: &SimConfig, world_scene: &crate::scene::Scene, episodes: &[EpisodeSpec]) -> (usize, f64) {
+fn fly(
+    config: &SimConfig,
+    world_scene: &crate::scene::Scene,
+    episodes: &[EpisodeSpec],
+) -> (usize, f64) {
     let mut env = Env::with_scene(config.clone(), world_scene.clone()).expect("valid config");
     let start = Instant::now();
     let steps = episodes
         .iter()
         .map(|spec| {
-            let r = fly_scripted(&mut env, spec.clone(), AssistanceLevel::L1, |_, _| Ok::<_, SimError>(()));
+            let r = fly_scripted(&mut env, spec.clone(), AssistanceLevel::L1, |_, _| {
+                Ok::<_, SimError>(())
+            });
             r.expect("scripted episode is valid").steps as usize
         })
         .sum();
@@ -136,7 +169,10 @@ fn fly(config: &SimConfig, world_scene: &crate::scene::Scene, episodes: &[Episod
 }
 
 /// Runs every measurement; `progress` is told what is being measured.
-pub fn run(options: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, SimError> {
+pub fn run(
+    options: &BenchOptions,
+    mut progress: impl FnMut(&str),
+) -> Result<Vec<BenchRow>, SimError> {
     let config = SimConfig::default();
     let scene = crate::city::generate_scene(options.scene, &config.city)?;
     let world = World::new(scene.clone());
@@ -148,7 +184,11 @@ pub fn run(options: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<Vec
     }
     let mut rows = Vec::new();
     for &size in &[64u32, 128] {
-        let camera = Camera::new(CameraConfig { width: size, height: size, ..config.camera.clone() })?;
+        let camera = Camera::new(CameraConfig {
+            width: size,
+            height: size,
+            ..config.camera.clone()
+        })?;
         for &t in &threads {
             progress(&format!("rendering {size}x{size} on {t} thread(s)"));
             // Interleaved and best of three, so a burst of load elsewhere does not skew the ratio.
@@ -161,9 +201,24 @@ pub fn run(options: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<Vec
                 render = render.min(workers.install(|| render_all(&world, &camera, &poses)));
             }
             let label = format!("{size}x{size}");
-            rows.push(BenchRow { what: format!("raw rapier ray casts ({label} rays)"), threads: t, value: rays as f64 / bare, unit: "rays/s" });
-            rows.push(BenchRow { what: format!("observations, 5 views RGB-D {label}"), threads: t, value: poses.len() as f64 / render, unit: "obs/s" });
-            rows.push(BenchRow { what: format!("rendering / bare queries ({label})"), threads: t, value: render / bare, unit: "ratio" });
+            rows.push(BenchRow {
+                what: format!("raw rapier ray casts ({label} rays)"),
+                threads: t,
+                value: rays as f64 / bare,
+                unit: "rays/s",
+            });
+            rows.push(BenchRow {
+                what: format!("observations, 5 views RGB-D {label}"),
+                threads: t,
+                value: poses.len() as f64 / render,
+                unit: "obs/s",
+            });
+            rows.push(BenchRow {
+                what: format!("rendering / bare queries ({label})"),
+                threads: t,
+                value: render / bare,
+                unit: "ratio",
+            });
         }
     }
 
@@ -189,17 +244,31 @@ pub fn run(options: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<Vec
     for &t in &threads {
         progress(&format!("scripted flight on {t} thread(s)"));
         let (steps, secs) = if t == 1 {
-            pool(1).install(|| fly(&config, &scene, &episodes[..options.episodes.min(episodes.len())]))
+            pool(1).install(|| {
+                fly(
+                    &config,
+                    &scene,
+                    &episodes[..options.episodes.min(episodes.len())],
+                )
+            })
         } else {
             // One environment per core, each rendering on its own thread.
             let chunks: Vec<_> = episodes.chunks(episodes.len().div_ceil(t).max(1)).collect();
             let start = Instant::now();
             let steps: usize = pool(t).install(|| {
-                chunks.par_iter().map(|c| pool(1).install(|| fly(&config, &scene, c).0)).sum()
+                chunks
+                    .par_iter()
+                    .map(|c| pool(1).install(|| fly(&config, &scene, c).0))
+                    .sum()
             });
             (steps, start.elapsed().as_secs_f64())
         };
-        rows.push(BenchRow { what: "decision steps, scripted flight, 5x64x64 RGB-D".into(), threads: t, value: steps as f64 / secs, unit: "steps/s" });
+        rows.push(BenchRow {
+            what: "decision steps, scripted flight, 5x64x64 RGB-D".into(),
+            threads: t,
+            value: steps as f64 / secs,
+            unit: "steps/s",
+        });
     }
     Ok(rows)
 }
@@ -213,7 +282,10 @@ pub fn markdown(rows: &[BenchRow]) -> String {
             "ms" => format!("{:.2}", r.value),
             _ => format!("{:.0}", r.value),
         };
-        s.push_str(&format!("| {} | {} | {} | {} |\n", r.what, r.threads, v, r.unit));
+        s.push_str(&format!(
+            "| {} | {} | {} | {} |\n",
+            r.what, r.threads, v, r.unit
+        ));
     }
     s
 }

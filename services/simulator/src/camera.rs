@@ -13,9 +13,9 @@ use rapier3d::prelude::*;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::flight::glam_quat;
 use crate::scene::SKY_INSTANCE;
 use crate::settings::{Interval, SettingError, check, check_int};
-use crate::flight::glam_quat;
 use crate::world::{SurfaceTag, World, glam_vec, surface_normal};
 
 /// Camera settings. Defaults follow TravelUAV's cameras at a lower resolution; ranges are
@@ -41,7 +41,13 @@ pub struct CameraConfig {
 
 impl Default for CameraConfig {
     fn default() -> Self {
-        Self { width: 64, height: 64, hfov_deg: 90.0, max_range_m: 100.0, fog_distance_m: 250.0 }
+        Self {
+            width: 64,
+            height: 64,
+            hfov_deg: 90.0,
+            max_range_m: 100.0,
+            fog_distance_m: 250.0,
+        }
     }
 }
 
@@ -117,7 +123,10 @@ impl FogTable {
             let d = range * i as f32 / FOG_STEPS as f32;
             (256.0 * d / (d + fog_distance)).round() as u16
         });
-        Self { scale: FOG_STEPS as f32 / range, values }
+        Self {
+            scale: FOG_STEPS as f32 / range,
+            values,
+        }
     }
 
     #[inline]
@@ -148,7 +157,12 @@ impl Camera {
         }
         let fog = FogTable::new(config.max_range_m as f32, config.fog_distance_m as f32);
         let sky = rays.iter().map(|d| sky(*d)).collect();
-        Ok(Self { config, rays, sky, fog })
+        Ok(Self {
+            config,
+            rays,
+            sky,
+            fog,
+        })
     }
 
     pub fn config(&self) -> &CameraConfig {
@@ -157,7 +171,9 @@ impl Camera {
 
     /// Camera-to-world rotation of one view from the UAV at `pose` (cameras follow yaw only).
     fn view_matrix(&self, pose: &Pose, view: CameraView) -> Mat3 {
-        Mat3::from_quat(glam_quat(&(UnitQuaternion::from_euler_angles(0.0, 0.0, pose.yaw) * view_rotation(view))))
+        Mat3::from_quat(glam_quat(
+            &(UnitQuaternion::from_euler_angles(0.0, 0.0, pose.yaw) * view_rotation(view)),
+        ))
     }
 
     /// World-frame rays of one view from the UAV at `pose`, row-major.
@@ -169,12 +185,25 @@ impl Camera {
 
     /// Renders all five views from `pose`, ignoring the colliders of `exclude` (the UAV itself).
     /// The rows of all views form one parallel job, so short views do not leave cores idle.
-    pub fn render(&self, world: &World, pose: &Pose, exclude: Option<RigidBodyHandle>) -> Vec<CameraFrame> {
+    pub fn render(
+        &self,
+        world: &World,
+        pose: &Pose,
+        exclude: Option<RigidBodyHandle>,
+    ) -> Vec<CameraFrame> {
         self.render_views(world, pose, &CameraView::ALL, exclude)
     }
 
-    pub fn render_view(&self, world: &World, pose: &Pose, view: CameraView, exclude: Option<RigidBodyHandle>) -> CameraFrame {
-        self.render_views(world, pose, &[view], exclude).pop().expect("one view requested")
+    pub fn render_view(
+        &self,
+        world: &World,
+        pose: &Pose,
+        view: CameraView,
+        exclude: Option<RigidBodyHandle>,
+    ) -> CameraFrame {
+        self.render_views(world, pose, &[view], exclude)
+            .pop()
+            .expect("one view requested")
     }
 
     pub fn render_views(
@@ -204,31 +233,48 @@ impl Camera {
             .iter_mut()
             .flat_map(|f| {
                 let (view, rot) = (f.view, self.view_matrix(pose, f.view));
-                f.rgb.chunks_mut(w * 3).zip(f.depth.chunks_mut(w)).zip(f.instance.chunks_mut(w)).enumerate().map(
-                    move |(y, ((rgb, depth), inst))| (view, rot, y, rgb, depth, inst),
-                )
+                f.rgb
+                    .chunks_mut(w * 3)
+                    .zip(f.depth.chunks_mut(w))
+                    .zip(f.instance.chunks_mut(w))
+                    .enumerate()
+                    .map(move |(y, ((rgb, depth), inst))| (view, rot, y, rgb, depth, inst))
             })
             .collect();
-        rows.into_par_iter().for_each(|(view, rot, y, rgb, depth, inst)| {
-            let dirs = &self.rays[y * w..(y + 1) * w];
-            let skies = &self.sky[y * w..(y + 1) * w];
-            let down = view == CameraView::Down;
-            // QueryPipeline is not Sync, so each task builds its own (cheap).
-            let query = query_pipeline(world, exclude);
-            // Two passes over the row: all ray casts first, then all shading, so neither loop's
-            // branches and caches are disturbed by the other's.
-            let rays: Vec<Ray> = dirs.iter().map(|dir| Ray::new(origin, rot * *dir)).collect();
-            let hits: Vec<Option<(ColliderHandle, f32)>> = rays.iter().map(|ray| query.cast_ray(ray, range, true)).collect();
-            for (k, (ray, hit)) in rays.iter().zip(hits).enumerate() {
-                let (colour, d, id) = match hit.and_then(|(c, toi)| world.surface(c).map(|s| (s, toi))) {
-                    Some(((collider, tag), toi)) => (shade(collider, tag, ray, toi, fog), toi, tag.instance),
-                    None => (if down { sky(ray.dir) } else { skies[k] }, range, SKY_INSTANCE),
-                };
-                rgb[3 * k..3 * k + 3].copy_from_slice(&colour);
-                depth[k] = d;
-                inst[k] = id;
-            }
-        });
+        rows.into_par_iter()
+            .for_each(|(view, rot, y, rgb, depth, inst)| {
+                let dirs = &self.rays[y * w..(y + 1) * w];
+                let skies = &self.sky[y * w..(y + 1) * w];
+                let down = view == CameraView::Down;
+                // QueryPipeline is not Sync, so each task builds its own (cheap).
+                let query = query_pipeline(world, exclude);
+                // Two passes over the row: all ray casts first, then all shading, so neither loop's
+                // branches and caches are disturbed by the other's.
+                let rays: Vec<Ray> = dirs
+                    .iter()
+                    .map(|dir| Ray::new(origin, rot * *dir))
+                    .collect();
+                let hits: Vec<Option<(ColliderHandle, f32)>> = rays
+                    .iter()
+                    .map(|ray| query.cast_ray(ray, range, true))
+                    .collect();
+                for (k, (ray, hit)) in rays.iter().zip(hits).enumerate() {
+                    let (colour, d, id) =
+                        match hit.and_then(|(c, toi)| world.surface(c).map(|s| (s, toi))) {
+                            Some(((collider, tag), toi)) => {
+                                (shade(collider, tag, ray, toi, fog), toi, tag.instance)
+                            }
+                            None => (
+                                if down { sky(ray.dir) } else { skies[k] },
+                                range,
+                                SKY_INSTANCE,
+                            ),
+                        };
+                    rgb[3 * k..3 * k + 3].copy_from_slice(&colour);
+                    depth[k] = d;
+                    inst[k] = id;
+                }
+            });
         frames
     }
 }
@@ -265,7 +311,11 @@ fn shade(collider: &Collider, surface: SurfaceTag, ray: &Ray, toi: f32, fog: &Fo
         let floor = frac(hit.z * (1.0 / 3.5));
         let bay = frac(along * (1.0 / 3.0));
         if (0.3..0.8).contains(&floor) && (0.2..0.8).contains(&bay) && hit.z > 1.0 {
-            albedo = [albedo[0] * 0.35 + 30.0, albedo[1] * 0.4 + 40.0, albedo[2] * 0.45 + 60.0];
+            albedo = [
+                albedo[0] * 0.35 + 30.0,
+                albedo[1] * 0.4 + 40.0,
+                albedo[2] * 0.45 + 60.0,
+            ];
             light = light.max(0.7);
         }
     }
@@ -319,7 +369,12 @@ mod tests {
             ([100.0, 100.0, 2.0], [2.0, 2.0, 2.0]),
         ];
         let world = World::new(box_scene(&boxes));
-        let cam = Camera::new(CameraConfig { width: 48, height: 48, ..Default::default() }).unwrap();
+        let cam = Camera::new(CameraConfig {
+            width: 48,
+            height: 48,
+            ..Default::default()
+        })
+        .unwrap();
         let pose = Pose::level([100.0, 100.0, 15.0], 0.3);
         let (mut checked, mut hits) = (0, 0);
         for view in CameraView::ALL {
@@ -337,7 +392,10 @@ mod tests {
             }
         }
         assert_eq!(checked, 5 * 48 * 48);
-        assert!(hits > checked / 3, "the scene should fill much of the views ({hits} hits)");
+        assert!(
+            hits > checked / 3,
+            "the scene should fill much of the views ({hits} hits)"
+        );
     }
 
     #[test]
@@ -346,15 +404,39 @@ mod tests {
         let world = World::new(box_scene(&[([130.0, 100.0, 50.0], [5.0, 20.0, 50.0])]));
         let cam = Camera::new(CameraConfig::default()).unwrap();
         let centre = (32 * 64 + 32) as usize;
-        let east = cam.render_view(&world, &Pose::level([100.0, 100.0, 20.0], 0.0), CameraView::Front, None);
-        assert!((east.depth[centre] - 25.0).abs() < 0.05, "{}", east.depth[centre]);
-        let left = cam.render_view(&world, &Pose::level([100.0, 100.0, 20.0], -std::f64::consts::FRAC_PI_2), CameraView::Left, None);
+        let east = cam.render_view(
+            &world,
+            &Pose::level([100.0, 100.0, 20.0], 0.0),
+            CameraView::Front,
+            None,
+        );
+        assert!(
+            (east.depth[centre] - 25.0).abs() < 0.05,
+            "{}",
+            east.depth[centre]
+        );
+        let left = cam.render_view(
+            &world,
+            &Pose::level([100.0, 100.0, 20.0], -std::f64::consts::FRAC_PI_2),
+            CameraView::Left,
+            None,
+        );
         assert!((left.depth[centre] - 25.0).abs() < 0.05);
-        let down = cam.render_view(&world, &Pose::level([100.0, 100.0, 20.0], 0.0), CameraView::Down, None);
+        let down = cam.render_view(
+            &world,
+            &Pose::level([100.0, 100.0, 20.0], 0.0),
+            CameraView::Down,
+            None,
+        );
         assert!((down.depth[centre] - 20.0).abs() < 0.05);
         assert_eq!(down.instance[centre], crate::scene::GROUND_INSTANCE);
         // Sky above the horizon in the rear view.
-        let rear = cam.render_view(&world, &Pose::level([100.0, 100.0, 20.0], 0.0), CameraView::Rear, None);
+        let rear = cam.render_view(
+            &world,
+            &Pose::level([100.0, 100.0, 20.0], 0.0),
+            CameraView::Rear,
+            None,
+        );
         assert_eq!(rear.instance[64 + 32], SKY_INSTANCE);
     }
 

@@ -35,7 +35,11 @@ pub enum SimError {
     #[error(transparent)]
     Scene(#[from] CityError),
     #[error("episode {episode}: scene {scene} has no object with instance id {id}")]
-    UnknownObject { episode: String, scene: u32, id: u32 },
+    UnknownObject {
+        episode: String,
+        scene: u32,
+        id: u32,
+    },
     #[error("episode {episode} is invalid: {reason}")]
     InvalidEpisode { episode: String, reason: String },
     #[error("invalid action: {0}")]
@@ -138,7 +142,16 @@ impl Env {
         let (force_tx, _) = channel();
         let (tear_tx, _) = channel();
         let collector = ChannelEventCollector::new(collision_tx, force_tx, tear_tx);
-        Ok(Self { config, camera, controller, world: None, uav: None, episode: None, events, collector })
+        Ok(Self {
+            config,
+            camera,
+            controller,
+            world: None,
+            uav: None,
+            episode: None,
+            events,
+            collector,
+        })
     }
 
     /// Uses an already generated scene (instead of generating it from its id at reset).
@@ -170,15 +183,29 @@ impl Env {
     }
 
     /// Starts an episode and returns the first observation.
-    pub fn reset(&mut self, spec: EpisodeSpec, level: AssistanceLevel) -> Result<Observation, SimError> {
-        let invalid = |reason: String| SimError::InvalidEpisode { episode: spec.id.clone(), reason };
+    pub fn reset(
+        &mut self,
+        spec: EpisodeSpec,
+        level: AssistanceLevel,
+    ) -> Result<Observation, SimError> {
+        let invalid = |reason: String| SimError::InvalidEpisode {
+            episode: spec.id.clone(),
+            reason,
+        };
         if !spec.start.is_finite() {
-            return Err(invalid(format!("start pose {:?} is not finite", spec.start)));
+            return Err(invalid(format!(
+                "start pose {:?} is not finite",
+                spec.start
+            )));
         }
         if spec.reference_path.is_empty() {
             return Err(invalid("reference path is empty".into()));
         }
-        if let Some(k) = spec.reference_path.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+        if let Some(k) = spec
+            .reference_path
+            .iter()
+            .position(|p| !p.iter().all(|v| v.is_finite()))
+        {
             return Err(invalid(format!("reference path point {k} is not finite")));
         }
         self.load_scene(spec.scene)?;
@@ -187,13 +214,23 @@ impl Env {
         match scene.instance(spec.target.instance_id) {
             Some(i) if i.kind == InstanceKind::Object => {}
             _ => {
-                return Err(SimError::UnknownObject { episode: spec.id.clone(), scene: scene.id, id: spec.target.instance_id });
+                return Err(SimError::UnknownObject {
+                    episode: spec.id.clone(),
+                    scene: scene.id,
+                    id: spec.target.instance_id,
+                });
             }
         }
         let mut start = spec.start.position_vector();
         let margin = self.config.episode.bounds_margin_m;
-        if !world.in_bounds(&start, margin) || start.z < 0.0 || start.z > self.config.episode.max_altitude_m {
-            return Err(invalid(format!("start position {:?} is outside the flight volume", spec.start.position)));
+        if !world.in_bounds(&start, margin)
+            || start.z < 0.0
+            || start.z > self.config.episode.max_altitude_m
+        {
+            return Err(invalid(format!(
+                "start position {:?} is outside the flight volume",
+                spec.start.position
+            )));
         }
         if let Some(old) = self.uav.take() {
             old.remove(world);
@@ -210,10 +247,18 @@ impl Env {
         // Puts the pad into the query BVH; done before the UAV exists so no touching pair forms
         // outside a physics step.
         world.physics.detect_collisions(&(), &());
-        let obstacles = Obstacles { world, uav: None, pad, radius };
+        let obstacles = Obstacles {
+            world,
+            uav: None,
+            pad,
+            radius,
+        };
         if !obstacles.point_is_free(&start, 0.0) {
             world.remove_pad();
-            return Err(invalid(format!("start position {:?} is inside an obstacle", spec.start.position)));
+            return Err(invalid(format!(
+                "start position {:?} is inside an obstacle",
+                spec.start.position
+            )));
         }
         let pose = openvln_schemas::Pose::level(start.into(), spec.start.yaw);
         let uav = Airframe::spawn(world, &self.config.airframe, &pose);
@@ -235,9 +280,16 @@ impl Env {
 
     fn validate(&self, action: &Action) -> Result<(), SimError> {
         let e = &self.config.episode;
-        let fields = [("forward", action.forward), ("left", action.left), ("up", action.up), ("yaw_change", action.yaw_change)];
+        let fields = [
+            ("forward", action.forward),
+            ("left", action.left),
+            ("up", action.up),
+            ("yaw_change", action.yaw_change),
+        ];
         if let Some((name, v)) = fields.iter().find(|(_, v)| !v.is_finite()) {
-            return Err(SimError::InvalidAction(format!("{name} is {v}, not a finite number")));
+            return Err(SimError::InvalidAction(format!(
+                "{name} is {v}, not a finite number"
+            )));
         }
         let horizontal = action.forward.hypot(action.left);
         if horizontal > e.max_horizontal_m + 1e-9 {
@@ -247,7 +299,10 @@ impl Env {
             )));
         }
         if action.up.abs() > e.max_vertical_m + 1e-9 {
-            return Err(SimError::InvalidAction(format!("vertical offset {} m exceeds the {} m limit", action.up, e.max_vertical_m)));
+            return Err(SimError::InvalidAction(format!(
+                "vertical offset {} m exceeds the {} m limit",
+                action.up, e.max_vertical_m
+            )));
         }
         if action.yaw_change.abs() > e.max_yaw_change_deg.to_radians() + 1e-9 {
             return Err(SimError::InvalidAction(format!(
@@ -281,12 +336,27 @@ impl Env {
             end = Some(EndReason::Stop);
         } else {
             let waypoint = action.target_from(&before.pose);
-            let obstacles = Obstacles { world, uav: Some(uav.body), pad: world.pad(), radius: self.config.airframe.radius_m };
+            let obstacles = Obstacles {
+                world,
+                uav: Some(uav.body),
+                pad: world.pad(),
+                radius: self.config.airframe.radius_m,
+            };
             let p0 = before.pose.position_vector();
-            let moving = BoundaryState { position: p0, velocity: Vector3::from(before.linear_velocity), acceleration: Vector3::zeros() };
+            let moving = BoundaryState {
+                position: p0,
+                velocity: Vector3::from(before.linear_velocity),
+                acceleration: Vector3::zeros(),
+            };
             let goal = Vector3::from(waypoint.position);
             let planned = match plan(&obstacles, &moving, goal, &[], &self.config.planner) {
-                Err(PlanError::Trajectory(_)) => plan(&obstacles, &BoundaryState::at_rest(p0), goal, &[], &self.config.planner),
+                Err(PlanError::Trajectory(_)) => plan(
+                    &obstacles,
+                    &BoundaryState::at_rest(p0),
+                    goal,
+                    &[],
+                    &self.config.planner,
+                ),
                 other => other,
             };
             let (trajectory, outcome) = match planned {
@@ -338,7 +408,9 @@ impl Env {
         episode.trajectory.push(p.into());
         info.distance_to_target_m = (p - Vector3::from(episode.spec.target.position)).norm();
         let e = &self.config.episode;
-        if end.is_none() && (!world.in_bounds(&p, e.bounds_margin_m) || p.z > e.max_altitude_m || p.z < -1.0) {
+        if end.is_none()
+            && (!world.in_bounds(&p, e.bounds_margin_m) || p.z > e.max_altitude_m || p.z < -1.0)
+        {
             end = Some(EndReason::OutOfBounds);
         }
         let window = e.stuck_window_steps as usize;
@@ -354,7 +426,14 @@ impl Env {
         episode.end = end;
         episode.collided_with = info.collided_with;
         let observation = self.observe(&state);
-        Ok(StepOutcome { collided: state.collided, done: end.is_some(), end_reason: end, state, observation, info })
+        Ok(StepOutcome {
+            collided: state.collided,
+            done: end.is_some(),
+            end_reason: end,
+            state,
+            observation,
+            info,
+        })
     }
 
     fn observe(&mut self, state: &UavState) -> Observation {
@@ -362,7 +441,8 @@ impl Env {
         let uav = self.uav.expect("an episode has a UAV");
         let frames: Vec<CameraFrame> = self.camera.render(world, &state.pose, Some(uav.body));
         let episode = self.episode.as_mut().expect("an episode is running");
-        let altitude = world.clearance_below(&state.pose.position_vector(), 1e3, Some(uav.body)) - self.config.airframe.radius_m;
+        let altitude = world.clearance_below(&state.pose.position_vector(), 1e3, Some(uav.body))
+            - self.config.airframe.radius_m;
         let hint = hint_for_level(
             episode.level,
             &self.config.assistance,
@@ -373,7 +453,13 @@ impl Env {
             episode.spec.target.instance_id,
         );
         episode.hints.push(hint);
-        Observation { step: episode.step, state: *state, frames, instruction: episode.spec.instruction.clone(), hint }
+        Observation {
+            step: episode.step,
+            state: *state,
+            frames,
+            instruction: episode.spec.instruction.clone(),
+            hint,
+        }
     }
 
     /// The running or finished episode's result with its metrics.
@@ -421,11 +507,21 @@ impl Env {
 
 /// The first contact of the UAV with anything but its pad among the pending events, as an
 /// instance id.
-fn first_collision(events: &Receiver<CollisionEvent>, world: &World, uav: &Airframe) -> Option<u32> {
+fn first_collision(
+    events: &Receiver<CollisionEvent>,
+    world: &World,
+    uav: &Airframe,
+) -> Option<u32> {
     let mut hit = None;
     while let Ok(event) = events.try_recv() {
         if let CollisionEvent::Started(a, b, _) = event {
-            let other = if a == uav.collider { b } else if b == uav.collider { a } else { continue };
+            let other = if a == uav.collider {
+                b
+            } else if b == uav.collider {
+                a
+            } else {
+                continue;
+            };
             if Some(other) != world.pad() && hit.is_none() {
                 hit = Some(world.instance_of(other).unwrap_or(u32::MAX));
             }
@@ -445,7 +541,15 @@ mod tests {
     /// Open ground, a wall at x = 130, and a target object at (100, 160).
     fn scene() -> Scene {
         let mut s = box_scene(&[([130.0, 100.0, 30.0], [1.0, 30.0, 30.0])]);
-        s.add(InstanceKind::Object, TARGET, "container", "red", [100.0, 160.0, 2.0], [2.0; 3], [220, 30, 30]);
+        s.add(
+            InstanceKind::Object,
+            TARGET,
+            "container",
+            "red",
+            [100.0, 160.0, 2.0],
+            [2.0; 3],
+            [220, 30, 30],
+        );
         s
     }
 
@@ -456,9 +560,17 @@ mod tests {
             split: None,
             start: Pose::level(start, yaw),
             instruction: "fly to the red container".into(),
-            target: TargetObject { instance_id: TARGET, category: "container".into(), position: [100.0, 160.0, 2.0] },
+            target: TargetObject {
+                instance_id: TARGET,
+                category: "container".into(),
+                position: [100.0, 160.0, 2.0],
+            },
             reference_path: crate::route::densify(
-                &[Vector3::new(start[0], start[1], start[2]), Vector3::new(100.0, 100.0, 10.0), Vector3::new(100.0, 150.0, 10.0)],
+                &[
+                    Vector3::new(start[0], start[1], start[2]),
+                    Vector3::new(100.0, 100.0, 10.0),
+                    Vector3::new(100.0, 150.0, 10.0),
+                ],
                 2.0,
             ),
         }
@@ -471,12 +583,18 @@ mod tests {
     #[test]
     fn takes_off_from_the_pad_without_a_collision() {
         let mut e = env(SimConfig::default());
-        let obs = e.reset(spec([100.0, 100.0, 0.5], 0.0), AssistanceLevel::L1).unwrap();
+        let obs = e
+            .reset(spec([100.0, 100.0, 0.5], 0.0), AssistanceLevel::L1)
+            .unwrap();
         assert_eq!(obs.hint, Some(Hint::TakeOff));
         assert_eq!(obs.frames.len(), 5);
         let out = e.step(Action::fly(0.0, 0.0, 5.0, 0.0)).unwrap();
         assert!(!out.collided && !out.done, "{:?}", out.end_reason);
-        assert!((out.state.pose.position[2] - 5.7).abs() < 0.4, "{:?}", out.state.pose.position);
+        assert!(
+            (out.state.pose.position[2] - 5.7).abs() < 0.4,
+            "{:?}",
+            out.state.pose.position
+        );
         assert!(out.info.physics_steps > 30);
     }
 
@@ -485,19 +603,24 @@ mod tests {
         let mut config = SimConfig::default();
         config.planner.avoid_obstacles = false;
         let mut e = env(config);
-        e.reset(spec([125.0, 100.0, 10.0], 0.0), AssistanceLevel::L3).unwrap();
+        e.reset(spec([125.0, 100.0, 10.0], 0.0), AssistanceLevel::L3)
+            .unwrap();
         let out = e.step(Action::fly(8.0, 0.0, 0.0, 0.0)).unwrap();
         assert!(out.collided && out.done);
         assert_eq!(out.end_reason, Some(EndReason::Collision));
         assert_eq!(out.info.collided_with, Some(2), "the wall's instance");
-        assert!(matches!(e.step(Action::fly(1.0, 0.0, 0.0, 0.0)), Err(SimError::EpisodeOver(..))));
+        assert!(matches!(
+            e.step(Action::fly(1.0, 0.0, 0.0, 0.0)),
+            Err(SimError::EpisodeOver(..))
+        ));
         assert_eq!(e.result().unwrap().end_reason, EndReason::Collision);
     }
 
     #[test]
     fn planner_keeps_the_uav_off_the_wall() {
         let mut e = env(SimConfig::default());
-        e.reset(spec([125.0, 100.0, 10.0], 0.0), AssistanceLevel::L3).unwrap();
+        e.reset(spec([125.0, 100.0, 10.0], 0.0), AssistanceLevel::L3)
+            .unwrap();
         let out = e.step(Action::fly(8.0, 0.0, 0.0, 0.0)).unwrap();
         assert!(!out.collided, "{:?}", out.info);
         assert_eq!(out.info.plan, PlanOutcome::Replanned);
@@ -506,15 +629,27 @@ mod tests {
     #[test]
     fn bad_actions_are_rejected_and_the_world_stays_usable() {
         let mut e = env(SimConfig::default());
-        e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L1).unwrap();
-        for bad in [Action::fly(f64::NAN, 0.0, 0.0, 0.0), Action::fly(9.0, 9.0, 0.0, 0.0), Action::fly(0.0, 0.0, 6.0, 0.0), Action::fly(0.0, 0.0, 0.0, 4.0)] {
+        e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L1)
+            .unwrap();
+        for bad in [
+            Action::fly(f64::NAN, 0.0, 0.0, 0.0),
+            Action::fly(9.0, 9.0, 0.0, 0.0),
+            Action::fly(0.0, 0.0, 6.0, 0.0),
+            Action::fly(0.0, 0.0, 0.0, 4.0),
+        ] {
             let err = e.step(bad).unwrap_err();
             assert!(matches!(err, SimError::InvalidAction(_)), "{err}");
         }
-        let msg = e.step(Action::fly(f64::NAN, 0.0, 0.0, 0.0)).unwrap_err().to_string();
+        let msg = e
+            .step(Action::fly(f64::NAN, 0.0, 0.0, 0.0))
+            .unwrap_err()
+            .to_string();
         assert!(msg.contains("forward is NaN"), "{msg}");
         let out = e.step(Action::fly(5.0, 0.0, 0.0, 0.0)).unwrap();
-        assert_eq!(out.observation.step, 1, "rejected actions do not count as steps");
+        assert_eq!(
+            out.observation.step, 1,
+            "rejected actions do not count as steps"
+        );
         assert!((out.state.pose.position[0] - 105.0).abs() < 0.4);
     }
 
@@ -523,23 +658,40 @@ mod tests {
         let mut e = env(SimConfig::default());
         let mut s = spec([100.0, 100.0, 10.0], 0.0);
         s.target.instance_id = 999;
-        assert!(matches!(e.reset(s, AssistanceLevel::L1), Err(SimError::UnknownObject { id: 999, .. })));
+        assert!(matches!(
+            e.reset(s, AssistanceLevel::L1),
+            Err(SimError::UnknownObject { id: 999, .. })
+        ));
         let inside = spec([130.0, 100.0, 10.0], 0.0);
-        assert!(e.reset(inside, AssistanceLevel::L1).unwrap_err().to_string().contains("inside an obstacle"));
+        assert!(
+            e.reset(inside, AssistanceLevel::L1)
+                .unwrap_err()
+                .to_string()
+                .contains("inside an obstacle")
+        );
         let mut s = spec([100.0, 100.0, 10.0], 0.0);
         s.reference_path.clear();
-        assert!(e.reset(s, AssistanceLevel::L1).unwrap_err().to_string().contains("reference path is empty"));
+        assert!(
+            e.reset(s, AssistanceLevel::L1)
+                .unwrap_err()
+                .to_string()
+                .contains("reference path is empty")
+        );
         let mut s = spec([100.0, 100.0, 10.0], 0.0);
         s.scene = 99;
         let msg = e.reset(s, AssistanceLevel::L1).unwrap_err().to_string();
         assert!(msg.contains("99"), "{msg}");
-        assert!(matches!(Env::new(SimConfig::default()).unwrap().step(Action::STOP), Err(SimError::NoEpisode)));
+        assert!(matches!(
+            Env::new(SimConfig::default()).unwrap().step(Action::STOP),
+            Err(SimError::NoEpisode)
+        ));
     }
 
     #[test]
     fn stopping_near_the_target_succeeds() {
         let mut e = env(SimConfig::default());
-        e.reset(spec([100.0, 150.0, 10.0], 0.0), AssistanceLevel::L1).unwrap();
+        e.reset(spec([100.0, 150.0, 10.0], 0.0), AssistanceLevel::L1)
+            .unwrap();
         let out = e.step(Action::STOP).unwrap();
         assert_eq!(out.end_reason, Some(EndReason::Stop));
         let r = e.result().unwrap();
@@ -550,7 +702,8 @@ mod tests {
     #[test]
     fn hovering_in_place_is_stuck_and_leaving_the_map_ends_the_episode() {
         let mut e = env(SimConfig::default());
-        e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L3).unwrap();
+        e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L3)
+            .unwrap();
         let mut last = None;
         for _ in 0..20 {
             let out = e.step(Action::fly(0.0, 0.0, 0.0, 0.3)).unwrap();
@@ -564,7 +717,11 @@ mod tests {
         let mut config = SimConfig::default();
         config.episode.bounds_margin_m = 5.0;
         let mut e = env(config);
-        e.reset(spec([4.0, 100.0, 10.0], std::f64::consts::PI), AssistanceLevel::L3).unwrap();
+        e.reset(
+            spec([4.0, 100.0, 10.0], std::f64::consts::PI),
+            AssistanceLevel::L3,
+        )
+        .unwrap();
         let out = e.step(Action::fly(10.0, 0.0, 0.0, 0.0)).unwrap();
         assert_eq!(out.end_reason, Some(EndReason::OutOfBounds));
     }
@@ -574,8 +731,11 @@ mod tests {
         let mut config = SimConfig::default();
         config.episode.max_steps = 3;
         let mut e = env(config);
-        e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L2).unwrap();
-        let ends: Vec<_> = (0..3).map(|_| e.step(Action::fly(5.0, 0.0, 0.0, 0.0)).unwrap().end_reason).collect();
+        e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L2)
+            .unwrap();
+        let ends: Vec<_> = (0..3)
+            .map(|_| e.step(Action::fly(5.0, 0.0, 0.0, 0.0)).unwrap().end_reason)
+            .collect();
         assert_eq!(ends, vec![None, None, Some(EndReason::StepLimit)]);
     }
 
@@ -629,7 +789,13 @@ mod tests {
             let path = s.reference_path.clone();
             let mut obs = e.reset(s, AssistanceLevel::L1).unwrap();
             loop {
-                let out = e.step(crate::scripted::follow_reference(&obs.state, &path, &e.config().episode)).unwrap();
+                let out = e
+                    .step(crate::scripted::follow_reference(
+                        &obs.state,
+                        &path,
+                        &e.config().episode,
+                    ))
+                    .unwrap();
                 obs = out.observation;
                 if out.done {
                     break;

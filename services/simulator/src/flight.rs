@@ -113,7 +113,12 @@ pub struct ControllerGains {
 
 impl Default for ControllerGains {
     fn default() -> Self {
-        Self { position: 6.0, velocity: 4.5, attitude: 120.0, rate: 18.0 }
+        Self {
+            position: 6.0,
+            velocity: 4.5,
+            attitude: 120.0,
+            rate: 18.0,
+        }
     }
 }
 
@@ -154,7 +159,12 @@ pub struct Reference {
 
 impl Reference {
     pub fn hold(position: Vector3<f64>, yaw: f64) -> Self {
-        Self { position, velocity: Vector3::zeros(), acceleration: Vector3::zeros(), yaw }
+        Self {
+            position,
+            velocity: Vector3::zeros(),
+            acceleration: Vector3::zeros(),
+            yaw,
+        }
     }
 }
 
@@ -187,7 +197,11 @@ impl Controller {
     pub fn new(airframe: AirframeConfig, gains: ControllerGains) -> Self {
         // A solid ball's moment of inertia.
         let inertia = 0.4 * airframe.mass_kg * airframe.radius_m * airframe.radius_m;
-        Self { airframe, gains, inertia }
+        Self {
+            airframe,
+            gains,
+            inertia,
+        }
     }
 
     /// One control update.
@@ -198,7 +212,8 @@ impl Controller {
         let acc_cmd = reference.acceleration
             + (reference.position - state.position) * g.position
             + (reference.velocity - state.velocity) * g.velocity;
-        let mut thrust = (acc_cmd + up * a.gravity) * a.mass_kg + state.velocity * a.drag_coefficient;
+        let mut thrust =
+            (acc_cmd + up * a.gravity) * a.mass_kg + state.velocity * a.drag_coefficient;
         // Never push down, and keep the tilt within limits by shrinking the horizontal part.
         thrust.z = thrust.z.max(0.1 * a.mass_kg * a.gravity);
         let max_horizontal = thrust.z * a.max_tilt_deg.to_radians().tan();
@@ -223,7 +238,10 @@ impl Controller {
         let e_r = Vector3::new(e[(2, 1)], e[(0, 2)], e[(1, 0)]) * 0.5;
         let omega_body = r.transpose() * state.angular_velocity;
         let torque_body = -(e_r * g.attitude + omega_body * g.rate) * self.inertia;
-        Wrench { force: body_z * thrust.dot(&body_z).max(0.0), torque: r * torque_body }
+        Wrench {
+            force: body_z * thrust.dot(&body_z).max(0.0),
+            torque: r * torque_body,
+        }
     }
 }
 
@@ -239,7 +257,10 @@ impl Airframe {
     pub fn spawn(world: &mut World, config: &AirframeConfig, pose: &Pose) -> Self {
         let q = pose.quaternion();
         let body = RigidBodyBuilder::dynamic()
-            .pose(Pose3::from_parts(glam_vec(&pose.position_vector()), glam_quat(&q)))
+            .pose(Pose3::from_parts(
+                glam_vec(&pose.position_vector()),
+                glam_quat(&q),
+            ))
             .can_sleep(false)
             .build();
         let collider = ColliderBuilder::ball(config.radius_m as f32)
@@ -249,7 +270,11 @@ impl Airframe {
             .active_events(ActiveEvents::COLLISION_EVENTS)
             .build();
         let body = world.physics.bodies.insert(body);
-        let collider = world.physics.colliders.insert_with_parent(collider, body, &mut world.physics.bodies);
+        let collider =
+            world
+                .physics
+                .colliders
+                .insert_with_parent(collider, body, &mut world.physics.bodies);
         world.physics.gravity = Vec3::new(0.0, 0.0, -(config.gravity as f32));
         world.physics.integration_parameters.dt = config.physics_dt as f32;
         Self { body, collider }
@@ -328,7 +353,11 @@ mod tests {
     fn hovers_in_place() {
         let target = Vector3::new(100.0, 100.0, 10.0);
         let (k, max_err) = fly_to(target, 0.0, 5.0);
-        assert!((k.position - target).norm() < 0.05, "drifted to {:?}", k.position);
+        assert!(
+            (k.position - target).norm() < 0.05,
+            "drifted to {:?}",
+            k.position
+        );
         assert!(max_err < 0.2, "hover error {max_err}");
     }
 
@@ -336,9 +365,17 @@ mod tests {
     fn reaches_a_waypoint_within_tolerance() {
         let target = Vector3::new(106.0, 97.0, 13.0);
         let (k, _) = fly_to(target, 1.0, 8.0);
-        assert!((k.position - target).norm() < 0.2, "ended at {:?}", k.position);
+        assert!(
+            (k.position - target).norm() < 0.2,
+            "ended at {:?}",
+            k.position
+        );
         assert!(k.velocity.norm() < 0.2, "still moving {:?}", k.velocity);
-        assert!((yaw_of(&k.attitude) - 1.0).abs() < 0.05, "yaw {}", yaw_of(&k.attitude));
+        assert!(
+            (yaw_of(&k.attitude) - 1.0).abs() < 0.05,
+            "yaw {}",
+            yaw_of(&k.attitude)
+        );
     }
 
     #[test]

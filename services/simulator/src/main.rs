@@ -12,11 +12,11 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use openvln_schemas::lines::{BoundedLines, Line, MAX_LINE_BYTES};
 use openvln_schemas::{AssistanceLevel, EpisodeSpec};
 use openvln_simulator::config::SimConfig;
 use openvln_simulator::env::Env;
 use openvln_simulator::scripted::fly_scripted;
-use openvln_schemas::lines::{BoundedLines, Line, MAX_LINE_BYTES};
 
 #[derive(Parser)]
 // Negative numbers are values, so a bad one is reported as a bad value, not as an unknown flag.

@@ -48,7 +48,10 @@ pub struct PlannerConfig {
 impl Default for PlannerConfig {
     fn default() -> Self {
         Self {
-            limits: TrajectoryLimits { max_speed: 10.0, max_accel: 6.0 },
+            limits: TrajectoryLimits {
+                max_speed: 10.0,
+                max_accel: 6.0,
+            },
             clearance_m: 0.5,
             climb_m: vec![3.0, 6.0],
             shorten: vec![0.6, 0.3],
@@ -203,7 +206,10 @@ impl Obstacles<'_> {
     /// Whether a UAV-sized ball (with clearance) at `p` overlaps anything.
     pub fn point_is_free(&self, p: &Vector3<f64>, clearance: f64) -> bool {
         let ball = Ball::new((self.radius + clearance) as f32);
-        self.query().intersect_shape(Pose::from_translation(glam_vec(p)), &ball).next().is_none()
+        self.query()
+            .intersect_shape(Pose::from_translation(glam_vec(p)), &ball)
+            .next()
+            .is_none()
     }
 }
 
@@ -216,20 +222,33 @@ pub fn plan(
     cfg: &PlannerConfig,
 ) -> Result<Plan, PlanError> {
     let p0 = start.position;
-    let attempt = |via: &[Vector3<f64>], end: Vector3<f64>| -> Result<Option<Trajectory>, PlanError> {
-        let traj = Trajectory::plan(start, via, &BoundaryState::at_rest(end), &cfg.limits)?;
-        if !cfg.avoid_obstacles {
-            return Ok(Some(traj));
-        }
-        Ok(obstacles.trajectory_is_free(&traj, cfg.clearance_m, cfg.check_step_m).then_some(traj))
-    };
+    let attempt =
+        |via: &[Vector3<f64>], end: Vector3<f64>| -> Result<Option<Trajectory>, PlanError> {
+            let traj = Trajectory::plan(start, via, &BoundaryState::at_rest(end), &cfg.limits)?;
+            if !cfg.avoid_obstacles {
+                return Ok(Some(traj));
+            }
+            Ok(obstacles
+                .trajectory_is_free(&traj, cfg.clearance_m, cfg.check_step_m)
+                .then_some(traj))
+        };
     let mut direct: Vec<Vector3<f64>> = vec![goal];
     direct.extend_from_slice(later);
     let last = *direct.last().expect("goal is present");
     if let Some(t) = attempt(&direct[..direct.len() - 1], last)? {
-        return Ok(Plan { trajectory: t, goal, outcome: PlanOutcome::Direct });
+        return Ok(Plan {
+            trajectory: t,
+            goal,
+            outcome: PlanOutcome::Direct,
+        });
     }
-    let replanned = |trajectory, goal| Ok(Plan { trajectory, goal, outcome: PlanOutcome::Replanned });
+    let replanned = |trajectory, goal| {
+        Ok(Plan {
+            trajectory,
+            goal,
+            outcome: PlanOutcome::Replanned,
+        })
+    };
     let up = Vector3::z();
     for &h in &cfg.climb_m {
         // Rise first, then fly over at the higher altitude.
@@ -247,7 +266,9 @@ pub fn plan(
         }
     }
     let hop = goal - p0;
-    let side = Vector3::new(-hop.y, hop.x, 0.0).try_normalize(1e-9).unwrap_or_else(Vector3::y);
+    let side = Vector3::new(-hop.y, hop.x, 0.0)
+        .try_normalize(1e-9)
+        .unwrap_or_else(Vector3::y);
     for &s in &cfg.side_step_m {
         for sign in [1.0, -1.0] {
             let offset = side * (s * sign);
@@ -268,14 +289,26 @@ mod tests {
     use crate::world::tests::box_scene;
 
     fn obstacles(world: &World) -> Obstacles<'_> {
-        Obstacles { world, uav: None, pad: None, radius: 0.3 }
+        Obstacles {
+            world,
+            uav: None,
+            pad: None,
+            radius: 0.3,
+        }
     }
 
     #[test]
     fn open_air_is_flown_directly() {
         let world = World::new(box_scene(&[]));
         let start = BoundaryState::at_rest(Vector3::new(100.0, 100.0, 20.0));
-        let p = plan(&obstacles(&world), &start, Vector3::new(108.0, 100.0, 22.0), &[], &PlannerConfig::default()).unwrap();
+        let p = plan(
+            &obstacles(&world),
+            &start,
+            Vector3::new(108.0, 100.0, 22.0),
+            &[],
+            &PlannerConfig::default(),
+        )
+        .unwrap();
         assert_eq!(p.outcome, PlanOutcome::Direct);
         assert!((p.trajectory.position(p.trajectory.duration()) - p.goal).norm() < 1e-6);
     }
@@ -302,7 +335,11 @@ mod tests {
         let o = obstacles(&world);
         let p = plan(&o, &start, goal, &[], &PlannerConfig::default()).unwrap();
         assert_eq!(p.outcome, PlanOutcome::Replanned);
-        assert!(p.goal.x < 105.5 - 0.8, "must stay clear of the wall: {:?}", p.goal);
+        assert!(
+            p.goal.x < 105.5 - 0.8,
+            "must stay clear of the wall: {:?}",
+            p.goal
+        );
         // Every sampled point keeps the UAV clear of the wall face at x = 105.5.
         for q in p.trajectory.sample(0.05) {
             assert!(q.x < 105.5 - 0.3, "{q:?}");
@@ -316,7 +353,14 @@ mod tests {
         let world = World::new(box_scene(&[([110.0, 100.0, 60.0], [1.0, 1.0, 60.0])]));
         let start = BoundaryState::at_rest(Vector3::new(100.0, 100.0, 20.0));
         let o = obstacles(&world);
-        let p = plan(&o, &start, Vector3::new(110.0, 100.0, 20.0), &[], &PlannerConfig::default()).unwrap();
+        let p = plan(
+            &o,
+            &start,
+            Vector3::new(110.0, 100.0, 20.0),
+            &[],
+            &PlannerConfig::default(),
+        )
+        .unwrap();
         assert_eq!(p.outcome, PlanOutcome::Replanned);
         assert!(o.trajectory_is_free(&p.trajectory, 0.5, 0.5));
     }
@@ -334,7 +378,13 @@ mod tests {
         ];
         let world = World::new(box_scene(&walls));
         let start = BoundaryState::at_rest(Vector3::from(c.map(|v| v as f64)));
-        let r = plan(&obstacles(&world), &start, Vector3::new(110.0, 100.0, 20.0), &[], &PlannerConfig::default());
+        let r = plan(
+            &obstacles(&world),
+            &start,
+            Vector3::new(110.0, 100.0, 20.0),
+            &[],
+            &PlannerConfig::default(),
+        );
         assert_eq!(r.unwrap_err(), PlanError::Blocked { tried: 9 });
     }
 }

@@ -15,7 +15,10 @@ pub const CRUISE_CLEARANCE_M: f64 = 10.0;
 
 /// Points every `spacing` metres along a polyline through `corners` (both ends kept).
 pub fn densify(corners: &[Vector3<f64>], spacing: f64) -> Vec<Vec3> {
-    let mut out: Vec<Vec3> = corners.first().map(|c| vec![(*c).into()]).unwrap_or_default();
+    let mut out: Vec<Vec3> = corners
+        .first()
+        .map(|c| vec![(*c).into()])
+        .unwrap_or_default();
     for pair in corners.windows(2) {
         let (a, b) = (pair[0], pair[1]);
         let n = ((b - a).norm() / spacing).ceil().max(1.0) as usize;
@@ -28,7 +31,10 @@ pub fn densify(corners: &[Vector3<f64>], spacing: f64) -> Vec<Vec3> {
 pub fn max_height_along(world: &World, a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     const TOP: f64 = 1000.0;
     let d = b - a;
-    let side = Vector3::new(-d.y, d.x, 0.0).try_normalize(1e-9).unwrap_or_else(Vector3::x) * 3.0;
+    let side = Vector3::new(-d.y, d.x, 0.0)
+        .try_normalize(1e-9)
+        .unwrap_or_else(Vector3::x)
+        * 3.0;
     let n = (d.xy().norm() / 2.0).ceil().max(1.0) as usize;
     let mut highest: f64 = 0.0;
     for k in 0..=n {
@@ -42,12 +48,28 @@ pub fn max_height_along(world: &World, a: &Vector3<f64>, b: &Vector3<f64>) -> f6
 }
 
 /// Climb, cruise and descend from `start` to a viewpoint above `target`, sampled every `spacing` m.
-pub fn climb_cruise_descend(world: &World, start: Vec3, target: &Instance, spacing: f64) -> Vec<Vec3> {
+pub fn climb_cruise_descend(
+    world: &World,
+    start: Vec3,
+    target: &Instance,
+    spacing: f64,
+) -> Vec<Vec3> {
     let s = Vector3::from(start);
     let t = target.position.map(|v| v as f64);
-    let end = Vector3::new(t[0], t[1], t[2] + target.size[2] as f64 / 2.0 + VIEWPOINT_HEIGHT_M);
-    let cruise = (max_height_along(world, &s, &end) + CRUISE_CLEARANCE_M).max(s.z).max(end.z);
-    let corners = [s, Vector3::new(s.x, s.y, cruise), Vector3::new(end.x, end.y, cruise), end];
+    let end = Vector3::new(
+        t[0],
+        t[1],
+        t[2] + target.size[2] as f64 / 2.0 + VIEWPOINT_HEIGHT_M,
+    );
+    let cruise = (max_height_along(world, &s, &end) + CRUISE_CLEARANCE_M)
+        .max(s.z)
+        .max(end.z);
+    let corners = [
+        s,
+        Vector3::new(s.x, s.y, cruise),
+        Vector3::new(end.x, end.y, cruise),
+        end,
+    ];
     densify(&corners, spacing)
 }
 
@@ -101,7 +123,14 @@ mod tests {
 
     #[test]
     fn densify_keeps_corners_and_spacing() {
-        let pts = densify(&[Vector3::zeros(), Vector3::new(0.0, 0.0, 5.0), Vector3::new(10.0, 0.0, 5.0)], 2.0);
+        let pts = densify(
+            &[
+                Vector3::zeros(),
+                Vector3::new(0.0, 0.0, 5.0),
+                Vector3::new(10.0, 0.0, 5.0),
+            ],
+            2.0,
+        );
         assert_eq!(pts.first(), Some(&[0.0, 0.0, 0.0]));
         assert_eq!(pts.last(), Some(&[10.0, 0.0, 5.0]));
         assert!(pts.contains(&[0.0, 0.0, 5.0]));
@@ -113,7 +142,10 @@ mod tests {
 
     #[test]
     fn cruise_clears_the_tallest_building_on_the_way() {
-        let world = World::new(crate::world::tests::box_scene(&[([150.0, 100.0, 40.0], [10.0, 10.0, 40.0])]));
+        let world = World::new(crate::world::tests::box_scene(&[(
+            [150.0, 100.0, 40.0],
+            [10.0, 10.0, 40.0],
+        )]));
         let target = Instance {
             id: 2,
             kind: crate::scene::InstanceKind::Object,

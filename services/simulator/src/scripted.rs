@@ -2,7 +2,9 @@
 //! and the speed benchmark (and the benchmark's Oracle).
 
 use nalgebra::{Rotation3, Vector3};
-use openvln_schemas::{Action, AssistanceLevel, EpisodeResult, EpisodeSpec, Observation, UavState, Vec3, wrap_angle};
+use openvln_schemas::{
+    Action, AssistanceLevel, EpisodeResult, EpisodeSpec, Observation, UavState, Vec3, wrap_angle,
+};
 
 use crate::config::EpisodeConfig;
 use crate::env::{Env, SimError};
@@ -38,14 +40,20 @@ pub const STOP_RADIUS_M: f64 = 2.0;
 /// The next action towards the farthest reference point reachable within the action bounds.
 pub fn follow_reference(state: &UavState, path: &[Vec3], bounds: &EpisodeConfig) -> Action {
     let p = state.pose.position_vector();
-    let Some(end) = path.last().map(|e| Vector3::from(*e)) else { return Action::STOP };
+    let Some(end) = path.last().map(|e| Vector3::from(*e)) else {
+        return Action::STOP;
+    };
     if (end - p).norm() < STOP_RADIUS_M {
         return Action::STOP;
     }
     let nearest = path
         .iter()
         .enumerate()
-        .min_by(|a, b| (Vector3::from(*a.1) - p).norm_squared().total_cmp(&(Vector3::from(*b.1) - p).norm_squared()))
+        .min_by(|a, b| {
+            (Vector3::from(*a.1) - p)
+                .norm_squared()
+                .total_cmp(&(Vector3::from(*b.1) - p).norm_squared())
+        })
         .map_or(0, |(i, _)| i);
     let (h_max, v_max) = (bounds.max_horizontal_m * 0.95, bounds.max_vertical_m * 0.95);
     let reachable = |q: &Vector3<f64>| (q - p).xy().norm() <= h_max && (q.z - p.z).abs() <= v_max;
@@ -58,7 +66,11 @@ pub fn follow_reference(state: &UavState, path: &[Vec3], bounds: &EpisodeConfig)
                 let (mut lo, mut hi) = (0.0, 1.0);
                 for _ in 0..20 {
                     let mid = 0.5 * (lo + hi);
-                    if reachable(&(a + (q - a) * mid)) { lo = mid } else { hi = mid }
+                    if reachable(&(a + (q - a) * mid)) {
+                        lo = mid
+                    } else {
+                        hi = mid
+                    }
                 }
                 goal = Some(a + (q - a) * lo);
             }
@@ -70,10 +82,16 @@ pub fn follow_reference(state: &UavState, path: &[Vec3], bounds: &EpisodeConfig)
     // Off the path by more than one hop: head straight for the nearest point, within bounds.
     let goal = goal.unwrap_or_else(|| {
         let d = Vector3::from(path[nearest]) - p;
-        let scale = (h_max / d.xy().norm().max(1e-9)).min(v_max / d.z.abs().max(1e-9)).min(1.0);
+        let scale = (h_max / d.xy().norm().max(1e-9))
+            .min(v_max / d.z.abs().max(1e-9))
+            .min(1.0);
         p + d * scale
     });
     let offset = Rotation3::from_axis_angle(&Vector3::z_axis(), -state.pose.yaw) * (goal - p);
-    let yaw_change = if offset.xy().norm() > 2.0 { wrap_angle(offset.y.atan2(offset.x)) } else { 0.0 };
+    let yaw_change = if offset.xy().norm() > 2.0 {
+        wrap_angle(offset.y.atan2(offset.x))
+    } else {
+        0.0
+    };
     Action::fly(offset.x, offset.y, offset.z, yaw_change)
 }

@@ -4,9 +4,9 @@
 use std::io::Write;
 use std::process::{Command, Output, Stdio};
 
+use openvln_schemas::lines::MAX_LINE_BYTES;
 use openvln_simulator::city::{CityConfig, generate_scene};
 use openvln_simulator::route::scripted_episode;
-use openvln_schemas::lines::MAX_LINE_BYTES;
 use openvln_simulator::world::World;
 
 fn binary() -> Command {

@@ -40,12 +40,21 @@ pub struct Design {
 
 /// Splits a block into lots: one or two rows of lots along the block's long side, each lot
 /// facing a street, frontages drawn from `frontage`.
-pub fn lots(block: Rect, frontage: [f32; 2], whole_block_share: f32, rng: &mut ChaCha8Rng) -> Vec<Rect> {
+pub fn lots(
+    block: Rect,
+    frontage: [f32; 2],
+    whole_block_share: f32,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Rect> {
     if rng.random::<f32>() < whole_block_share {
         return vec![block];
     }
     let along_x = block.width() >= block.depth();
-    let (len, depth) = if along_x { (block.width(), block.depth()) } else { (block.depth(), block.width()) };
+    let (len, depth) = if along_x {
+        (block.width(), block.depth())
+    } else {
+        (block.depth(), block.width())
+    };
     let rows: Vec<(f32, f32)> = if depth >= 2.0 * (MIN_SIDE_M + 10.0) {
         let cut = depth * rng.random_range(0.4..0.6f32);
         vec![(0.0, cut), (cut, depth)]
@@ -68,9 +77,19 @@ pub fn lots(block: Rect, frontage: [f32; 2], whole_block_share: f32, rng: &mut C
             }
             let (a0, a1) = (s, (s + f).min(len));
             out.push(if along_x {
-                Rect::new(block.min[0] + a0, block.min[1] + d0, block.min[0] + a1, block.min[1] + d1)
+                Rect::new(
+                    block.min[0] + a0,
+                    block.min[1] + d0,
+                    block.min[0] + a1,
+                    block.min[1] + d1,
+                )
             } else {
-                Rect::new(block.min[0] + d0, block.min[1] + a0, block.min[0] + d1, block.min[1] + a1)
+                Rect::new(
+                    block.min[0] + d0,
+                    block.min[1] + a0,
+                    block.min[0] + d1,
+                    block.min[1] + a1,
+                )
             });
             s = a1;
         }
@@ -81,19 +100,39 @@ pub fn lots(block: Rect, frontage: [f32; 2], whole_block_share: f32, rng: &mut C
 /// A footprint inside `lot`, each side set back by a draw from `setback`; `None` if too small.
 pub fn footprint(lot: Rect, setback: [f32; 2], rng: &mut ChaCha8Rng) -> Option<Rect> {
     let mut m = || rng.random_range(setback[0]..=setback[1]);
-    let r = Rect::new(lot.min[0] + m(), lot.min[1] + m(), lot.max[0] - m(), lot.max[1] - m());
+    let r = Rect::new(
+        lot.min[0] + m(),
+        lot.min[1] + m(),
+        lot.max[0] - m(),
+        lot.max[1] - m(),
+    );
     (lot.contains(&r) && r.min_side() >= MIN_SIDE_M).then_some(r)
 }
 
 fn mass(r: &Rect, z0: f32, z1: f32, color: [u8; 3]) -> Primitive {
     let c = r.center();
     let half = [r.width() * 0.5, r.depth() * 0.5, (z1 - z0) * 0.5];
-    Primitive::upright(Shape::Cuboid { half_extents: half }, [c[0], c[1], z0 + half[2]], 0.0, color, 0)
+    Primitive::upright(
+        Shape::Cuboid { half_extents: half },
+        [c[0], c[1], z0 + half[2]],
+        0.0,
+        color,
+        0,
+    )
 }
 
 fn drum(center: [f32; 2], radius: f32, z0: f32, z1: f32, color: [u8; 3]) -> Primitive {
     let hh = (z1 - z0) * 0.5;
-    Primitive::upright(Shape::Cylinder { radius, half_height: hh }, [center[0], center[1], z0 + hh], 0.0, color, 0)
+    Primitive::upright(
+        Shape::Cylinder {
+            radius,
+            half_height: hh,
+        },
+        [center[0], center[1], z0 + hh],
+        0.0,
+        color,
+        0,
+    )
 }
 
 /// Designs a building of total height `h` on footprint `fp`.
@@ -107,12 +146,21 @@ pub fn design(
     rng: &mut ChaCha8Rng,
 ) -> Design {
     let c = facade.1;
-    let mut d = Design { parts: Vec::new(), roofs: Vec::new(), colour: facade.0 };
-    let fp = if program == Program::House { house_plot(fp, h, rng) } else { fp };
+    let mut d = Design {
+        parts: Vec::new(),
+        roofs: Vec::new(),
+        colour: facade.0,
+    };
+    let fp = if program == Program::House {
+        house_plot(fp, h, rng)
+    } else {
+        fp
+    };
     match program {
         Program::House if rng.random::<f32>() < gable_share && gabled(&mut d, fp, h, c, rng) => {}
         Program::Warehouse => warehouse(&mut d, fp, h, c, rng),
-        Program::City if h < 22.0 && rng.random::<f32>() < gable_share && gabled(&mut d, fp, h, c, rng) => {}
+        Program::City
+            if h < 22.0 && rng.random::<f32>() < gable_share && gabled(&mut d, fp, h, c, rng) => {}
         Program::City if rng.random::<f32>() < composite_share => composite(&mut d, fp, h, c, rng),
         _ => slab(&mut d, fp, h, c, rng),
     }
@@ -167,12 +215,18 @@ fn podium(d: &mut Design, fp: Rect, h: f32, c: [u8; 3], rng: &mut ChaCha8Rng) {
     let hp = (h * rng.random_range(0.15..0.3f32)).clamp(6.0, 16.0);
     d.parts.push(mass(&fp, 0.0, hp, shade(c, 0.9)));
     d.roofs.push((fp, hp));
-    let (kx, ky) = (rng.random_range(0.15..0.3f32), rng.random_range(0.15..0.3f32));
+    let (kx, ky) = (
+        rng.random_range(0.15..0.3f32),
+        rng.random_range(0.15..0.3f32),
+    );
     let tower = fp.shrink_xy(fp.width() * kx, fp.depth() * ky);
     if tower.width().max(tower.depth()) / tower.min_side() < 1.3 && rng.random::<f32>() < 0.35 {
         let r = tower.min_side() * 0.5;
         d.parts.push(drum(tower.center(), r, hp, h, c));
-        d.roofs.push((Rect::new(0.0, 0.0, r * 1.4, r * 1.4).centred_on(tower.center()), h));
+        d.roofs.push((
+            Rect::new(0.0, 0.0, r * 1.4, r * 1.4).centred_on(tower.center()),
+            h,
+        ));
     } else {
         d.parts.push(mass(&tower, hp, h, c));
         d.roofs.push((tower, h));
@@ -180,17 +234,26 @@ fn podium(d: &mut Design, fp: Rect, h: f32, c: [u8; 3], rng: &mut ChaCha8Rng) {
 }
 
 fn setback(d: &mut Design, fp: Rect, h: f32, c: [u8; 3], rng: &mut ChaCha8Rng) {
-    let tiers = if h >= 60.0 && fp.min_side() >= 30.0 { 3 } else { 2 };
+    let tiers = if h >= 60.0 && fp.min_side() >= 30.0 {
+        3
+    } else {
+        2
+    };
     let inset = fp.min_side() * rng.random_range(0.1..0.16f32);
     let cuts: Vec<f32> = if tiers == 3 {
-        vec![h * rng.random_range(0.3..0.45f32), h * rng.random_range(0.6..0.8f32), h]
+        vec![
+            h * rng.random_range(0.3..0.45f32),
+            h * rng.random_range(0.6..0.8f32),
+            h,
+        ]
     } else {
         vec![h * rng.random_range(0.45..0.7f32), h]
     };
     let mut z0 = 0.0;
     for (k, &z1) in cuts.iter().enumerate() {
         let r = fp.shrink(inset * k as f32);
-        d.parts.push(mass(&r, z0, z1, shade(c, 1.0 - 0.05 * k as f32)));
+        d.parts
+            .push(mass(&r, z0, z1, shade(c, 1.0 - 0.05 * k as f32)));
         d.roofs.push((r, z1));
         z0 = z1;
     }
@@ -201,20 +264,32 @@ fn l_shape(d: &mut Design, fp: Rect, h: f32, c: [u8; 3], rng: &mut ChaCha8Rng) {
     let a = rng.random_range(0.4..0.6f32);
     let b = rng.random_range(0.35..0.6f32);
     let (flip_x, flip_y) = (rng.random::<bool>(), rng.random::<bool>());
-    let cut_y = if flip_y { fp.max[1] - a * fp.depth() } else { fp.min[1] + a * fp.depth() };
+    let cut_y = if flip_y {
+        fp.max[1] - a * fp.depth()
+    } else {
+        fp.min[1] + a * fp.depth()
+    };
     let wing_a = if flip_y {
         Rect::new(fp.min[0], cut_y, fp.max[0], fp.max[1])
     } else {
         Rect::new(fp.min[0], fp.min[1], fp.max[0], cut_y)
     };
-    let (by0, by1) = if flip_y { (fp.min[1], cut_y) } else { (cut_y, fp.max[1]) };
+    let (by0, by1) = if flip_y {
+        (fp.min[1], cut_y)
+    } else {
+        (cut_y, fp.max[1])
+    };
     let wing_b = if flip_x {
         Rect::new(fp.max[0] - b * fp.width(), by0, fp.max[0], by1)
     } else {
         Rect::new(fp.min[0], by0, fp.min[0] + b * fp.width(), by1)
     };
     let h_low = (h * rng.random_range(0.4..1.0f32)).max(h.min(10.0));
-    let (ha, hb) = if rng.random::<bool>() { (h, h_low) } else { (h_low, h) };
+    let (ha, hb) = if rng.random::<bool>() {
+        (h, h_low)
+    } else {
+        (h_low, h)
+    };
     for (wing, hw) in [(wing_a, ha), (wing_b, hb)] {
         d.parts.push(mass(&wing, 0.0, hw, c));
         d.roofs.push((wing, hw));
@@ -224,7 +299,10 @@ fn l_shape(d: &mut Design, fp: Rect, h: f32, c: [u8; 3], rng: &mut ChaCha8Rng) {
 fn round(d: &mut Design, fp: Rect, h: f32, c: [u8; 3], rng: &mut ChaCha8Rng) {
     let r = fp.min_side() * 0.5 * rng.random_range(0.85..1.0f32);
     d.parts.push(drum(fp.center(), r, 0.0, h, c));
-    d.roofs.push((Rect::new(0.0, 0.0, r * 1.4, r * 1.4).centred_on(fp.center()), h));
+    d.roofs.push((
+        Rect::new(0.0, 0.0, r * 1.4, r * 1.4).centred_on(fp.center()),
+        h,
+    ));
 }
 
 /// A house-sized footprint inside `fp`: about as deep as the house is tall (so a 45-degree roof
@@ -233,7 +311,11 @@ fn round(d: &mut Design, fp: Rect, h: f32, c: [u8; 3], rng: &mut ChaCha8Rng) {
 fn house_plot(fp: Rect, h: f32, rng: &mut ChaCha8Rng) -> Rect {
     let span = h.clamp(MIN_SIDE_M, 14.0).min(fp.min_side());
     let long = (span * rng.random_range(1.1..1.6f32)).min(fp.width().max(fp.depth()));
-    let (w, d) = if fp.width() >= fp.depth() { (long, span) } else { (span, long) };
+    let (w, d) = if fp.width() >= fp.depth() {
+        (long, span)
+    } else {
+        (span, long)
+    };
     let x = fp.min[0] + rng.random::<f32>() * (fp.width() - w).max(0.0);
     let y = fp.min[1] + rng.random::<f32>() * (fp.depth() - d).max(0.0);
     Rect::new(x, y, x + w, y + d)
@@ -307,9 +389,16 @@ mod tests {
             let program = [Program::City, Program::House, Program::Warehouse][k % 3];
             let d = design(program, fp, h, FACADES[0], 0.7, 0.5, &mut rng);
             let b = Aabb::of_primitives(&d.parts);
-            assert!((b.max[2] - h).abs() < 1e-3, "{program:?}: top {} vs {h}", b.max[2]);
+            assert!(
+                (b.max[2] - h).abs() < 1e-3,
+                "{program:?}: top {} vs {h}",
+                b.max[2]
+            );
             assert!(b.min[2].abs() < 1e-4);
-            assert!(fp.shrink(-1e-3).contains(&b.footprint()), "{program:?} leaves its footprint");
+            assert!(
+                fp.shrink(-1e-3).contains(&b.footprint()),
+                "{program:?} leaves its footprint"
+            );
             for (roof, z) in &d.roofs {
                 assert!(fp.shrink(-1e-3).contains(roof) && *z <= h + 1e-3);
             }

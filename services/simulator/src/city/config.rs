@@ -92,7 +92,8 @@ pub const MAX_PRIMITIVES: u32 = 100_000;
 impl CityConfig {
     /// Checks every field, naming the first offending one.
     pub fn validate(&self) -> Result<(), CityError> {
-        let bad = |field: &'static str, reason: String| Err(CityError::InvalidConfig { field, reason });
+        let bad =
+            |field: &'static str, reason: String| Err(CityError::InvalidConfig { field, reason });
         // `contains` is false for NaN, so every check below also rejects non-finite values.
         let within = |v: f32, lo: f32, hi: f32| (lo..=hi).contains(&v);
         if !within(self.street_width_m, 4.0, MAX_STREET_M) {
@@ -107,7 +108,10 @@ impl CityConfig {
         if !within(self.sidewalk_width_m, 0.0, self.street_width_m / 4.0) {
             return bad(
                 "sidewalk_width_m",
-                format!("must be in [0, street_width_m / 4], got {}", self.sidewalk_width_m),
+                format!(
+                    "must be in [0, street_width_m / 4], got {}",
+                    self.sidewalk_width_m
+                ),
             );
         }
         if !within(self.block_size_m, MIN_BLOCK_M, MAX_BLOCK_M) {
@@ -141,15 +145,24 @@ impl CityConfig {
             );
         }
         if lo > hi {
-            return bad("building_height_m", format!("minimum {lo} exceeds maximum {hi}"));
+            return bad(
+                "building_height_m",
+                format!("minimum {lo} exceeds maximum {hi}"),
+            );
         }
-        for (field, v) in [("park_fraction", self.park_fraction), ("square_fraction", self.square_fraction)] {
+        for (field, v) in [
+            ("park_fraction", self.park_fraction),
+            ("square_fraction", self.square_fraction),
+        ] {
             if !within(v, 0.0, 0.6) {
                 return bad(field, format!("must be in [0, 0.6], got {v}"));
             }
         }
         if self.park_fraction + self.square_fraction > 0.8 {
-            return bad("square_fraction", "park and square fractions together exceed 0.8".to_string());
+            return bad(
+                "square_fraction",
+                "park and square fractions together exceed 0.8".to_string(),
+            );
         }
         if !within(self.park_tree_density_per_ha, 0.0, MAX_TREES_PER_HA) {
             return bad(
@@ -161,7 +174,13 @@ impl CityConfig {
             );
         }
         if !within(self.ground_margin_m, 0.0, MAX_MARGIN_M) {
-            return bad("ground_margin_m", format!("must be in [0, {MAX_MARGIN_M}], got {}", self.ground_margin_m));
+            return bad(
+                "ground_margin_m",
+                format!(
+                    "must be in [0, {MAX_MARGIN_M}], got {}",
+                    self.ground_margin_m
+                ),
+            );
         }
         if !(1000..=MAX_PRIMITIVES).contains(&self.max_primitives) {
             return bad(

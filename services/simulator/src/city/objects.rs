@@ -16,8 +16,13 @@ use super::scene_set::MapParams;
 use crate::scene::Placement;
 
 /// Placement order matching [`MapParams::placement_weights`].
-const PLACEMENTS: [Placement; 5] =
-    [Placement::Roof, Placement::Street, Placement::Park, Placement::Square, Placement::Waterfront];
+const PLACEMENTS: [Placement; 5] = [
+    Placement::Roof,
+    Placement::Street,
+    Placement::Park,
+    Placement::Square,
+    Placement::Waterfront,
+];
 /// Attempts per category in the variety pass.
 const VARIETY_TRIES: usize = 16;
 /// Attempts per requested object in the filling pass.
@@ -25,7 +30,8 @@ const FILL_TRIES: usize = 12;
 
 /// Whether any area can take `cat` at `placement`.
 fn servable(cat: &Category, placement: Placement, areas: &Areas) -> bool {
-    cat.allows(placement) && AreaKind::serving(placement, cat.footing).is_some_and(|k| !areas.of(k).is_empty())
+    cat.allows(placement)
+        && AreaKind::serving(placement, cat.footing).is_some_and(|k| !areas.of(k).is_empty())
 }
 
 fn weighted<'a, T>(items: &'a [(T, f32)], rng: &mut ChaCha8Rng) -> Option<&'a T> {
@@ -61,7 +67,10 @@ pub fn populate(
     }
     for &ci in &order {
         let cat = &cats[ci];
-        let options: Vec<Placement> = PLACEMENTS.into_iter().filter(|&pl| servable(cat, pl, areas)).collect();
+        let options: Vec<Placement> = PLACEMENTS
+            .into_iter()
+            .filter(|&pl| servable(cat, pl, areas))
+            .collect();
         if options.is_empty() {
             continue;
         }
@@ -105,8 +114,12 @@ pub fn populate(
             return placed;
         }
         tries += 1;
-        let Some(&k) = weighted(&by_placement, rng) else { break };
-        let Some(&ci) = weighted(&pools[k], rng) else { continue };
+        let Some(&k) = weighted(&by_placement, rng) else {
+            break;
+        };
+        let Some(&ci) = weighted(&pools[k], rng) else {
+            continue;
+        };
         if try_place(&cats[ci], PLACEMENTS[k], areas, occ, out, budget, rng) {
             placed += 1;
         }
@@ -136,14 +149,29 @@ pub fn plant_trees(
         .filter(|c| c.group == Group::Tree && c.allows(Placement::Park))
         .map(|c| (c, c.weight))
         .collect();
-    let plan = [(AreaKind::Park, p.park_tree_density_per_ha), (AreaKind::Garden, p.garden_tree_density_per_ha)];
+    let plan = [
+        (AreaKind::Park, p.park_tree_density_per_ha),
+        (AreaKind::Garden, p.garden_tree_density_per_ha),
+    ];
     // Thin every area evenly when the primitive budget cannot take all trees, rather than
     // leaving the last parks bare.
-    let hectares = |kind| areas.of(kind).iter().map(|a| a.rect.area() / 10_000.0).sum::<f32>();
-    let wanted: f32 = plan.iter().map(|&(kind, density)| hectares(kind) * density).sum();
+    let hectares = |kind| {
+        areas
+            .of(kind)
+            .iter()
+            .map(|a| a.rect.area() / 10_000.0)
+            .sum::<f32>()
+    };
+    let wanted: f32 = plan
+        .iter()
+        .map(|&(kind, density)| hectares(kind) * density)
+        .sum();
     let weight: f32 = trees.iter().map(|t| t.1).sum();
-    let parts_per_tree =
-        trees.iter().map(|(c, w)| c.model(c.palette[0].1).parts.len() as f32 * w).sum::<f32>() / weight.max(1e-6);
+    let parts_per_tree = trees
+        .iter()
+        .map(|(c, w)| c.model(c.palette[0].1).parts.len() as f32 * w)
+        .sum::<f32>()
+        / weight.max(1e-6);
     let room = budget.max_primitives.saturating_sub(out.primitive_count()) as f32 / parts_per_tree;
     let thin = if wanted > room { room / wanted } else { 1.0 };
     let mut planted = 0;
@@ -151,7 +179,9 @@ pub fn plant_trees(
         for area in areas.of(kind) {
             let wanted = (area.rect.area() / 10_000.0 * density * thin).floor() as usize;
             for _ in 0..wanted {
-                let Some(cat) = weighted(&trees, rng) else { return planted };
+                let Some(cat) = weighted(&trees, rng) else {
+                    return planted;
+                };
                 if (0..3).any(|_| try_place_on(cat, Placement::Park, area, occ, out, budget, rng)) {
                     planted += 1;
                 }

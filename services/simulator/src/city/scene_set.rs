@@ -71,7 +71,14 @@ pub fn is_unseen_map(id: u32) -> bool {
 }
 
 fn check_id(id: u32) -> Result<(), CityError> {
-    if id < SCENE_COUNT { Ok(()) } else { Err(CityError::UnknownScene { id, count: SCENE_COUNT }) }
+    if id < SCENE_COUNT {
+        Ok(())
+    } else {
+        Err(CityError::UnknownScene {
+            id,
+            count: SCENE_COUNT,
+        })
+    }
 }
 
 /// The style of map `id`.
@@ -248,14 +255,18 @@ mod tests {
     #[test]
     fn training_maps_differ_in_their_parameters() {
         let cfg = CityConfig::default();
-        let all: Vec<MapParams> = (0..TRAINING_SCENE_COUNT).map(|id| map_params(id, &cfg).unwrap()).collect();
+        let all: Vec<MapParams> = (0..TRAINING_SCENE_COUNT)
+            .map(|id| map_params(id, &cfg).unwrap())
+            .collect();
         for (i, a) in all.iter().enumerate() {
             for b in &all[i + 1..] {
                 assert!(a.block_size_m != b.block_size_m || a.height_skew != b.height_skew);
             }
         }
         let blocks: Vec<f32> = all.iter().map(|p| p.block_size_m).collect();
-        let (min, max) = blocks.iter().fold((f32::MAX, 0f32), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+        let (min, max) = blocks
+            .iter()
+            .fold((f32::MAX, 0f32), |(lo, hi), &v| (lo.min(v), hi.max(v)));
         assert!(max / min > 1.5, "block sizes {min}..{max}");
         assert!(all.iter().any(|p| p.height_m[1] >= 149.9));
     }
@@ -264,7 +275,10 @@ mod tests {
     fn seeds_depend_on_id_and_base_seed() {
         let cfg = CityConfig::default();
         assert_ne!(scene_seed(0, &cfg), scene_seed(1, &cfg));
-        let other = CityConfig { seed: 1, ..Default::default() };
+        let other = CityConfig {
+            seed: 1,
+            ..Default::default()
+        };
         assert_ne!(scene_seed(0, &cfg), scene_seed(0, &other));
     }
 }

@@ -190,7 +190,8 @@ impl SimConfig {
         path: Option<&Path>,
         env: impl IntoIterator<Item = (String, String)>,
     ) -> Result<Self, ConfigError> {
-        let (config, origin) = overrides::load::<SimConfig>(path, ENV_PREFIX, env, toml::Table::new())?;
+        let (config, origin) =
+            overrides::load::<SimConfig>(path, ENV_PREFIX, env, toml::Table::new())?;
         config.validate().map_err(|e| ConfigError::Invalid {
             origin: origin.of(&e.field),
             message: e.to_string(),

@@ -70,7 +70,10 @@ impl Origin {
             o.path.len() <= field.len() && o.path.iter().zip(&field).all(|(a, b)| a == b)
         };
         if let Some(o) = self.overrides.iter().rfind(sets) {
-            return Source::Environment { var: &o.key, value: &o.raw };
+            return Source::Environment {
+                var: &o.key,
+                value: &o.raw,
+            };
         }
         let mut table = Some(&self.file);
         for (i, key) in field.iter().enumerate() {
@@ -126,12 +129,16 @@ pub fn load_over_defaults<T: Serialize + DeserializeOwned>(
     prefix: &str,
     env: impl IntoIterator<Item = (String, String)>,
 ) -> Result<(T, Origin), ConfigError> {
-    let toml::Value::Table(defaults) = toml::Value::try_from(defaults).map_err(|e| ConfigError::Invalid {
-        origin: "defaults".into(),
-        message: e.to_string(),
-    })?
+    let toml::Value::Table(defaults) =
+        toml::Value::try_from(defaults).map_err(|e| ConfigError::Invalid {
+            origin: "defaults".into(),
+            message: e.to_string(),
+        })?
     else {
-        return Err(ConfigError::Invalid { origin: "defaults".into(), message: "do not serialise to a table".into() });
+        return Err(ConfigError::Invalid {
+            origin: "defaults".into(),
+            message: "do not serialise to a table".into(),
+        });
     };
     load(path, prefix, env, defaults)
 }
