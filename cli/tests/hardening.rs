@@ -2,6 +2,7 @@
 //! it either gives a clear error (exit 1, the message once, no backtrace, no colour codes) or a
 //! correct result, and that an evaluation keeps, resumes and refuses data as documented.
 
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
@@ -12,7 +13,7 @@ use openvln_benchmark::store::write_dataset;
 use openvln_schemas::{EndReason, EpisodeResult, EpisodeSpec, Split, jsonl};
 use openvln_simulator::config::SimConfig;
 
-fn openvln(args: &[&str], env: &[(&str, &str)]) -> Output {
+fn openvln(args: &[impl AsRef<OsStr>], env: &[(&str, &str)]) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_openvln"));
     c.args(args)
         .env("RUST_BACKTRACE", "1")
@@ -21,6 +22,17 @@ fn openvln(args: &[&str], env: &[(&str, &str)]) -> Output {
         c.env(k, v);
     }
     c.output().expect("runs openvln")
+}
+
+/// `eval --policy oracle --data DATA` followed by `extra`.
+fn oracle_eval(data: &Path, extra: &[&str]) -> Vec<String> {
+    let mut args = owned(&["eval", "--policy", "oracle", "--data", s(data)]);
+    args.extend(owned(extra));
+    args
+}
+
+fn owned(args: &[&str]) -> Vec<String> {
+    args.iter().map(|a| a.to_string()).collect()
 }
 
 /// The error text of a failed run, checked for the general rules.
@@ -108,19 +120,11 @@ fn evaluation_keeps_resumes_and_refuses() {
     let data = dataset(&d, episodes().to_vec());
     let out = d.join("eval");
     let eval = |extra: &[&str]| {
-        let mut a = vec![
-            "eval",
-            "--policy",
-            "oracle",
-            "--data",
-            s(&data),
-            "--out",
-            s(&out),
-        ];
+        let mut a = oracle_eval(&data, &["--out", s(&out)]);
         if !extra.contains(&"--episodes") {
-            a.extend(["--episodes", "2"]);
+            a.extend(owned(&["--episodes", "2"]));
         }
-        a.extend_from_slice(extra);
+        a.extend(owned(extra));
         openvln(&a, &[])
     };
     ok(&eval(&[]));
@@ -174,18 +178,7 @@ fn bad_inputs_are_refused_before_anything_flies() {
     bad[1].reference_path[1] = [1e300, 0.0, 10.0];
     let data = dataset(&d, bad);
     let out = d.join("eval");
-    let e = error_of(&openvln(
-        &[
-            "eval",
-            "--policy",
-            "oracle",
-            "--data",
-            s(&data),
-            "--out",
-            s(&out),
-        ],
-        &[],
-    ));
+    let e = error_of(&openvln(&oracle_eval(&data, &["--out", s(&out)]), &[]));
     assert!(
         e.contains("test_seen.jsonl:2") && e.contains("flight volume"),
         "{e}"
@@ -193,126 +186,54 @@ fn bad_inputs_are_refused_before_anything_flies() {
     assert!(!out.exists(), "nothing written before the input is valid");
 
     let good = dataset(&scratch("refuse-good"), episodes().to_vec());
+    let episodes_file = good.join("test_seen.jsonl");
+    let (new, v, sft) = (d.join("new"), d.join("v"), d.join("sft"));
     for (args, want) in [
         (
-            vec![
-                "eval",
-                "--policy",
-                "oracle",
-                "--data",
-                s(&good),
-                "--out",
-                s(&good),
-            ],
+            oracle_eval(&good, &["--out", s(&good)]),
             "same path as --data",
         ),
         (
-            vec![
-                "eval",
-                "--policy",
-                "oracle",
-                "--data",
-                s(&good),
-                "--out",
-                s(good.parent().unwrap()),
-            ],
+            oracle_eval(&good, &["--out", s(good.parent().unwrap())]),
             "contains --data",
         ),
         (
-            vec![
-                "eval",
-                "--policy",
-                "oracle",
-                "--data",
-                s(&good),
-                "--name",
-                "../../escaped",
-            ],
+            oracle_eval(&good, &["--name", "../../escaped"]),
             "contains '/'",
         ),
+        (oracle_eval(&good, &["--name", ""]), "is empty"),
         (
-            vec![
-                "eval",
-                "--policy",
-                "oracle",
-                "--data",
-                s(&good),
-                "--name",
-                "",
-            ],
-            "is empty",
-        ),
-        (
-            vec![
-                "eval",
-                "--policy",
-                "oracle",
-                "--data",
-                s(&good),
-                "--episodes",
-                "0",
-            ],
+            oracle_eval(&good, &["--episodes", "0"]),
             "--episodes <EPISODES>': must be at least 1",
         ),
+        (oracle_eval(&good, &["--seed", "-1"]), "invalid value '-1'"),
         (
-            vec![
-                "eval",
-                "--policy",
-                "oracle",
-                "--data",
-                s(&good),
-                "--seed",
-                "-1",
-            ],
-            "invalid value '-1'",
-        ),
-        (
-            vec![
-                "dataset",
-                "generate",
-                "--out",
-                s(&d.join("new")),
-                "--fraction",
-                "1.5",
-            ],
+            owned(&["dataset", "generate", "--out", s(&new), "--fraction", "1.5"]),
             "--fraction",
         ),
         (
-            vec![
-                "dataset",
-                "generate",
-                "--out",
-                s(&d.join("new")),
-                "--seed",
-                "-1",
-            ],
+            owned(&["dataset", "generate", "--out", s(&new), "--seed", "-1"]),
             "invalid value '-1'",
         ),
         (
-            vec![
+            owned(&[
                 "dataset",
                 "partition",
                 "--episodes",
-                s(&good.join("test_seen.jsonl")),
+                s(&episodes_file),
                 "--fraction",
                 "0.5",
                 "--out",
-                s(&good.join("test_seen.jsonl")),
-            ],
+                s(&episodes_file),
+            ]),
             "same path",
         ),
         (
-            vec![
-                "eval",
-                "--policy",
-                "oracle",
-                "--data",
-                s(&d.join("missing")),
-            ],
+            oracle_eval(&d.join("missing"), &[]),
             "summary.json is missing",
         ),
         (
-            vec![
+            owned(&[
                 "train",
                 "rl",
                 "--data",
@@ -320,21 +241,14 @@ fn bad_inputs_are_refused_before_anything_flies() {
                 "--policy",
                 s(&d),
                 "--value",
-                s(&d.join("v")),
+                s(&v),
                 "--out",
-                s(&d.join("v")),
-            ],
+                s(&v),
+            ]),
             "same path as --value",
         ),
         (
-            vec![
-                "train",
-                "sft",
-                "--data",
-                s(&good),
-                "--out",
-                s(&d.join("sft")),
-            ],
+            owned(&["train", "sft", "--data", s(&good), "--out", s(&sft)]),
             "lists no train.jsonl",
         ),
     ] {
@@ -342,7 +256,7 @@ fn bad_inputs_are_refused_before_anything_flies() {
         assert!(e.contains(want), "{args:?}: want {want:?}, got {e}");
     }
     assert!(
-        !d.join("new").exists(),
+        !new.exists(),
         "a bad --fraction is refused before generation"
     );
     // A cause that the message already states is not repeated.
@@ -357,33 +271,18 @@ fn bad_inputs_are_refused_before_anything_flies() {
         ("OPENVLN_TRAIN__SFT__BATCH_SIZE", "0", "sft.batch_size = 0"),
     ] {
         let e = error_of(&openvln(
-            &[
-                "train",
-                "sft",
-                "--data",
-                s(&good),
-                "--out",
-                s(&d.join("sft")),
-            ],
+            &["train", "sft", "--data", s(&good), "--out", s(&sft)],
             &[(var, value)],
         ));
         assert!(e.contains(want) && e.contains(var), "{var}={value}: {e}");
-        assert!(!d.join("sft").exists(), "nothing trained or saved");
+        assert!(!sft.exists(), "nothing trained or saved");
     }
     // A file of the dataset changed after generation.
     let mut other = episodes().to_vec();
     other.truncate(2);
     jsonl::write(&good.join("test_seen.jsonl"), &other).unwrap();
     let e = error_of(&openvln(
-        &[
-            "eval",
-            "--policy",
-            "oracle",
-            "--data",
-            s(&good),
-            "--out",
-            s(&d.join("o")),
-        ],
+        &oracle_eval(&good, &["--out", s(&d.join("o"))]),
         &[],
     ));
     assert!(e.contains("does not match summary.json"), "{e}");
