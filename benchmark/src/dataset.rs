@@ -10,11 +10,11 @@ use std::collections::BTreeMap;
 
 use nalgebra::Vector3;
 use openvln_schemas::{EpisodeSpec, Pose, Split, TargetObject, Vec3};
-use openvln_simulator::city::{Group, category, generate_scene, held_out_categories, is_held_out};
-use openvln_simulator::config::SimConfig;
-use openvln_simulator::planner::Obstacles;
-use openvln_simulator::scene::{Instance, InstanceKind, Scene};
-use openvln_simulator::world::World;
+use openvln_world::city::{Group, category, generate_scene, held_out_categories, is_held_out};
+use openvln_world::config::SimConfig;
+use openvln_world::planner::Obstacles;
+use openvln_world::scene::{Instance, InstanceKind, Scene};
+use openvln_world::world::World;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -105,7 +105,7 @@ pub enum DatasetError {
     #[error("invalid dataset setting {field}: {reason}")]
     InvalidConfig { field: &'static str, reason: String },
     #[error(transparent)]
-    Scene(#[from] openvln_simulator::city::CityError),
+    Scene(#[from] openvln_world::city::CityError),
     #[error("scene {scene}: cannot build the occupancy grid: {message}")]
     Grid { scene: u32, message: String },
     #[error(
@@ -191,7 +191,7 @@ fn open_ground(world: &World, x: f64, y: f64) -> Option<f64> {
     const TOP: f64 = 1000.0;
     let from = Vector3::new(x, y, TOP);
     let ray = rapier3d::prelude::Ray::new(
-        openvln_simulator::world::glam_vec(&from),
+        openvln_world::world::glam_vec(&from),
         rapier3d::glamx::Vec3::new(0.0, 0.0, -1.0),
     );
     let (hit, toi) = world

@@ -11,8 +11,8 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use openvln_schemas::{EpisodeSpec, Vec3, check_name, jsonl};
-use openvln_simulator::city::SCENE_COUNT;
-use openvln_simulator::config::SimConfig;
+use openvln_world::city::SCENE_COUNT;
+use openvln_world::config::SimConfig;
 
 use openvln_measures::PathLength;
 

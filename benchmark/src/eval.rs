@@ -1,10 +1,13 @@
 //! The evaluation harness: flies a policy over episodes in parallel on all cores and returns one
 //! [`EpisodeResult`] per episode, in input order.
 
-use openvln_schemas::{Action, AssistanceLevel, EpisodeResult, EpisodeSpec};
-use openvln_simulator::config::{EpisodeConfig, SimConfig};
-use openvln_simulator::env::{Env, SimError};
-use rayon::prelude::*;
+use openvln_schemas::{
+    Action, AssistanceLevel, EpisodeResult, EpisodeSpec, EpisodeStart, Observation,
+};
+use openvln_world::config::{EpisodeConfig, SimConfig};
+use openvln_world::driver::by_scene;
+use openvln_world::env::{Env, SimError};
+use openvln_world::episode_loop::{Decision, Pilot, fly};
 
 use crate::policy::{Policy, PolicyError, PolicyFactory};
 
@@ -63,19 +66,27 @@ pub fn run_episode(
     level: AssistanceLevel,
     seed: u64,
 ) -> Result<EpisodeResult, SimError> {
-    policy.reset(spec, seed);
-    let bounds = env.config().episode.clone();
-    let mut obs = env.reset(spec.clone(), level)?;
-    loop {
-        let action = match policy.act(&obs).and_then(|a| clamp_action(a, &bounds)) {
-            Ok(a) => a,
-            Err(e) => return env.end_with_policy_error(e.0),
-        };
-        let out = env.step(action)?;
-        if out.done {
-            return env.result();
-        }
-        obs = out.observation;
+    policy.reset(&EpisodeStart::of(spec, level, seed));
+    fly(env, spec.clone(), level, &mut PolicyPilot(policy))
+}
+
+/// A harness policy as the episode loop's pilot: its actions clamped to the simulator's bounds,
+/// its failures ending the episode.
+struct PolicyPilot<'a>(&'a mut dyn Policy);
+
+impl Pilot for PolicyPilot<'_> {
+    type Error = SimError;
+
+    fn act(&mut self, env: &Env, observation: &Observation) -> Result<Decision, SimError> {
+        let bounds = &env.config().episode;
+        let action = self
+            .0
+            .act(observation)
+            .and_then(|a| clamp_action(a, bounds));
+        Ok(match action {
+            Ok(action) => Decision::Act(action),
+            Err(e) => Decision::Fail(e.0),
+        })
     }
 }
 
@@ -109,46 +120,43 @@ pub fn evaluate(
     seed: u64,
     on_done: &(dyn Fn(&EpisodeResult) -> Result<(), String> + Sync),
 ) -> Evaluation {
-    let mut order: Vec<usize> = (0..episodes.len()).collect();
-    order.sort_by_key(|&i| (episodes[i].scene, i));
-    let mut outcomes: Vec<(usize, Result<EpisodeResult, EvalError>)> = order
-        .par_iter()
-        .with_min_len(4)
-        .map_init(
-            || (Env::new(config.clone()), factory.make()),
-            |(env, policy), &i| {
-                let spec = &episodes[i];
-                let fail = |source| EvalError::Episode {
+    let flown = by_scene(
+        config,
+        episodes,
+        4,
+        || factory.make(),
+        |env, policy, i| {
+            let spec = &episodes[i];
+            let seed = episode_seed(&spec.id, seed);
+            let outcome = run_episode(env, policy.as_mut(), spec, level, seed)
+                .map_err(|source| EvalError::Episode {
                     episode: spec.id.clone(),
                     source,
-                };
-                let outcome = env
-                    .as_mut()
-                    .map_err(|e| fail(SimError::InvalidAction(e.to_string())))
-                    .and_then(|env| {
-                        run_episode(
-                            env,
-                            policy.as_mut(),
-                            spec,
-                            level,
-                            episode_seed(&spec.id, seed),
-                        )
-                        .map_err(fail)
-                    })
-                    .and_then(|r| {
-                        on_done(&r).map_err(|message| EvalError::Record {
-                            episode: spec.id.clone(),
-                            message,
-                        })?;
-                        Ok(r)
-                    });
-                (i, outcome)
-            },
-        )
-        .collect();
-    outcomes.sort_by_key(|(i, _)| *i);
+                })
+                .and_then(|r| {
+                    on_done(&r).map_err(|message| EvalError::Record {
+                        episode: spec.id.clone(),
+                        message,
+                    })?;
+                    Ok(r)
+                });
+            Ok::<_, SimError>(outcome)
+        },
+    );
+    // Without an environment (the config cannot build one) no episode flies.
+    let outcomes = flown.unwrap_or_else(|source| {
+        episodes
+            .iter()
+            .map(|spec| {
+                Err(EvalError::Episode {
+                    episode: spec.id.clone(),
+                    source: source.clone(),
+                })
+            })
+            .collect()
+    });
     let (mut results, mut failures) = (Vec::new(), Vec::new());
-    for (_, o) in outcomes {
+    for o in outcomes {
         match o {
             Ok(r) => results.push(r),
             Err(e) => failures.push(e),

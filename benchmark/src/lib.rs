@@ -6,6 +6,7 @@ pub mod episodes;
 pub mod eval;
 pub mod expert;
 pub mod instruction;
+pub mod leases;
 pub mod partition;
 pub mod policy;
 pub mod report;

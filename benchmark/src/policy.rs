@@ -1,11 +1,16 @@
 //! Policies the evaluation harness can fly. Learned policies implement the same trait.
 //!
-//! A policy sees the episode spec at reset. Only [`Oracle`] may read its reference path and target;
-//! every other policy must act from observations (images, state, instruction, hint) alone.
+//! A policy sees an [`EpisodeStart`] at reset (instruction, start pose, id, seed), never the
+//! episode spec: only [`Oracle`], which its factory hands the reference paths, reads privileged
+//! data. Every other policy acts from observations (images, state, instruction, hint) alone, which
+//! is what lets a policy run as a service in another process or language.
 
-use openvln_schemas::{Action, EpisodeSpec, Observation, Vec3};
-use openvln_simulator::config::EpisodeConfig;
-use openvln_simulator::scripted::follow_reference;
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use openvln_schemas::{Action, EpisodeSpec, EpisodeStart, Observation, Vec3};
+use openvln_world::config::EpisodeConfig;
+use openvln_world::scripted::follow_reference;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -23,14 +28,20 @@ impl PolicyError {
 
 /// A navigation policy: one instance flies one episode at a time.
 pub trait Policy: Send {
-    /// Called before each episode; `seed` makes stochastic policies reproducible per episode.
-    fn reset(&mut self, spec: &EpisodeSpec, seed: u64);
+    /// Called before each episode; `start.seed` makes stochastic policies reproducible per episode.
+    fn reset(&mut self, start: &EpisodeStart);
     /// The next action, or why there is none (never a STOP in place of an error).
     fn act(&mut self, observation: &Observation) -> Result<Action, PolicyError>;
+    /// The log-probability of the last action [`Policy::act`] returned under the policy's
+    /// distribution, for a stochastic policy that samples from one and computes it; `None` for a
+    /// deterministic one (or one acting with its distribution's mode).
+    fn log_prob(&self) -> Option<f64> {
+        None
+    }
 }
 
-/// Makes one policy per worker thread.
-pub trait PolicyFactory: Sync {
+/// Makes one policy per worker thread (and is handed to the policy service's batching thread).
+pub trait PolicyFactory: Send + Sync {
     fn name(&self) -> String;
     fn make(&self) -> Box<dyn Policy>;
 }
@@ -54,8 +65,8 @@ impl RandomPolicy {
 }
 
 impl Policy for RandomPolicy {
-    fn reset(&mut self, _spec: &EpisodeSpec, seed: u64) {
-        self.rng = ChaCha8Rng::seed_from_u64(seed);
+    fn reset(&mut self, start: &EpisodeStart) {
+        self.rng = ChaCha8Rng::seed_from_u64(start.seed);
     }
 
     fn act(&mut self, _observation: &Observation) -> Result<Action, PolicyError> {
@@ -95,38 +106,60 @@ impl Default for FixedPolicy {
 }
 
 impl Policy for FixedPolicy {
-    fn reset(&mut self, _spec: &EpisodeSpec, _seed: u64) {}
+    fn reset(&mut self, _start: &EpisodeStart) {}
     fn act(&mut self, _observation: &Observation) -> Result<Action, PolicyError> {
         Ok(self.action)
     }
 }
 
+/// Reference paths by episode id: the privileged data only the oracle reads.
+pub type ReferencePaths = Arc<HashMap<String, Vec<Vec3>>>;
+
+/// The reference paths of `episodes`.
+pub fn reference_paths(episodes: &[EpisodeSpec]) -> ReferencePaths {
+    Arc::new(
+        episodes
+            .iter()
+            .map(|e| (e.id.clone(), e.reference_path.clone()))
+            .collect(),
+    )
+}
+
 /// Follows the episode's reference path and stops at its end. It validates world, planner and
-/// metrics together: it should reach close to 100% SR.
+/// metrics together: it should reach close to 100% SR. It is privileged (it reads the reference
+/// paths), so it runs in-process only.
 pub struct Oracle {
     bounds: EpisodeConfig,
-    path: Vec<Vec3>,
+    paths: ReferencePaths,
+    /// The current episode's path; `None` when the episode is not among `paths`.
+    path: Option<Vec<Vec3>>,
+    episode: String,
 }
 
 impl Oracle {
-    pub fn new(bounds: EpisodeConfig) -> Self {
+    pub fn new(bounds: EpisodeConfig, paths: ReferencePaths) -> Self {
         Self {
             bounds,
-            path: Vec::new(),
+            paths,
+            path: None,
+            episode: String::new(),
         }
     }
 }
 
 impl Policy for Oracle {
-    fn reset(&mut self, spec: &EpisodeSpec, _seed: u64) {
-        self.path = spec.reference_path.clone();
+    fn reset(&mut self, start: &EpisodeStart) {
+        self.path = self.paths.get(&start.episode_id).cloned();
+        self.episode = start.episode_id.clone();
     }
     fn act(&mut self, observation: &Observation) -> Result<Action, PolicyError> {
-        Ok(follow_reference(
-            &observation.state,
-            &self.path,
-            &self.bounds,
-        ))
+        let path = self.path.as_ref().ok_or_else(|| {
+            PolicyError(format!(
+                "the oracle has no reference path for episode '{}'",
+                self.episode
+            ))
+        })?;
+        Ok(follow_reference(&observation.state, path, &self.bounds))
     }
 }
 
@@ -155,6 +188,23 @@ impl std::str::FromStr for Builtin {
 pub struct BuiltinFactory {
     pub kind: Builtin,
     pub bounds: EpisodeConfig,
+    /// What the oracle follows (empty for the other policies).
+    pub paths: ReferencePaths,
+}
+
+impl BuiltinFactory {
+    /// `episodes` are the ones the oracle may be asked to fly (the others need none).
+    pub fn new(kind: Builtin, bounds: EpisodeConfig, episodes: &[EpisodeSpec]) -> Self {
+        let paths = match kind {
+            Builtin::Oracle => reference_paths(episodes),
+            _ => ReferencePaths::default(),
+        };
+        Self {
+            kind,
+            bounds,
+            paths,
+        }
+    }
 }
 
 impl PolicyFactory for BuiltinFactory {
@@ -165,7 +215,7 @@ impl PolicyFactory for BuiltinFactory {
         match self.kind {
             Builtin::Random => Box::new(RandomPolicy::new(self.bounds.clone())),
             Builtin::Fixed => Box::new(FixedPolicy::default()),
-            Builtin::Oracle => Box::new(Oracle::new(self.bounds.clone())),
+            Builtin::Oracle => Box::new(Oracle::new(self.bounds.clone(), self.paths.clone())),
         }
     }
 }
@@ -205,9 +255,10 @@ mod tests {
     fn random_actions_are_within_bounds_and_reproducible() {
         let bounds = EpisodeConfig::default();
         let mut p = RandomPolicy::new(bounds.clone());
-        p.reset(&spec(), 3);
+        let start = EpisodeStart::of(&spec(), Default::default(), 3);
+        p.reset(&start);
         let a: Vec<Action> = (0..200).map(|_| p.act(&obs()).unwrap()).collect();
-        p.reset(&spec(), 3);
+        p.reset(&start);
         let b: Vec<Action> = (0..200).map(|_| p.act(&obs()).unwrap()).collect();
         assert_eq!(a, b);
         for x in a.iter().filter(|x| !x.stop) {
@@ -221,9 +272,13 @@ mod tests {
 
     #[test]
     fn oracle_heads_along_the_reference_path() {
-        let mut p = Oracle::new(EpisodeConfig::default());
-        p.reset(&spec(), 0);
+        let mut p = Oracle::new(EpisodeConfig::default(), reference_paths(&[spec()]));
+        p.reset(&EpisodeStart::of(&spec(), Default::default(), 0));
         let a = p.act(&obs()).unwrap();
+        let mut other = spec();
+        other.id = "elsewhere".into();
+        p.reset(&EpisodeStart::of(&other, Default::default(), 0));
+        assert!(p.act(&obs()).is_err(), "no path, no guess");
         assert!(!a.stop && a.forward > 0.0 && a.up > 0.0);
         assert_eq!("ORACLE".parse::<Builtin>(), Ok(Builtin::Oracle));
         assert!("cma".parse::<Builtin>().is_err());

@@ -1,7 +1,7 @@
 //! The benchmark's splits and their sizes, mirroring TravelUAV / OpenVLN.
 
 use openvln_schemas::Split;
-use openvln_simulator::city::{SCENE_COUNT, TRAINING_SCENE_COUNT};
+use openvln_world::city::{SCENE_COUNT, TRAINING_SCENE_COUNT};
 use serde::{Deserialize, Serialize};
 
 /// Full scale mirrors the paper's counts; small is about a twentieth, for tests and quick runs.

@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use openvln_schemas::{EpisodeSpec, jsonl};
-use openvln_simulator::config::SimConfig;
+use openvln_world::config::SimConfig;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 

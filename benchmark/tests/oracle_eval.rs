@@ -7,8 +7,8 @@ use openvln_benchmark::policy::{Builtin, BuiltinFactory, Policy, PolicyError, Po
 use openvln_benchmark::report::TableRow;
 use openvln_benchmark::results::check_result;
 use openvln_benchmark::splits::SplitPlan;
-use openvln_schemas::{Action, AssistanceLevel, EndReason, EpisodeSpec, Observation, Split};
-use openvln_simulator::config::SimConfig;
+use openvln_schemas::{Action, AssistanceLevel, EndReason, EpisodeStart, Observation, Split};
+use openvln_world::config::SimConfig;
 
 #[test]
 fn oracle_succeeds_and_random_does_not() {
@@ -22,10 +22,7 @@ fn oracle_succeeds_and_random_does_not() {
     let data = generate_plans(&DatasetConfig::default(), &sim, &plans, &|| ()).unwrap();
     let episodes = &data.splits[0].1;
     let run = |kind| {
-        let factory = BuiltinFactory {
-            kind,
-            bounds: sim.episode.clone(),
-        };
+        let factory = BuiltinFactory::new(kind, sim.episode.clone(), episodes);
         evaluate(
             &sim,
             episodes,
@@ -133,7 +130,7 @@ impl PolicyFactory for BrokenFactory {
 struct BrokenPolicy(Broken);
 
 impl Policy for BrokenPolicy {
-    fn reset(&mut self, _spec: &EpisodeSpec, _seed: u64) {}
+    fn reset(&mut self, _start: &EpisodeStart) {}
     fn act(&mut self, observation: &Observation) -> Result<Action, PolicyError> {
         if observation.step < 2 {
             return Ok(Action::fly(2.0, 0.0, 2.0, 0.0));

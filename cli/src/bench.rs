@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use clap::Subcommand;
-use openvln_simulator::bench::{BenchOptions, markdown, run as run_bench};
+use openvln_world::bench::{BenchOptions, markdown, run as run_bench};
 
 #[derive(Subcommand)]
 pub enum BenchCommand {
@@ -16,6 +16,22 @@ pub enum BenchCommand {
         /// Scripted episodes per thread for the decision-step measurement.
         #[arg(long, default_value_t = 4)]
         episodes: usize,
+        /// Also write the rows as JSON here.
+        #[arg(long)]
+        json: Option<std::path::PathBuf>,
+    },
+    /// Decision steps/s in-process vs through Zenoh (1, 2, 4 simulator processes), policy service
+    /// latency and throughput with batching, bytes per observation on the wire.
+    Bus {
+        /// Episodes of the evaluation (two scenes).
+        #[arg(long, default_value_t = 24)]
+        episodes: usize,
+        /// Simulator process counts to measure.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+        workers: Vec<u32>,
+        /// Requests for the policy latency measurement.
+        #[arg(long, default_value_t = 500)]
+        requests: usize,
         /// Also write the rows as JSON here.
         #[arg(long)]
         json: Option<std::path::PathBuf>,
@@ -34,6 +50,18 @@ pub fn run(command: BenchCommand) -> Result<()> {
             let bar = indicatif::ProgressBar::new_spinner();
             bar.enable_steady_tick(std::time::Duration::from_millis(200));
             let rows = openvln_learning::bench::run(|what| bar.set_message(what.to_string()))?;
+            bar.finish_and_clear();
+            println!("{}", markdown(&rows));
+            if let Some(path) = json {
+                std::fs::write(&path, serde_json::to_string_pretty(&rows)?)?;
+            }
+            Ok(())
+        }
+        BenchCommand::Bus { episodes, workers, requests, json } => {
+            let bar = indicatif::ProgressBar::new_spinner();
+            bar.enable_steady_tick(std::time::Duration::from_millis(200));
+            let options = crate::bus_bench::BusBenchOptions { episodes, workers, requests };
+            let rows = crate::bus_bench::run(&options, |what| bar.set_message(what.to_string()))?;
             bar.finish_and_clear();
             println!("{}", markdown(&rows));
             if let Some(path) = json {

@@ -10,7 +10,7 @@ use openvln_benchmark::partition::{check_fraction, partition};
 use openvln_benchmark::splits::{Scale, file_stem};
 use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR, write_dataset};
 use openvln_schemas::{Split, jsonl};
-use openvln_simulator::config::SimConfig;
+use openvln_world::config::SimConfig;
 
 use crate::paths::refuse_overlap;
 
@@ -75,7 +75,7 @@ fn partition_stem(fraction: f64) -> String {
 /// The dataset config: a TOML file (or the defaults) with `OPENVLN_DATASET__*` overrides, checked.
 fn dataset_config(path: Option<&Path>) -> Result<DatasetConfig> {
     let (cfg, origin): (DatasetConfig, String) =
-        openvln_simulator::config::load_toml_with_env(path, "OPENVLN_DATASET__", std::env::vars())?;
+        openvln_world::config::load_toml_with_env(path, "OPENVLN_DATASET__", std::env::vars())?;
     cfg.validate()
         .with_context(|| format!("invalid dataset config ({origin})"))?;
     Ok(cfg)

@@ -7,18 +7,14 @@ use std::sync::Mutex;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use openvln_benchmark::eval::evaluate;
-use openvln_benchmark::policy::{Builtin, BuiltinFactory, PolicyFactory};
+use openvln_benchmark::policy::Builtin;
 use openvln_benchmark::report::{TableRow, markdown, split_name};
 use openvln_benchmark::results::{Existing, ResultLog, read_results};
 use openvln_benchmark::splits::{file_stem, parse_split};
 use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
-use openvln_learning::cma::CmaFactory;
-use openvln_learning::instructions::InstructionBank;
-use openvln_learning::learned::{GuidanceConfig, LearnedFactory, checkpoint_kind};
-use openvln_learning::samples::action_scale;
+use openvln_learning::policy_spec::{PolicyInputs, PolicySpec, make_factory};
 use openvln_schemas::{AssistanceLevel, EpisodeResult, EpisodeSpec, Split, check_name, jsonl};
-use openvln_simulator::config::SimConfig;
-use std::sync::Arc;
+use openvln_world::config::SimConfig;
 
 use crate::paths::refuse_overlap;
 
@@ -26,51 +22,71 @@ use crate::paths::refuse_overlap;
 pub struct EvalArgs {
     /// random, fixed, oracle, or checkpoint:PATH (a policy or CMA checkpoint directory).
     #[arg(long)]
-    policy: String,
+    pub policy: String,
     /// Method name in the table and in result file names (default: the policy's name; for a
     /// checkpoint, its directory name). ASCII letters, digits, '-' and '.'; no '_' (result file
     /// names are split on it).
     #[arg(long)]
-    name: Option<String>,
+    pub name: Option<String>,
     /// Value-model checkpoint: turns on value-guided waypoint selection for a policy checkpoint.
     #[arg(long)]
-    value: Option<PathBuf>,
+    pub value: Option<PathBuf>,
     /// Candidates per step for value-guided selection (1 to 256).
     #[arg(long, default_value_t = 8, value_parser = candidates)]
-    candidates: usize,
+    pub candidates: usize,
     /// MiniLM model directory for checkpoint policies (default: $OPENVLN_MINILM_DIR or the wheel).
     #[arg(long)]
-    model_dir: Option<PathBuf>,
+    pub model_dir: Option<PathBuf>,
     /// test-seen, test-unseen-map, test-unseen-object, train, or all (the three test splits).
     #[arg(long, default_value = "test-seen")]
-    split: String,
+    pub split: String,
     /// L1, L2, L3 or all.
     #[arg(long, default_value = "L1")]
-    level: String,
+    pub level: String,
     /// Evaluate only the first N episodes of each split (N >= 1).
     #[arg(long, value_parser = at_least_one)]
-    episodes: Option<usize>,
+    pub episodes: Option<usize>,
     /// Directory written by `openvln dataset generate`.
     #[arg(long, default_value = "data/openvln-city")]
-    data: PathBuf,
+    pub data: PathBuf,
     /// Where per-episode lines and the summary go. Result lines are appended as episodes finish.
     #[arg(long, default_value = "out/eval")]
-    out: PathBuf,
+    pub out: PathBuf,
     /// Keep the results already in the output files and fly only the episodes they lack.
     #[arg(long, conflicts_with = "overwrite")]
-    resume: bool,
+    pub resume: bool,
     /// Replace result files that already hold results (without this or --resume, they are refused).
     #[arg(long)]
-    overwrite: bool,
+    pub overwrite: bool,
     /// Seed for stochastic policies.
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub seed: u64,
     #[arg(long)]
-    config: Option<PathBuf>,
+    pub config: Option<PathBuf>,
+    /// Run the evaluation through the services on this Zenoh network (simulator workers, a
+    /// policy service serving --policy, optionally metrics) instead of in-process; the files
+    /// written are the same.
+    #[command(flatten)]
+    pub bus: openvln_bus::BusArgs,
+    /// Name of the run in the keys (openvln/results/RUN/..., openvln/metrics/RUN/...). Default:
+    /// the method name and the process id.
+    #[arg(long)]
+    pub run: Option<String>,
+    /// With --connect: a worker's lease on an episode ends if it is not renewed for this many ms
+    /// (100 to 3600000).
+    #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(100..=3_600_000))]
+    pub lease_ms: u64,
+    /// With --connect: give up after this many seconds without a result and without a live
+    /// simulator worker (1 to 86400).
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=86_400))]
+    pub idle_timeout_s: u64,
 }
 
 #[derive(Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct MetricsArgs {
+    #[command(subcommand)]
+    get: Option<MetricsCommand>,
     /// Per-episode result files (JSON Lines) written by `openvln eval`.
     #[arg(long, required = true, num_args = 1..)]
     episodes: Vec<PathBuf>,
@@ -127,51 +143,6 @@ fn level_name(l: AssistanceLevel) -> &'static str {
     }
 }
 
-fn checkpoint_factory(
-    dir: &Path,
-    args: &EvalArgs,
-    config: &SimConfig,
-    specs: &[EpisodeSpec],
-) -> Result<Box<dyn PolicyFactory>> {
-    let texts: Vec<&str> = specs.iter().map(|e| e.instruction.as_str()).collect();
-    let bank = Arc::new(InstructionBank::encode(
-        &texts,
-        args.model_dir.as_deref(),
-        &args.data.join(EMBEDDINGS_DIR),
-    )?);
-    let scale = action_scale(&config.episode);
-    let kind =
-        checkpoint_kind(dir).with_context(|| format!("reading checkpoint {}", dir.display()))?;
-    Ok(match kind.as_str() {
-        "policy" => {
-            let f = LearnedFactory::load(dir, bank, scale)?;
-            match &args.value {
-                Some(v) => Box::new(f.with_guidance(
-                    v,
-                    GuidanceConfig {
-                        candidates: args.candidates,
-                        ..Default::default()
-                    },
-                )?),
-                None => Box::new(f),
-            }
-        }
-        "cma" => {
-            if args.value.is_some() {
-                bail!(
-                    "--value guides policy checkpoints only; {} is a CMA checkpoint",
-                    dir.display()
-                );
-            }
-            Box::new(CmaFactory::load(dir, bank, scale)?)
-        }
-        other => bail!(
-            "checkpoint {} holds a {other} model, not a policy",
-            dir.display()
-        ),
-    })
-}
-
 /// The method name: `--name`, else the policy's (a checkpoint's directory name). It names files.
 fn method_name(args: &EvalArgs) -> Result<String> {
     let name = match (&args.name, args.policy.strip_prefix("checkpoint:")) {
@@ -192,6 +163,20 @@ fn method_name(args: &EvalArgs) -> Result<String> {
 }
 
 pub fn run_eval(args: EvalArgs) -> Result<()> {
+    match &args.bus.connect {
+        Some(_) => {
+            let bus = openvln_bus::Bus::open(&args.bus.config()?)?;
+            let out = run_eval_on(args, Some(&bus));
+            bus.close();
+            out
+        }
+        None => run_eval_on(args, None),
+    }
+}
+
+/// The evaluation in-process (`via` None) or through the services on `via`: the same checks, the
+/// same result files, the same tables.
+pub fn run_eval_on(args: EvalArgs, via: Option<&openvln_bus::Bus>) -> Result<()> {
     // Everything is checked before anything flies: config, names, paths, every episode, every
     // output file.
     let config = SimConfig::load(args.config.as_deref())?;
@@ -241,27 +226,35 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
             jobs.push((*split, specs, level, log));
         }
     }
-    let factory: Box<dyn PolicyFactory> = match &checkpoint {
-        Some(dir) => {
-            let all: Vec<EpisodeSpec> = per_split
-                .iter()
-                .flat_map(|(_, s)| s.iter().cloned())
-                .collect();
-            checkpoint_factory(dir, &args, &config, &all)?
-        }
-        None => {
-            if args.value.is_some() {
-                bail!(
-                    "--value guides checkpoint policies only, not '{}'",
-                    args.policy
-                );
-            }
-            let kind: Builtin = args.policy.parse().map_err(anyhow::Error::msg)?;
-            Box::new(BuiltinFactory {
-                kind,
-                bounds: config.episode.clone(),
+    let all: Vec<EpisodeSpec> = per_split
+        .iter()
+        .flat_map(|(_, s)| s.iter().cloned())
+        .collect();
+    let spec: PolicySpec = args.policy.parse().map_err(anyhow::Error::msg)?;
+    let engine = match via {
+        Some(bus) => {
+            crate::remote::check_policy_service(bus, &args.policy, std::time::Duration::from_secs(args.idle_timeout_s))?;
+            let run = args.run.clone().unwrap_or_else(|| format!("{}-{}", name.to_lowercase(), std::process::id()));
+            check_name("run name (--run)", &run).map_err(anyhow::Error::msg)?;
+            println!("run {run}: query its metrics with `openvln metrics get 'openvln/metrics/{run}/**'` (plus --connect as given here)");
+            Engine::Remote(bus, crate::remote::Coordination {
+                run,
+                method: name.clone(),
+                lease: std::time::Duration::from_millis(args.lease_ms),
+                idle_timeout: std::time::Duration::from_secs(args.idle_timeout_s),
             })
         }
+        None => Engine::Local(make_factory(
+            &spec,
+            &PolicyInputs {
+                value: args.value.as_deref(),
+                candidates: args.candidates,
+                model_dir: args.model_dir.as_deref(),
+                embeddings: &args.data.join(EMBEDDINGS_DIR),
+                episodes: &all,
+                bounds: &config.episode,
+            },
+        )?),
     };
     let mut rows = Vec::new();
     let mut failures = Vec::new();
@@ -287,13 +280,27 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
         bar.set_position(done.len() as u64);
         let start = std::time::Instant::now();
         let log = Mutex::new(log);
-        let evaluation = evaluate(&config, &todo, factory.as_ref(), level, args.seed, &|r| {
+        let on_done = |r: &EpisodeResult| {
             bar.inc(1);
             log.lock()
                 .expect("log lock")
                 .append(r)
                 .map_err(|e| e.to_string())
-        });
+        };
+        let evaluation = match &engine {
+            Engine::Local(factory) => evaluate(&config, &todo, factory.as_ref(), level, args.seed, &on_done),
+            Engine::Remote(bus, c) => crate::remote::evaluate_remote(
+                bus,
+                c,
+                &config,
+                &todo,
+                Some(split),
+                level,
+                args.seed,
+                specs,
+                &on_done,
+            )?,
+        };
         bar.finish_and_clear();
         let log = log.into_inner().expect("log lock");
         let secs = start.elapsed().as_secs_f64();
@@ -350,6 +357,12 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
+/// Where episodes fly: in this process, or on the services of a Zenoh network.
+enum Engine<'a> {
+    Local(Box<dyn openvln_benchmark::policy::PolicyFactory>),
+    Remote(&'a openvln_bus::Bus, crate::remote::Coordination),
+}
+
 /// Method name from a result file name written by `openvln eval` (`oracle_test_seen_l1.jsonl`).
 fn method_of(path: &Path) -> String {
     let stem = path
@@ -361,7 +374,16 @@ fn method_of(path: &Path) -> String {
 
 type GroupKey = (String, AssistanceLevel, Option<Split>);
 
+#[derive(clap::Subcommand)]
+enum MetricsCommand {
+    /// Query a metrics service on a Zenoh network and print each reply as `KEY JSON`.
+    Get(crate::stack::MetricsGetArgs),
+}
+
 pub fn run_metrics(args: MetricsArgs) -> Result<()> {
+    if let Some(MetricsCommand::Get(a)) = args.get {
+        return crate::stack::metrics_get(a);
+    }
     if let Some(json) = &args.json {
         let inputs: Vec<(&str, &Path)> = args
             .episodes

@@ -1,11 +1,14 @@
 //! `openvln`: the command-line tool of the openvln platform.
 
 mod bench;
+mod bus_bench;
 mod dataset;
 mod eval;
 mod paths;
+mod remote;
 mod report;
 mod sim;
+mod stack;
 mod train;
 
 use anyhow::Result;
@@ -35,8 +38,17 @@ enum Command {
     Dataset(dataset::DatasetCommand),
     /// Evaluate a policy on benchmark splits and assistance levels; prints the summary table.
     Eval(eval::EvalArgs),
-    /// Recompute the summary table from per-episode result lines.
+    /// Recompute the summary table from per-episode result lines, or `metrics get` the live
+    /// tables from a metrics service.
     Metrics(eval::MetricsArgs),
+    /// Run one service of the platform in this process, on Zenoh.
+    #[command(subcommand)]
+    Serve(stack::ServeCommand),
+    /// Run every service of a job in this process (each on its own loopback Zenoh session).
+    #[command(subcommand)]
+    Up(stack::UpCommand),
+    /// A Zenoh router with the REST plugin (curl http://HOST:PORT/openvln/metrics/**).
+    Router(stack::RouterArgs),
     /// Draw training curves (curves.csv of one or more runs) as PNG plots and an index.md.
     Report(report::ReportArgs),
     /// Train the learned policies: sft, value, rl, cma, or all (sft + value + rl).
@@ -87,6 +99,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Dataset(c) => dataset::run(c),
         Command::Eval(a) => eval::run_eval(a),
         Command::Metrics(a) => eval::run_metrics(a),
+        Command::Serve(c) => stack::serve(c),
+        Command::Up(c) => stack::up(c),
+        Command::Router(a) => stack::router(a),
         Command::Train(c) => train::run(c),
         Command::Report(a) => report::run(a),
     }

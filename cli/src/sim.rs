@@ -5,14 +5,14 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use openvln_schemas::{AssistanceLevel, EpisodeSpec, Pose, jsonl};
-use openvln_simulator::camera::Camera;
-use openvln_simulator::city::{SCENE_COUNT, generate_scene};
-use openvln_simulator::config::SimConfig;
-use openvln_simulator::env::Env;
-use openvln_simulator::image_io::write_frames;
-use openvln_simulator::route::scripted_episode;
-use openvln_simulator::scripted::fly_scripted;
-use openvln_simulator::world::World;
+use openvln_world::camera::Camera;
+use openvln_world::city::{SCENE_COUNT, generate_scene};
+use openvln_world::config::SimConfig;
+use openvln_world::env::Env;
+use openvln_world::image_io::write_frames;
+use openvln_world::route::scripted_episode;
+use openvln_world::scripted::fly_scripted;
+use openvln_world::world::World;
 
 #[derive(Subcommand)]
 pub enum SimCommand {
@@ -125,7 +125,7 @@ pub fn run(command: SimCommand) -> Result<()> {
                 bail!("pose {:?} is outside scene {scene}", pose.position);
             }
             let camera = Camera::new(config.camera.clone())?;
-            let frames = camera.render(&world, &pose, None);
+            let frames = camera.render(&world, &pose, None).frames;
             write_frames(&out, "", &frames, config.camera.max_range_m as f32)?;
             println!("wrote {} views to {}", frames.len(), out.display());
             Ok(())

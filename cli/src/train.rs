@@ -11,7 +11,7 @@ use openvln_learning::config::TrainConfig;
 use openvln_learning::instructions::InstructionBank;
 use openvln_learning::pipeline::{Progress, RunData, run_cma, run_rl, run_sft, run_value};
 use openvln_schemas::EpisodeSpec;
-use openvln_simulator::config::SimConfig;
+use openvln_world::config::SimConfig;
 
 use crate::paths::refuse_overlap;
 

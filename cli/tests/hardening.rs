@@ -11,7 +11,7 @@ use openvln_benchmark::dataset::{DatasetConfig, DatasetSummary, generate_plans};
 use openvln_benchmark::splits::SplitPlan;
 use openvln_benchmark::store::write_dataset;
 use openvln_schemas::{EndReason, EpisodeResult, EpisodeSpec, Split, jsonl};
-use openvln_simulator::config::SimConfig;
+use openvln_world::config::SimConfig;
 
 fn openvln(args: &[impl AsRef<OsStr>], env: &[(&str, &str)]) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_openvln"));

@@ -6,7 +6,7 @@
 use libfuzzer_sys::fuzz_target;
 use openvln_benchmark::store::{DatasetDir, SUMMARY_FILE};
 use openvln_fuzz::{report, scratch_file};
-use openvln_simulator::config::SimConfig;
+use openvln_world::config::SimConfig;
 
 fuzz_target!(|data: &[u8]| {
     let summary = scratch_file("dataset_summary", SUMMARY_FILE, data);

@@ -9,7 +9,7 @@ use std::sync::LazyLock;
 use libfuzzer_sys::fuzz_target;
 use openvln_benchmark::episodes::{Volume, check_episode, read_episodes};
 use openvln_fuzz::{report, scratch_file};
-use openvln_simulator::config::SimConfig;
+use openvln_world::config::SimConfig;
 
 static CONFIG: LazyLock<SimConfig> = LazyLock::new(SimConfig::default);
 

@@ -5,7 +5,7 @@
 
 use libfuzzer_sys::fuzz_target;
 use openvln_fuzz::{env_header, report, scratch_file};
-use openvln_simulator::config::SimConfig;
+use openvln_world::config::SimConfig;
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {

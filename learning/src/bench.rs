@@ -9,8 +9,8 @@ use openvln_nn::features::Batch;
 use openvln_nn::optim::Adam;
 use openvln_nn::policy::PolicyModel;
 use openvln_schemas::AssistanceLevel;
-use openvln_simulator::bench::{BenchRow, pool};
-use openvln_simulator::config::SimConfig;
+use openvln_world::bench::{BenchRow, pool};
+use openvln_world::config::SimConfig;
 
 use crate::LearnError;
 use crate::curves::CurveWriter;

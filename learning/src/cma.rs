@@ -21,7 +21,7 @@ use openvln_nn::distribution::{ActionDist, ActionSample};
 use openvln_nn::features::{Batch, EpisodeContext, InstructionFeatures, observation_features};
 use openvln_nn::layers::reseed;
 use openvln_nn::optim::{Adam, AdamConfig};
-use openvln_schemas::{Action, EpisodeSpec, Observation};
+use openvln_schemas::{Action, EpisodeStart, Observation};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
@@ -430,8 +430,8 @@ impl CmaPolicy {
 }
 
 impl Policy for CmaPolicy {
-    fn reset(&mut self, spec: &EpisodeSpec, _seed: u64) {
-        self.instruction = spec.instruction.clone();
+    fn reset(&mut self, start: &EpisodeStart) {
+        self.instruction = start.instruction.clone();
         self.episode = None;
     }
 
@@ -446,7 +446,7 @@ mod tests {
     use super::*;
     use crate::samples::Step;
     use openvln_nn::features::{ObsFeatures, PATCH_DIM, PATCHES, STATE_DIM};
-    use openvln_schemas::{CameraFrame, CameraView, Pose, TargetObject, UavState};
+    use openvln_schemas::{CameraFrame, CameraView, EpisodeSpec, Pose, TargetObject, UavState};
     use rand::Rng;
 
     const TEXTS: [&str; 4] = [
@@ -529,7 +529,6 @@ mod tests {
                 height: 32,
                 rgb: vec![90; 3 * n],
                 depth: vec![40.0; n],
-                instance: vec![0; n],
             })
             .collect();
         Observation {
@@ -591,7 +590,7 @@ mod tests {
         assert_eq!(factory.name(), "CMA");
         let mut policy = factory.make();
         let fly = |p: &mut Box<dyn Policy>, spec: &EpisodeSpec, text: &str| -> Vec<Action> {
-            p.reset(spec, 0);
+            p.reset(&EpisodeStart::of(spec, Default::default(), 0));
             (0..3)
                 .map(|t| p.act(&observation(text, t)).unwrap())
                 .collect()
@@ -606,7 +605,7 @@ mod tests {
         }));
         assert_eq!(a, b, "reset forgets the episode; deterministic acting");
         // An unknown instruction is the policy's failure, never a STOP.
-        policy.reset(&spec(0), 0);
+        policy.reset(&EpisodeStart::of(&spec(0), Default::default(), 0));
         let e = policy.act(&observation("never seen", 0)).unwrap_err();
         assert!(
             e.0.contains("no embedding for instruction 'never seen'"),

@@ -231,7 +231,7 @@ impl TrainConfig {
         path: Option<&Path>,
         env: impl IntoIterator<Item = (String, String)>,
     ) -> Result<Self, LearnError> {
-        use openvln_simulator::config::{ConfigError, Source, load_over_defaults};
+        use openvln_world::config::{ConfigError, Source, load_over_defaults};
         let (config, origin) = load_over_defaults(&TrainConfig::default(), path, ENV_PREFIX, env)
             .map_err(|e| match e {
             ConfigError::Invalid { origin, message } => LearnError::Config { origin, message },

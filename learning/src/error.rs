@@ -5,7 +5,7 @@ pub enum LearnError {
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
     #[error(transparent)]
-    Sim(#[from] openvln_simulator::env::SimError),
+    Sim(#[from] openvln_world::env::SimError),
     #[error(transparent)]
     Policy(#[from] openvln_benchmark::policy::PolicyError),
     #[error(transparent)]

@@ -17,7 +17,7 @@ use openvln_nn::features::{
     Batch, EpisodeContext, InstructionFeatures, ObsFeatures, observation_features,
 };
 use openvln_nn::policy::{POLICY_KIND, PolicyModel};
-use openvln_schemas::{Action, CameraFrame, CameraView, EpisodeSpec, Observation, Pose};
+use openvln_schemas::{Action, CameraFrame, CameraView, EpisodeStart, Observation, Pose};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
@@ -315,13 +315,15 @@ pub fn feasible(action: &Action, frames: &[CameraFrame], clearance_m: f64) -> bo
     frame.depth[py * frame.width as usize + px] as f64 > length + clearance_m
 }
 
+/// Acts with its distribution's mode (or a value-guided pick among candidates), not a sample, so
+/// [`Policy::log_prob`] stays `None`.
 impl Policy for LearnedPolicy {
-    fn reset(&mut self, spec: &EpisodeSpec, seed: u64) {
-        self.instruction = self.bank.get(&spec.instruction).ok();
+    fn reset(&mut self, start: &EpisodeStart) {
+        self.instruction = self.bank.get(&start.instruction).ok();
         // The odometry origin is set at the first observation: the pose the simulator actually
         // placed the UAV at (a take-off pad may lift it above the spec's start).
         self.context = None;
-        self.rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        self.rng = rand_chacha::ChaCha8Rng::seed_from_u64(start.seed);
     }
 
     fn act(&mut self, obs: &Observation) -> Result<Action, PolicyError> {
@@ -343,7 +345,6 @@ mod tests {
                 height: 8,
                 rgb: vec![0; 192],
                 depth: vec![depth; 64],
-                instance: vec![0; 64],
             })
             .collect()
     }

@@ -27,6 +27,7 @@ pub mod imitation;
 pub mod instructions;
 pub mod learned;
 pub mod pipeline;
+pub mod policy_spec;
 pub mod ppo;
 pub mod rollout;
 pub mod samples;

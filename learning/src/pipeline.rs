@@ -16,7 +16,7 @@ use openvln_nn::default_device;
 use openvln_nn::optim::Adam;
 use openvln_nn::policy::PolicyModel;
 use openvln_schemas::EpisodeSpec;
-use openvln_simulator::config::SimConfig;
+use openvln_world::config::SimConfig;
 use rand::SeedableRng;
 use rand::seq::IndexedRandom;
 use serde::Serialize;

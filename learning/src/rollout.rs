@@ -4,6 +4,7 @@
 //! batches.)
 
 use std::collections::HashMap;
+use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -14,10 +15,13 @@ use openvln_nn::features::{
     Batch, EpisodeContext, InstructionFeatures, ObsFeatures, observation_features,
 };
 use openvln_nn::policy::PolicyModel;
-use openvln_schemas::{AssistanceLevel, EndReason, EpisodeResult, EpisodeSpec};
-use openvln_simulator::config::SimConfig;
-use openvln_simulator::env::Env;
-use rayon::prelude::*;
+use openvln_schemas::{AssistanceLevel, EndReason, EpisodeResult, EpisodeSpec, Observation};
+use openvln_world::config::SimConfig;
+use openvln_world::driver::by_scene;
+use openvln_world::env::{Env, StepOutcome as EnvOutcome};
+use openvln_world::episode_loop::{Decision, Pilot, fly};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 use crate::LearnError;
 use crate::instructions::InstructionBank;
@@ -159,51 +163,115 @@ pub fn rollout_episode(
     max_steps: usize,
     seed: u64,
 ) -> Result<Rollout, LearnError> {
-    use rand::SeedableRng;
     let expert =
         models.experts.episodes.get(&spec.id).ok_or_else(|| {
             LearnError::Data(format!("no expert reference for episode {}", spec.id))
         })?;
-    let bounds = env.config().episode.clone();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut timing = RolloutTiming::default();
     let started = Instant::now();
-    let clock = Instant::now();
-    let mut obs = env.reset(spec.clone(), level)?;
-    timing.simulation += clock.elapsed().as_secs_f64();
-    let mut context = EpisodeContext {
-        start: obs.state.pose,
-        previous: [0.0; ACTION_DIM],
+    let mut pilot = Roller {
+        models,
+        expert,
+        instruction: &instruction,
+        max_steps,
+        rng: ChaCha8Rng::seed_from_u64(seed),
+        // Set from the first observation in `start`.
+        context: EpisodeContext {
+            start: spec.start,
+            previous: [0.0; ACTION_DIM],
+        },
+        now: None,
+        pending: None,
+        steps: Vec::new(),
+        bootstrap: 0.0,
+        timing: RolloutTiming::default(),
+        started,
+        clock: started,
     };
-    let clock = Instant::now();
-    let mut features = observation_features(&obs, &context)?;
-    timing.features += clock.elapsed().as_secs_f64();
-    let clock = Instant::now();
-    let (_, mut v_now) = frozen(models, &features, &instruction)?;
-    timing.inference += clock.elapsed().as_secs_f64();
-    let mut steps = Vec::new();
-    loop {
+    let result = fly(env, spec.clone(), level, &mut pilot)?;
+    let mut timing = pilot.timing;
+    timing.total = started.elapsed().as_secs_f64();
+    Ok(Rollout {
+        steps: pilot.steps,
+        bootstrap: pilot.bootstrap,
+        instruction,
+        result,
+        timing,
+    })
+}
+
+/// The pilot behind [`rollout_episode`]: samples each action from the policy and scores each
+/// step with the verifier's reward terms.
+struct Roller<'a> {
+    models: &'a RolloutModels<'a>,
+    expert: &'a ExpertReference,
+    instruction: &'a InstructionFeatures,
+    max_steps: usize,
+    rng: ChaCha8Rng,
+    context: EpisodeContext,
+    /// The current observation's features and frozen value.
+    now: Option<(ObsFeatures, f64)>,
+    /// What was chosen at the current observation: the sample, its log-prob and critic estimate,
+    /// and the expert waypoint the verifier compares the next state with.
+    pending: Option<(ActionSample, f32, f32, usize)>,
+    steps: Vec<RolloutStep>,
+    bootstrap: f32,
+    timing: RolloutTiming,
+    /// When the rollout began (`reset` follows) and when the latest step began.
+    started: Instant,
+    clock: Instant,
+}
+
+impl Roller<'_> {
+    /// Features and frozen value of an observation, timed.
+    fn features(&mut self, obs: &Observation) -> Result<(ObsFeatures, Vec<f32>, f64), LearnError> {
         let clock = Instant::now();
-        let (row, critic) = policy_row(models.policy, &features, &instruction)?;
-        timing.inference += clock.elapsed().as_secs_f64();
-        let sample = row.sample(&mut rng);
-        let action = clamp_action(models.scale.action(&sample.u, sample.stop), &bounds)?;
-        let waypoint = reference_waypoint(&expert.positions, &obs.state.pose.position);
+        let features = observation_features(obs, &self.context)?;
+        self.timing.features += clock.elapsed().as_secs_f64();
         let clock = Instant::now();
-        let out = env.step(action)?;
-        timing.simulation += clock.elapsed().as_secs_f64();
+        let (f, v) = frozen(self.models, &features, self.instruction)?;
+        self.timing.inference += clock.elapsed().as_secs_f64();
+        Ok((features, f, v))
+    }
+}
+
+impl Pilot for Roller<'_> {
+    type Error = LearnError;
+
+    fn start(&mut self, _env: &Env, obs: &Observation) -> Result<(), LearnError> {
+        self.timing.simulation += self.started.elapsed().as_secs_f64();
+        self.context.start = obs.state.pose;
+        let (features, _, v) = self.features(obs)?;
+        self.now = Some((features, v));
+        Ok(())
+    }
+
+    fn act(&mut self, env: &Env, obs: &Observation) -> Result<Decision, LearnError> {
+        let (features, _) = self.now.as_ref().expect("start or the last step set it");
+        let clock = Instant::now();
+        let (row, critic) = policy_row(self.models.policy, features, self.instruction)?;
+        self.timing.inference += clock.elapsed().as_secs_f64();
+        let sample = row.sample(&mut self.rng);
+        let action = clamp_action(
+            self.models.scale.action(&sample.u, sample.stop),
+            &env.config().episode,
+        )?;
+        let waypoint = reference_waypoint(&self.expert.positions, &obs.state.pose.position);
+        self.pending = Some((sample, row.log_prob(&sample) as f32, critic, waypoint));
         if !action.stop {
-            context.previous = models.scale.normalise(&action);
+            self.context.previous = self.models.scale.normalise(&action);
         }
-        let clock = Instant::now();
-        let next = observation_features(&out.observation, &context)?;
-        timing.features += clock.elapsed().as_secs_f64();
-        let clock = Instant::now();
-        let (f_next, v_next) = frozen(models, &next, &instruction)?;
-        timing.inference += clock.elapsed().as_secs_f64();
+        self.clock = Instant::now();
+        Ok(Decision::Act(action))
+    }
+
+    fn stepped(&mut self, env: &Env, out: &EnvOutcome) -> Result<ControlFlow<()>, LearnError> {
+        self.timing.simulation += self.clock.elapsed().as_secs_f64();
+        let (models, expert) = (self.models, self.expert);
+        let (features, v_now) = self.now.take().expect("start or the last step set it");
+        let (sample, log_prob, critic, waypoint) = self.pending.take().expect("act set it");
+        let (next, f_next, v_next) = self.features(&out.observation)?;
         let terminal = out.done && out.end_reason != Some(EndReason::StepLimit);
-        let ended = if out.done { Some(env.result()?) } else { None };
-        let success = ended.as_ref().is_some_and(|r| r.metrics.success);
+        let success = out.done && env.result()?.metrics.success;
         let (fs, fw) = (
             models.experts.prepare(&f_next, &models.rewards),
             models
@@ -219,35 +287,23 @@ pub fn rollout_episode(
             collided: out.collided,
         };
         let terms = step_terms(&outcome, models.gamma, &models.rewards);
-        steps.push(RolloutStep {
+        self.steps.push(RolloutStep {
             obs: features,
-            log_prob: row.log_prob(&sample) as f32,
+            log_prob,
             sample,
             critic,
             reward: terms.total(&models.rewards),
             terms,
             terminal,
         });
-        if out.done || steps.len() >= max_steps {
-            let bootstrap = if terminal {
-                0.0
-            } else {
-                policy_row(models.policy, &next, &instruction)?.1
-            };
-            timing.total = started.elapsed().as_secs_f64();
-            let result = match ended {
-                Some(r) => r,
-                None => env.result()?,
-            };
-            return Ok(Rollout {
-                instruction,
-                steps,
-                bootstrap,
-                result,
-                timing,
-            });
+        if out.done || self.steps.len() >= self.max_steps {
+            if !terminal {
+                self.bootstrap = policy_row(models.policy, &next, self.instruction)?.1;
+            }
+            return Ok(ControlFlow::Break(()));
         }
-        (features, v_now, obs) = (next, v_next, out.observation);
+        self.now = Some((next, v_next));
+        Ok(ControlFlow::Continue(()))
     }
 }
 
@@ -262,28 +318,22 @@ pub fn collect_rollouts(
     max_steps: usize,
     seed: u64,
 ) -> Result<Vec<Rollout>, LearnError> {
-    let mut order: Vec<usize> = (0..episodes.len()).collect();
-    order.sort_by_key(|&i| (episodes[i].scene, i));
-    let mut out: Vec<(usize, Rollout)> = order
-        .par_iter()
-        .map_init(
-            || Env::new(sim.clone()),
-            |env, &i| {
-                let env = env.as_mut().map_err(|e| LearnError::Data(e.to_string()))?;
-                let spec = &episodes[i];
-                let r = rollout_episode(
-                    env,
-                    models,
-                    spec,
-                    bank.get(&spec.instruction)?,
-                    level,
-                    max_steps,
-                    episode_seed(&spec.id, seed ^ i as u64),
-                )?;
-                Ok((i, r))
-            },
-        )
-        .collect::<Result<_, LearnError>>()?;
-    out.sort_by_key(|(i, _)| *i);
-    Ok(out.into_iter().map(|(_, r)| r).collect())
+    by_scene(
+        sim,
+        episodes,
+        1,
+        || (),
+        |env, _, i| {
+            let spec = &episodes[i];
+            rollout_episode(
+                env,
+                models,
+                spec,
+                bank.get(&spec.instruction)?,
+                level,
+                max_steps,
+                episode_seed(&spec.id, seed ^ i as u64),
+            )
+        },
+    )
 }

@@ -12,12 +12,14 @@ use openvln_nn::distribution::ActionSample;
 use openvln_nn::features::{
     EpisodeContext, InstructionFeatures, ObsFeatures, observation_features, target_mask,
 };
-use openvln_schemas::{AssistanceLevel, EpisodeResult, EpisodeSpec, Pose};
-use openvln_simulator::config::{EpisodeConfig, SimConfig};
-use openvln_simulator::env::Env;
-use openvln_simulator::scripted::follow_reference;
+use openvln_schemas::{AssistanceLevel, EpisodeResult, EpisodeSpec, Observation, Pose};
+use openvln_world::config::{EpisodeConfig, SimConfig};
+use openvln_world::driver::by_scene;
+use openvln_world::env::{Env, SimError};
+use openvln_world::episode_loop::{Decision, Pilot, fly};
+use openvln_world::scripted::follow_reference;
 use rand::{Rng, SeedableRng};
-use rayon::prelude::*;
+use rand_chacha::ChaCha8Rng;
 
 use crate::LearnError;
 use crate::instructions::InstructionBank;
@@ -97,43 +99,71 @@ pub fn fly_episode(
     learner: Option<(&Learner, f64)>,
     seed: u64,
 ) -> Result<Trajectory, LearnError> {
-    let bounds = env.config().episode.clone();
-    let scale = action_scale(&bounds);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut obs = env.reset(spec.clone(), level)?;
-    let mut context = EpisodeContext {
-        start: obs.state.pose,
-        previous: [0.0; ACTION_DIM],
+    let mut recorder = Recorder {
+        spec,
+        instruction: &instruction,
+        learner,
+        rng: ChaCha8Rng::seed_from_u64(seed),
+        // Set from the first observation in `start`.
+        context: EpisodeContext {
+            start: spec.start,
+            previous: [0.0; ACTION_DIM],
+        },
+        steps: Vec::new(),
     };
-    let mut steps = Vec::new();
-    loop {
-        let features = observation_features(&obs, &context)?;
-        let expert = expert_label(spec, &obs.state, &bounds);
-        let mask = target_mask(&obs.frames, spec.target.instance_id)?;
-        let flown = match learner {
-            Some((l, beta)) if rng.random_bool(beta) => l(&features, &instruction, rng.random())?,
+    let result = fly(env, spec.clone(), level, &mut recorder)?;
+    let steps = recorder.steps;
+    Ok(Trajectory {
+        spec: spec.clone(),
+        instruction,
+        steps,
+        result,
+    })
+}
+
+/// The pilot behind [`fly_episode`]: flies the expert's action (or, mixed in with probability
+/// beta, the learner's) and records each step's inputs with the expert's label.
+struct Recorder<'a, 'l> {
+    spec: &'a EpisodeSpec,
+    instruction: &'a InstructionFeatures,
+    learner: Option<(&'a Learner<'l>, f64)>,
+    rng: ChaCha8Rng,
+    context: EpisodeContext,
+    steps: Vec<Step>,
+}
+
+impl Pilot for Recorder<'_, '_> {
+    type Error = LearnError;
+
+    fn start(&mut self, _env: &Env, observation: &Observation) -> Result<(), LearnError> {
+        self.context.start = observation.state.pose;
+        Ok(())
+    }
+
+    fn act(&mut self, env: &Env, obs: &Observation) -> Result<Decision, LearnError> {
+        let bounds = &env.config().episode;
+        let scale = action_scale(bounds);
+        let features = observation_features(obs, &self.context)?;
+        let expert = expert_label(self.spec, &obs.state, bounds);
+        let truth = env.privileged().ok_or(SimError::NoEpisode)?;
+        let mask = target_mask(&truth.frames, self.spec.target.instance_id)?;
+        let flown = match self.learner {
+            Some((l, beta)) if self.rng.random_bool(beta) => {
+                l(&features, self.instruction, self.rng.random())?
+            }
             _ => expert,
         };
-        let action = clamp_action(scale.action(&flown.u, flown.stop), &bounds)?;
-        steps.push(Step {
+        let action = clamp_action(scale.action(&flown.u, flown.stop), bounds)?;
+        self.steps.push(Step {
             obs: features,
             target_mask: mask,
             expert,
             pose: obs.state.pose,
         });
         if !action.stop {
-            context.previous = scale.normalise(&action);
+            self.context.previous = scale.normalise(&action);
         }
-        let out = env.step(action)?;
-        if out.done {
-            return Ok(Trajectory {
-                spec: spec.clone(),
-                instruction,
-                steps,
-                result: env.result()?,
-            });
-        }
-        obs = out.observation;
+        Ok(Decision::Act(action))
     }
 }
 
@@ -147,29 +177,23 @@ pub fn collect(
     seed: u64,
     on_done: &(dyn Fn() + Sync),
 ) -> Result<Vec<Trajectory>, LearnError> {
-    let mut order: Vec<usize> = (0..episodes.len()).collect();
-    order.sort_by_key(|&i| (episodes[i].scene, i));
-    let mut out: Vec<(usize, Trajectory)> = order
-        .par_iter()
-        .with_min_len(2)
-        .map_init(
-            || Env::new(config.clone()),
-            |env, &i| {
-                let env = env.as_mut().map_err(|e| LearnError::Data(e.to_string()))?;
-                let spec = &episodes[i];
-                let t = fly_episode(
-                    env,
-                    spec,
-                    bank.get(&spec.instruction)?,
-                    level,
-                    learner,
-                    episode_seed(&spec.id, seed),
-                )?;
-                on_done();
-                Ok((i, t))
-            },
-        )
-        .collect::<Result<_, LearnError>>()?;
-    out.sort_by_key(|(i, _)| *i);
-    Ok(out.into_iter().map(|(_, t)| t).collect())
+    by_scene(
+        config,
+        episodes,
+        2,
+        || (),
+        |env, _, i| {
+            let spec = &episodes[i];
+            let t = fly_episode(
+                env,
+                spec,
+                bank.get(&spec.instruction)?,
+                level,
+                learner,
+                episode_seed(&spec.id, seed),
+            )?;
+            on_done();
+            Ok(t)
+        },
+    )
 }

@@ -9,10 +9,10 @@ use openvln_schemas::{
 };
 use rand::{Rng, SeedableRng};
 
-use openvln_simulator::city::generate_scene;
-use openvln_simulator::config::SimConfig;
-use openvln_simulator::route::scripted_episode;
-use openvln_simulator::world::World;
+use openvln_world::city::generate_scene;
+use openvln_world::config::SimConfig;
+use openvln_world::route::scripted_episode;
+use openvln_world::world::World;
 
 use crate::LearnError;
 use crate::instructions::InstructionBank;
@@ -111,7 +111,7 @@ pub fn synthetic_trajectories(n: usize, steps: usize, seed: u64) -> Vec<Trajecto
 
 /// `n` scripted episodes on scene 0 (starts 80 m from their target, climb-cruise-descend paths).
 pub fn scripted_specs(config: &SimConfig, n: usize) -> Result<Vec<EpisodeSpec>, LearnError> {
-    let scene = generate_scene(0, &config.city).map_err(openvln_simulator::env::SimError::from)?;
+    let scene = generate_scene(0, &config.city).map_err(openvln_world::env::SimError::from)?;
     let world = World::new(scene.clone());
     let mut out = Vec::new();
     for inst in scene.objects() {

@@ -14,7 +14,7 @@ use openvln_learning::sft::SftConfig;
 use openvln_learning::synthetic::scripted_specs;
 use openvln_learning::value::ValueTrainConfig;
 use openvln_schemas::AssistanceLevel;
-use openvln_simulator::config::SimConfig;
+use openvln_world::config::SimConfig;
 
 #[test]
 fn sft_value_rl_and_evaluation_run_on_real_flights() {

@@ -9,7 +9,7 @@
 //! previous waypoint. The instruction enters as MiniLM token and sentence embeddings.
 
 use candle_core::{Device, Tensor};
-use openvln_schemas::{CameraFrame, Hint, Observation, Pose, wrap_angle};
+use openvln_schemas::{CameraFrame, Hint, InstanceFrame, Observation, Pose, wrap_angle};
 
 use crate::NnError;
 use crate::action::ACTION_DIM;
@@ -28,7 +28,15 @@ pub const DEPTH_RANGE_M: f32 = 100.0;
 pub const DISTANCE_SCALE_M: f64 = 50.0;
 /// Step count scale (the episode step limit).
 pub const STEP_SCALE: f64 = 200.0;
-const HINTS: [Hint; 7] = [Hint::TakeOff, Hint::Cruise, Hint::TurnLeft, Hint::TurnRight, Hint::Ascend, Hint::Descend, Hint::Land];
+const HINTS: [Hint; 7] = [
+    Hint::TakeOff,
+    Hint::Cruise,
+    Hint::TurnLeft,
+    Hint::TurnRight,
+    Hint::Ascend,
+    Hint::Descend,
+    Hint::Land,
+];
 /// odometry (3) + altitude + sin/cos heading change + step + hint one-hot (none + 7) + previous waypoint.
 pub const STATE_DIM: usize = 3 + 1 + 2 + 1 + 1 + HINTS.len() + ACTION_DIM;
 /// Where the step count sits in the state vector.
@@ -61,18 +69,36 @@ pub struct InstructionFeatures {
     pub sentence: Vec<f32>,
 }
 
-fn check_frames(frames: &[CameraFrame]) -> Result<(usize, usize), NnError> {
-    if frames.len() != VIEWS {
-        return Err(NnError::Input(format!("expected {VIEWS} camera frames, got {}", frames.len())));
+/// The image size of `count` views whose first is `first` (width, height): there must be
+/// [`VIEWS`] of them, of a size that pools evenly.
+fn check_views(count: usize, first: Option<(u32, u32)>) -> Result<(usize, usize), NnError> {
+    if count != VIEWS {
+        return Err(NnError::Input(format!(
+            "expected {VIEWS} camera frames, got {count}"
+        )));
     }
-    let (w, h) = (frames[0].width as usize, frames[0].height as usize);
+    let (w, h) = first.map_or((0, 0), |(w, h)| (w as usize, h as usize));
     let side = GRID * CELL;
     if w % side != 0 || h % side != 0 || w == 0 || h == 0 {
-        return Err(NnError::Input(format!("camera size {w}x{h} is not a multiple of {side}")));
+        return Err(NnError::Input(format!(
+            "camera size {w}x{h} is not a multiple of {side}"
+        )));
     }
+    Ok((w, h))
+}
+
+fn check_frames(frames: &[CameraFrame]) -> Result<(usize, usize), NnError> {
+    let (w, h) = check_views(frames.len(), frames.first().map(|f| (f.width, f.height)))?;
     for f in frames {
-        if f.width as usize != w || f.height as usize != h || f.rgb.len() != w * h * 3 || f.depth.len() != w * h {
-            return Err(NnError::Input(format!("frame {:?} has inconsistent size", f.view)));
+        if f.width as usize != w
+            || f.height as usize != h
+            || f.rgb.len() != w * h * 3
+            || f.depth.len() != w * h
+        {
+            return Err(NnError::Input(format!(
+                "frame {:?} has inconsistent size",
+                f.view
+            )));
         }
     }
     Ok((w, h))
@@ -102,7 +128,8 @@ pub fn patch_bytes(frames: &[CameraFrame]) -> Result<Vec<u8>, NnError> {
                 let patch = v * GRID * GRID + (cy / CELL) * GRID + cx / CELL;
                 let cell = (cy % CELL) * CELL + cx % CELL;
                 for (c, a) in acc.iter().enumerate() {
-                    out[patch * PATCH_DIM + cell * CHANNELS + c] = (a / n).round().clamp(0.0, 255.0) as u8;
+                    out[patch * PATCH_DIM + cell * CHANNELS + c] =
+                        (a / n).round().clamp(0.0, 255.0) as u8;
                 }
             }
         }
@@ -110,17 +137,21 @@ pub fn patch_bytes(frames: &[CameraFrame]) -> Result<Vec<u8>, NnError> {
     Ok(out)
 }
 
-/// Fraction of each patch's pixels that show instance `target` (ground truth for the grounding
-/// module's auxiliary loss; never a policy input).
-pub fn target_mask(frames: &[CameraFrame], target: u32) -> Result<Vec<f32>, NnError> {
-    let (w, h) = check_frames(frames)?;
+/// Fraction of each patch's pixels that show instance `target`, from the privileged instance
+/// ids of one step ([`openvln_schemas::Privileged::frames`]): ground truth for the grounding
+/// module's auxiliary loss, never a policy input.
+pub fn target_mask(frames: &[InstanceFrame], target: u32) -> Result<Vec<f32>, NnError> {
+    let (w, h) = check_views(frames.len(), frames.first().map(|f| (f.width, f.height)))?;
     let (pw, ph) = (w / GRID, h / GRID);
     let mut out = vec![0f32; PATCHES];
     for (v, f) in frames.iter().enumerate() {
-        if f.instance.len() != w * h {
-            return Err(NnError::Input(format!("frame {:?} has no instance channel", f.view)));
+        if f.width as usize != w || f.height as usize != h || f.ids.len() != w * h {
+            return Err(NnError::Input(format!(
+                "instance frame {:?} has inconsistent size",
+                f.view
+            )));
         }
-        for (i, &id) in f.instance.iter().enumerate() {
+        for (i, &id) in f.ids.iter().enumerate() {
             if id == target {
                 let (x, y) = (i % w, i / w);
                 out[v * GRID * GRID + (y / ph) * GRID + x / pw] += 1.0;
@@ -133,9 +164,18 @@ pub fn target_mask(frames: &[CameraFrame], target: u32) -> Result<Vec<f32>, NnEr
 }
 
 /// The state vector of a UAV state, hint and step.
-pub fn state_vector(pose: &Pose, step: u32, hint: Option<Hint>, context: &EpisodeContext) -> [f32; STATE_DIM] {
+pub fn state_vector(
+    pose: &Pose,
+    step: u32,
+    hint: Option<Hint>,
+    context: &EpisodeContext,
+) -> [f32; STATE_DIM] {
     let s = &context.start;
-    let d = [pose.position[0] - s.position[0], pose.position[1] - s.position[1], pose.position[2] - s.position[2]];
+    let d = [
+        pose.position[0] - s.position[0],
+        pose.position[1] - s.position[1],
+        pose.position[2] - s.position[2],
+    ];
     let (sn, cs) = s.yaw.sin_cos();
     let forward = cs * d[0] + sn * d[1];
     let left = -sn * d[0] + cs * d[1];
@@ -148,15 +188,23 @@ pub fn state_vector(pose: &Pose, step: u32, hint: Option<Hint>, context: &Episod
     v[4] = heading.sin() as f32;
     v[5] = heading.cos() as f32;
     v[STEP_SLOT] = (step as f64 / STEP_SCALE) as f32;
-    let hint_slot = hint.and_then(|h| HINTS.iter().position(|x| *x == h)).map_or(0, |k| k + 1);
+    let hint_slot = hint
+        .and_then(|h| HINTS.iter().position(|x| *x == h))
+        .map_or(0, |k| k + 1);
     v[7 + hint_slot] = 1.0;
     v[STATE_DIM - ACTION_DIM..].copy_from_slice(&context.previous);
     v
 }
 
 /// Network inputs of one observation.
-pub fn observation_features(obs: &Observation, context: &EpisodeContext) -> Result<ObsFeatures, NnError> {
-    Ok(ObsFeatures { patches: patch_bytes(&obs.frames)?, state: state_vector(&obs.state.pose, obs.step, obs.hint, context) })
+pub fn observation_features(
+    obs: &Observation,
+    context: &EpisodeContext,
+) -> Result<ObsFeatures, NnError> {
+    Ok(ObsFeatures {
+        patches: patch_bytes(&obs.frames)?,
+        state: state_vector(&obs.state.pose, obs.step, obs.hint, context),
+    })
 }
 
 impl ObsFeatures {
@@ -166,7 +214,10 @@ impl ObsFeatures {
     pub fn without_clock(&self) -> ObsFeatures {
         let mut state = self.state;
         state[STEP_SLOT] = 0.0;
-        ObsFeatures { patches: self.patches.clone(), state }
+        ObsFeatures {
+            patches: self.patches.clone(),
+            state,
+        }
     }
 }
 
@@ -195,12 +246,20 @@ impl Batch {
     }
 
     /// Stacks observations with their instructions (`items[i].1` may repeat the same `Arc`).
-    pub fn new(items: &[(&ObsFeatures, &InstructionFeatures)], device: &Device) -> Result<Self, NnError> {
+    pub fn new(
+        items: &[(&ObsFeatures, &InstructionFeatures)],
+        device: &Device,
+    ) -> Result<Self, NnError> {
         let b = items.len();
         if b == 0 {
             return Err(NnError::Input("empty batch".into()));
         }
-        let l = items.iter().map(|(_, i)| i.tokens.len()).max().unwrap_or(0).max(1);
+        let l = items
+            .iter()
+            .map(|(_, i)| i.tokens.len())
+            .max()
+            .unwrap_or(0)
+            .max(1);
         let mut patches = Vec::with_capacity(b * PATCHES * PATCH_DIM);
         let mut state = Vec::with_capacity(b * STATE_DIM);
         let mut tokens = vec![0f32; b * l * TEXT_DIM];
@@ -208,10 +267,16 @@ impl Batch {
         let mut sentence = Vec::with_capacity(b * TEXT_DIM);
         for (k, (o, ins)) in items.iter().enumerate() {
             if o.patches.len() != PATCHES * PATCH_DIM {
-                return Err(NnError::Input(format!("sample {k} has {} patch bytes, expected {}", o.patches.len(), PATCHES * PATCH_DIM)));
+                return Err(NnError::Input(format!(
+                    "sample {k} has {} patch bytes, expected {}",
+                    o.patches.len(),
+                    PATCHES * PATCH_DIM
+                )));
             }
             if ins.sentence.len() != TEXT_DIM || ins.tokens.iter().any(|t| t.len() != TEXT_DIM) {
-                return Err(NnError::Input(format!("sample {k}: instruction embeddings are not {TEXT_DIM}-dimensional")));
+                return Err(NnError::Input(format!(
+                    "sample {k}: instruction embeddings are not {TEXT_DIM}-dimensional"
+                )));
             }
             patches.extend(o.patches.iter().map(|&p| p as f32 / 255.0 - 0.5));
             state.extend_from_slice(&o.state);
@@ -237,26 +302,36 @@ impl Batch {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::{frames, instruction};
+    use crate::testing::{frames, instance_frames, instruction};
     use openvln_schemas::CameraView;
 
     #[test]
     fn patches_pool_each_view_into_its_own_block() {
-        let mut f = frames(64, 64);
+        let (mut f, mut ids) = (frames(64, 64), instance_frames(64, 64));
         // Paint the top-left 16x16 pixels of the left view red (one patch: 64/4 = 16 pixels).
-        let left = &mut f[1];
-        assert_eq!(left.view, CameraView::Left);
+        assert_eq!(
+            (f[1].view, ids[1].view),
+            (CameraView::Left, CameraView::Left)
+        );
         for y in 0..16 {
             for x in 0..16 {
-                left.rgb[3 * (y * 64 + x)] = 255;
-                left.instance[y * 64 + x] = 7;
+                f[1].rgb[3 * (y * 64 + x)] = 255;
+                ids[1].ids[y * 64 + x] = 7;
             }
         }
         let p = patch_bytes(&f).unwrap();
         let patch = GRID * GRID; // first patch of view 1
-        assert!(p[patch * PATCH_DIM..(patch + 1) * PATCH_DIM].chunks(4).all(|c| c[0] == 255));
-        assert!(p[(patch + 1) * PATCH_DIM..(patch + 2) * PATCH_DIM].chunks(4).all(|c| c[0] == 0));
-        let m = target_mask(&f, 7).unwrap();
+        assert!(
+            p[patch * PATCH_DIM..(patch + 1) * PATCH_DIM]
+                .chunks(4)
+                .all(|c| c[0] == 255)
+        );
+        assert!(
+            p[(patch + 1) * PATCH_DIM..(patch + 2) * PATCH_DIM]
+                .chunks(4)
+                .all(|c| c[0] == 0)
+        );
+        let m = target_mask(&ids, 7).unwrap();
         assert_eq!(m[patch], 1.0);
         assert_eq!(m.iter().sum::<f32>(), 1.0);
     }
@@ -265,15 +340,36 @@ mod tests {
     fn bad_frames_are_named() {
         let f = frames(64, 48);
         assert!(patch_bytes(&f).unwrap_err().to_string().contains("64x48"));
-        assert!(patch_bytes(&f[..3]).unwrap_err().to_string().contains("expected 5"));
+        assert!(
+            patch_bytes(&f[..3])
+                .unwrap_err()
+                .to_string()
+                .contains("expected 5")
+        );
+        let mut ids = instance_frames(64, 64);
+        ids[2].ids.pop();
+        assert!(
+            target_mask(&ids, 7)
+                .unwrap_err()
+                .to_string()
+                .contains("Right")
+        );
     }
 
     #[test]
     fn odometry_is_in_the_start_heading_frame() {
         let start = Pose::level([10.0, 10.0, 5.0], std::f64::consts::FRAC_PI_2);
-        let ctx = EpisodeContext { start, previous: [0.0; ACTION_DIM] };
+        let ctx = EpisodeContext {
+            start,
+            previous: [0.0; ACTION_DIM],
+        };
         // 50 m north of a start facing north is 50 m forward.
-        let s = state_vector(&Pose::level([10.0, 60.0, 5.0], std::f64::consts::FRAC_PI_2), 3, Some(Hint::Cruise), &ctx);
+        let s = state_vector(
+            &Pose::level([10.0, 60.0, 5.0], std::f64::consts::FRAC_PI_2),
+            3,
+            Some(Hint::Cruise),
+            &ctx,
+        );
         assert!((s[0] - 1.0).abs() < 1e-6 && s[1].abs() < 1e-6);
         assert_eq!(s[7..15].iter().sum::<f32>(), 1.0);
         assert_eq!(s[9], 1.0, "cruise is the second hint");
@@ -282,10 +378,16 @@ mod tests {
     #[test]
     fn batches_pad_instructions() {
         let f = frames(64, 64);
-        let o = ObsFeatures { patches: patch_bytes(&f).unwrap(), state: [0.0; STATE_DIM] };
+        let o = ObsFeatures {
+            patches: patch_bytes(&f).unwrap(),
+            state: [0.0; STATE_DIM],
+        };
         let (a, b) = (instruction(3, 1), instruction(5, 2));
         let batch = Batch::new(&[(&o, &a), (&o, &b)], &Device::Cpu).unwrap();
         assert_eq!(batch.tokens.dims(), &[2, 5, TEXT_DIM]);
-        assert_eq!(batch.token_mask.to_vec2::<f32>().unwrap()[0], vec![1.0, 1.0, 1.0, 0.0, 0.0]);
+        assert_eq!(
+            batch.token_mask.to_vec2::<f32>().unwrap()[0],
+            vec![1.0, 1.0, 1.0, 0.0, 0.0]
+        );
     }
 }

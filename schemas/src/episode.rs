@@ -134,3 +134,29 @@ pub struct EpisodeResult {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
 }
+
+/// What a policy is told when an episode starts. It holds no privileged data: the reference path
+/// and the target stay with the simulator (only the in-process oracle reads them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct EpisodeStart {
+    pub episode_id: String,
+    pub scene: u32,
+    pub instruction: String,
+    pub start: Pose,
+    pub level: AssistanceLevel,
+    /// Seeds a stochastic policy for this episode (the harness derives it from the episode id).
+    pub seed: u64,
+}
+
+impl EpisodeStart {
+    pub fn of(spec: &EpisodeSpec, level: AssistanceLevel, seed: u64) -> Self {
+        Self {
+            episode_id: spec.id.clone(),
+            scene: spec.scene,
+            instruction: spec.instruction.clone(),
+            start: spec.start,
+            level,
+            seed,
+        }
+    }
+}

@@ -13,6 +13,7 @@
 //! Every type derives `schemars::JsonSchema`; [`json_schemas`] lists them and the checked-in files
 //! under `schemas/json/` are kept fresh by a test.
 
+pub mod codec;
 mod episode;
 pub mod jsonl;
 pub mod lines;
@@ -21,6 +22,8 @@ mod observation;
 mod pose;
 mod report;
 mod schema_export;
+mod wire;
+pub mod keys;
 
 pub use episode::*;
 pub use name::{MAX_NAME_LEN, check_name};
@@ -28,3 +31,5 @@ pub use observation::*;
 pub use pose::*;
 pub use report::error_chain;
 pub use schema_export::json_schemas;
+pub use wire::*;
+pub use codec::{DecodeError, WireEncoding};

@@ -13,6 +13,7 @@ pub fn json_schemas() -> Vec<(&'static str, Schema)> {
         ("action", schema_for!(Action)),
         ("camera_frame", schema_for!(CameraFrame)),
         ("observation", schema_for!(Observation)),
+        ("privileged", schema_for!(Privileged)),
         ("hint", schema_for!(Hint)),
         ("assistance_level", schema_for!(AssistanceLevel)),
         ("target_object", schema_for!(TargetObject)),
@@ -21,6 +22,18 @@ pub fn json_schemas() -> Vec<(&'static str, Schema)> {
         ("episode_metrics", schema_for!(EpisodeMetrics)),
         ("step_info", schema_for!(StepInfo)),
         ("episode_result", schema_for!(EpisodeResult)),
+        ("episode_start", schema_for!(EpisodeStart)),
+        ("lease_request", schema_for!(LeaseRequest)),
+        ("lease_reply", schema_for!(LeaseReply)),
+        ("assignment", schema_for!(Assignment)),
+        ("submission", schema_for!(Submission)),
+        ("submit_reply", schema_for!(SubmitReply)),
+        ("accepted_result", schema_for!(AcceptedResult)),
+        ("act_request", schema_for!(ActRequest)),
+        ("act_reply", schema_for!(ActReply)),
+        ("weights_announcement", schema_for!(WeightsAnnouncement)),
+        ("live_pose", schema_for!(LivePose)),
+        ("service_status", schema_for!(ServiceStatus)),
     ]
 }
 

@@ -5,8 +5,8 @@ use std::sync::mpsc::channel;
 
 use nalgebra::Vector3;
 use openvln_schemas::Pose;
-use openvln_simulator::flight::{Airframe, AirframeConfig, Controller, ControllerGains, Reference};
-use openvln_simulator::world::World;
+use openvln_world::flight::{Airframe, AirframeConfig, Controller, ControllerGains, Reference};
+use openvln_world::world::World;
 use rapier3d::prelude::*;
 
 use super::smooth::ReferenceTrajectory;

@@ -25,7 +25,7 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use nalgebra::Vector3;
-use openvln_simulator::world::{UAV_USER_DATA, World};
+use openvln_world::world::{UAV_USER_DATA, World};
 use rapier3d::glamx::Vec3 as GVec3;
 use rapier3d::parry::bounding_volume::Aabb;
 use rapier3d::parry::shape::Shape;

@@ -39,10 +39,10 @@ use std::time::Instant;
 
 use nalgebra::Vector3;
 use openvln_schemas::Vec3;
-use openvln_simulator::flight::{AirframeConfig, ControllerGains};
-use openvln_simulator::scene::InstanceKind;
-use openvln_simulator::trajectory::{TrajectoryError, TrajectoryLimits};
-use openvln_simulator::world::World;
+use openvln_world::flight::{AirframeConfig, ControllerGains};
+use openvln_world::scene::InstanceKind;
+use openvln_world::trajectory::{TrajectoryError, TrajectoryLimits};
+use openvln_world::world::World;
 use serde::{Deserialize, Serialize};
 
 pub use flight::{FlightReport, verify_by_flying};

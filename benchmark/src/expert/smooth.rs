@@ -13,8 +13,8 @@
 
 use nalgebra::Vector3;
 use openvln_schemas::Vec3;
-use openvln_simulator::trajectory::{BoundaryState, Trajectory};
-use openvln_simulator::world::{World, glam_vec};
+use openvln_world::trajectory::{BoundaryState, Trajectory};
+use openvln_world::world::{World, glam_vec};
 use rapier3d::glamx::Vec3 as GVec3;
 use rapier3d::parry::query::ShapeCastOptions;
 use rapier3d::prelude::*;

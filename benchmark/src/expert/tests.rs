@@ -2,11 +2,11 @@ use std::time::Instant;
 
 use nalgebra::Vector3;
 use openvln_schemas::Vec3;
-use openvln_simulator::city::{CityConfig, generate_scene};
-use openvln_simulator::planner::Obstacles;
-use openvln_simulator::route::max_height_along;
-use openvln_simulator::scene::{Instance, InstanceKind, Scene};
-use openvln_simulator::world::World;
+use openvln_world::city::{CityConfig, generate_scene};
+use openvln_world::planner::Obstacles;
+use openvln_world::route::max_height_along;
+use openvln_world::scene::{Instance, InstanceKind, Scene};
+use openvln_world::world::World;
 use rand::{Rng, SeedableRng};
 
 use super::*;

@@ -2,8 +2,8 @@
 
 use nalgebra::Vector3;
 use openvln_schemas::Vec3;
-use openvln_simulator::scene::Instance;
-use openvln_simulator::world::{World, glam_vec};
+use openvln_world::scene::Instance;
+use openvln_world::world::{World, glam_vec};
 use rapier3d::prelude::*;
 
 use super::ExpertConfig;

@@ -8,7 +8,7 @@
 //! blue bus. The generator takes the simplest description that fits only the target within the
 //! distinguishing radius; [`verify`](super::verify) re-evaluates the same predicates.
 
-use openvln_simulator::scene::{Instance, InstanceKind, Placement};
+use openvln_world::scene::{Instance, InstanceKind, Placement};
 
 use super::geometry::{Rect, SceneIndex, height, volume, xy};
 use super::lexicon::{Lex, noun};

@@ -6,7 +6,7 @@
 //! left" and "next to" are statements about the map, not about heights.
 
 use openvln_schemas::Vec3;
-use openvln_simulator::scene::{Instance, InstanceKind, Placement, Scene, Shape};
+use openvln_world::scene::{Instance, InstanceKind, Placement, Scene, Shape};
 
 /// A horizontal point, metres.
 pub(crate) type P2 = [f64; 2];

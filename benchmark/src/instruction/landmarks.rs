@@ -8,8 +8,8 @@
 
 use std::collections::BTreeMap;
 
-use openvln_simulator::city::{Group, category};
-use openvln_simulator::scene::{Instance, InstanceKind};
+use openvln_world::city::{Group, category};
+use openvln_world::scene::{Instance, InstanceKind};
 
 use super::InstructionConfig;
 use super::geometry::{P2, PathGeom, Rect, SceneIndex, dist2d, height, xy};

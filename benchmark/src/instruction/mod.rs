@@ -34,7 +34,7 @@ mod verify;
 mod tests;
 
 use openvln_schemas::{Pose, Vec3};
-use openvln_simulator::scene::{InstanceKind, Scene};
+use openvln_world::scene::{InstanceKind, Scene};
 use serde::{Deserialize, Serialize};
 
 pub use bearing::{SECTORS, relative_bearing_deg, round_degrees, round_distance, sector_of};

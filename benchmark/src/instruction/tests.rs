@@ -7,10 +7,10 @@ use std::sync::OnceLock;
 
 use nalgebra::Vector3;
 use openvln_schemas::{Pose, Vec3};
-use openvln_simulator::city::{CityConfig, generate_scene};
-use openvln_simulator::route;
-use openvln_simulator::scene::{Instance, InstanceKind, Scene};
-use openvln_simulator::world::World;
+use openvln_world::city::{CityConfig, generate_scene};
+use openvln_world::route;
+use openvln_world::scene::{Instance, InstanceKind, Scene};
+use openvln_world::world::World;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -7,7 +7,7 @@
 //! the target. A tampered mention (wrong colour, side, bearing, anchor) therefore fails.
 
 use openvln_schemas::{Pose, Vec3, wrap_angle};
-use openvln_simulator::scene::{Instance, InstanceKind, Placement, Scene};
+use openvln_world::scene::{Instance, InstanceKind, Placement, Scene};
 
 use super::bearing::{SECTORS, distance_tolerance, horizontal_distance, relative_bearing_deg, sector_of};
 use super::describe::{RelSpec, Spec, rivals, size_holds};

@@ -1,17 +1,284 @@
-//! The openvln simulator: procedural cities, rapier flight, ray-cast RGB-D cameras and episodes.
+//! The simulator service: pulls episodes from whichever evaluation runs (leases, see
+//! `openvln_benchmark::leases`), flies each with the benchmark's one episode loop on the world
+//! library, asks the policy service for every action, publishes live poses, and hands in the
+//! result. Everything but the keys lives in the libraries.
 
-pub mod assistance;
-pub mod bench;
-pub mod camera;
-pub mod city;
-pub mod config;
-pub mod env;
-pub mod flight;
-pub mod image_io;
-pub mod planner;
-pub mod route;
-pub mod scene;
-pub mod scripted;
-pub mod settings;
-pub mod trajectory;
-pub mod world;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use openvln_benchmark::eval::run_episode;
+use openvln_benchmark::policy::{Policy, PolicyError};
+use openvln_bus::{Bus, BusError, Counters, Presence, Shutdown};
+use openvln_schemas::{
+    ActReply, Action, Assignment, EpisodeStart, LeaseReply, LeaseRequest, LivePose, Observation,
+    Submission, SubmitReply, WireEncoding, keys,
+};
+use openvln_world::config::SimConfig;
+use openvln_world::env::Env;
+use serde::Serialize;
+
+pub mod cli;
+
+pub const SERVICE: &str = "simulator";
+
+/// How a worker behaves (the `[worker]` section of its config).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorkerConfig {
+    /// Live poses per second on `openvln/poses/{id}` (0 to 100; 0 = none). Default: 10.
+    pub pose_hz: f64,
+    /// Pause before asking again when there is no work or no coordinator, ms. Default: 200.
+    pub idle_ms: u64,
+}
+
+impl Default for WorkerConfig {
+    fn default() -> Self {
+        Self { pose_hz: 10.0, idle_ms: 200 }
+    }
+}
+
+/// The action request as the worker sends it: borrowed, so a step's camera frames are encoded
+/// without a copy. Field for field the same CBOR as `openvln_schemas::ActRequest`.
+#[derive(Serialize)]
+struct ActRequestRef<'a> {
+    worker: &'a str,
+    episode_id: &'a str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    start: Option<&'a EpisodeStart>,
+    observation: &'a Observation,
+}
+
+/// A policy that lives behind `openvln/policy/act`. A transport failure (no policy service,
+/// undecodable reply) is remembered so that the worker hands the episode back instead of
+/// submitting a result the policy did not produce.
+struct RemotePolicy<'a> {
+    bus: &'a Bus,
+    worker: &'a str,
+    start: Option<EpisodeStart>,
+    sent_start: bool,
+    transport: Option<String>,
+    lost: &'a AtomicBool,
+    log_prob: Option<f64>,
+    poses: PoseThrottle,
+}
+
+impl Policy for RemotePolicy<'_> {
+    fn reset(&mut self, start: &EpisodeStart) {
+        self.start = Some(start.clone());
+        self.sent_start = false;
+        self.transport = None;
+    }
+
+    fn act(&mut self, observation: &Observation) -> Result<Action, PolicyError> {
+        let start = self.start.as_ref().ok_or_else(|| PolicyError::new("act before reset"))?;
+        if self.lost.load(Ordering::SeqCst) {
+            self.transport = Some("the lease was lost".into());
+            return Err(PolicyError::new("the lease was lost"));
+        }
+        self.poses.maybe_put(self.bus, self.worker, &start.episode_id, observation);
+        let request = ActRequestRef {
+            worker: self.worker,
+            episode_id: &start.episode_id,
+            start: (!self.sent_start).then_some(start),
+            observation,
+        };
+        match self.bus.query::<_, ActReply>(keys::POLICY_ACT, &request, WireEncoding::Cbor, WireEncoding::Cbor) {
+            Ok(reply) => {
+                self.sent_start = true;
+                self.log_prob = reply.log_prob;
+                match (reply.action, reply.error) {
+                    (Some(a), None) => Ok(a),
+                    (_, Some(e)) => Err(PolicyError(e)),
+                    (None, None) => Err(PolicyError::new("the policy replied with neither an action nor an error")),
+                }
+            }
+            // A refused request (the policy service restarted and lost this episode's state, or
+            // cannot decode us) is not the policy's decision: the episode is handed back, like
+            // when no policy service answers. The policy's own failures come as `error` above.
+            Err(e) => {
+                self.transport = Some(e.to_string());
+                Err(PolicyError(e.to_string()))
+            }
+        }
+    }
+
+    fn log_prob(&self) -> Option<f64> {
+        self.log_prob
+    }
+}
+
+struct PoseThrottle {
+    every: Option<Duration>,
+    last: Option<Instant>,
+}
+
+impl PoseThrottle {
+    fn maybe_put(&mut self, bus: &Bus, worker: &str, episode: &str, obs: &Observation) {
+        let Some(every) = self.every else { return };
+        if self.last.is_some_and(|t| t.elapsed() < every) {
+            return;
+        }
+        self.last = Some(Instant::now());
+        let pose = LivePose { worker: worker.into(), episode_id: episode.into(), step: obs.step, pose: obs.state.pose };
+        if let Err(e) = bus.put_latest(&keys::pose(worker), &pose, WireEncoding::Json) {
+            tracing::debug!("live pose: {e}");
+        }
+    }
+}
+
+/// One simulator worker: serves evaluations until shutdown.
+pub struct Worker {
+    bus: Bus,
+    id: String,
+    config: WorkerConfig,
+    presence: Presence,
+    /// The world of the last assignment's config (rebuilt when a run brings another config).
+    env: Option<(String, Env)>,
+}
+
+impl Worker {
+    pub fn start(bus: Bus, id: &str, config: WorkerConfig) -> Result<Self> {
+        openvln_schemas::check_name("worker id", id).map_err(anyhow::Error::msg)?;
+        if !(0.0..=100.0).contains(&config.pose_hz) {
+            anyhow::bail!("worker.pose_hz = {} must be in [0, 100]", config.pose_hz);
+        }
+        let presence = Presence::start(&bus, SERVICE, id, env!("CARGO_PKG_VERSION"))?;
+        Ok(Self { bus, id: id.to_string(), config, presence, env: None })
+    }
+
+    pub fn counters(&self) -> Arc<Counters> {
+        self.presence.counters.clone()
+    }
+
+    /// Asks for work and flies it until `shutdown`; an episode in flight is finished (or, if the
+    /// policy cannot be reached, handed back) first.
+    pub fn run(&mut self, shutdown: &Shutdown) -> Result<()> {
+        let idle = Duration::from_millis(self.config.idle_ms);
+        while !shutdown.requested() {
+            let ask = LeaseRequest { worker: self.id.clone(), renew: None };
+            match self.bus.query::<_, LeaseReply>(keys::LEASE_ANY, &ask, WireEncoding::Json, WireEncoding::Json) {
+                Ok(LeaseReply::Granted(a)) => {
+                    if let Err(e) = self.fly(a) {
+                        tracing::error!("{}", openvln_schemas::error_chain(e.as_ref()));
+                        self.presence.counters.add("failed", 1);
+                    }
+                }
+                Ok(LeaseReply::Wait { retry_ms }) => {
+                    shutdown.sleep(Duration::from_millis(retry_ms.clamp(10, 5000)));
+                }
+                Ok(other) => {
+                    tracing::debug!("no work: {other:?}");
+                    shutdown.sleep(idle);
+                }
+                Err(BusError::NoReply { .. }) => {
+                    shutdown.sleep(idle);
+                }
+                Err(e) => {
+                    tracing::warn!("asking for work: {e}");
+                    shutdown.sleep(idle);
+                }
+            }
+        }
+        tracing::info!("simulator {} stops", self.id);
+        Ok(())
+    }
+
+    fn env_for(&mut self, sim_config: &str) -> Result<&mut Env> {
+        if self.env.as_ref().is_none_or(|(text, _)| text != sim_config) {
+            let config = SimConfig::from_toml_str(sim_config).context("the assignment's simulator config")?;
+            self.env = Some((sim_config.to_string(), Env::new(config)?));
+        }
+        Ok(&mut self.env.as_mut().expect("just set").1)
+    }
+
+    fn fly(&mut self, a: Assignment) -> Result<()> {
+        let lost = Arc::new(AtomicBool::new(false));
+        let finished = Arc::new(AtomicBool::new(false));
+        let renewer = {
+            let (bus, lost, finished) = (self.bus.clone(), lost.clone(), finished.clone());
+            let (run, worker, lease) = (a.run.clone(), self.id.clone(), a.lease);
+            let every = Duration::from_millis((a.lease_ms / 3).max(10));
+            std::thread::spawn(move || renew_until(&bus, &run, &worker, lease, every, &finished, &lost))
+        };
+        let (bus, id) = (self.bus.clone(), self.id.clone());
+        let every = (self.config.pose_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / self.config.pose_hz));
+        let outcome = (|| -> Result<_> {
+            let env = self.env_for(&a.sim_config)?;
+            let mut policy = RemotePolicy {
+                bus: &bus,
+                worker: &id,
+                start: None,
+                sent_start: false,
+                transport: None,
+                lost: &lost,
+                log_prob: None,
+                poses: PoseThrottle { every, last: None },
+            };
+            let result = run_episode(env, &mut policy, &a.episode, a.level, a.seed)?;
+            Ok((result, policy.transport))
+        })();
+        finished.store(true, Ordering::SeqCst);
+        let _ = renewer.join();
+        let (result, transport) = outcome?;
+        if let Some(why) = transport {
+            self.presence.counters.add("handed_back", 1);
+            tracing::warn!("episode {} handed back: {why}", a.episode.id);
+            return Ok(());
+        }
+        let steps = result.steps as u64;
+        let submission = Submission { worker: self.id.clone(), lease: a.lease, result };
+        // The coordinator may be briefly unreachable: try a few times, then let the lease expire
+        // (the episode is flown again elsewhere; nothing is counted twice).
+        for attempt in 0..5 {
+            match self.bus.query::<_, SubmitReply>(&keys::submit(&a.run), &submission, WireEncoding::Json, WireEncoding::Json) {
+                Ok(reply) => {
+                    let counter = match reply {
+                        SubmitReply::Accepted => "episodes",
+                        SubmitReply::Duplicate => "duplicates",
+                        SubmitReply::Unknown => "unknown",
+                    };
+                    self.presence.counters.add(counter, 1);
+                    if reply == SubmitReply::Accepted {
+                        self.presence.counters.add("steps", steps);
+                    }
+                    return Ok(());
+                }
+                Err(e) => {
+                    tracing::warn!("handing in {} (attempt {}): {e}", a.episode.id, attempt + 1);
+                    std::thread::sleep(Duration::from_millis(100 << attempt));
+                }
+            }
+        }
+        self.presence.counters.add("handed_back", 1);
+        Ok(())
+    }
+}
+
+fn renew_until(bus: &Bus, run: &str, worker: &str, lease: u64, every: Duration, finished: &AtomicBool, lost: &AtomicBool) {
+    let renew = LeaseRequest { worker: worker.into(), renew: Some(lease) };
+    let mut last = Instant::now();
+    while !finished.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(10).min(every));
+        if last.elapsed() < every {
+            continue;
+        }
+        last = Instant::now();
+        match bus.query::<_, LeaseReply>(&keys::lease(run), &renew, WireEncoding::Json, WireEncoding::Json) {
+            Ok(LeaseReply::Renewed { .. }) => {}
+            Ok(LeaseReply::Lost | LeaseReply::Done) => {
+                lost.store(true, Ordering::SeqCst);
+                return;
+            }
+            Ok(other) => tracing::debug!("renewal: {other:?}"),
+            Err(e) => tracing::debug!("renewal: {e}"),
+        }
+    }
+}
+
+/// Shared by the binary and `openvln serve simulator`.
+pub fn serve(bus: Bus, id: &str, config: WorkerConfig, shutdown: &Shutdown) -> Result<()> {
+    let mut worker = Worker::start(bus, id, config)?;
+    worker.run(shutdown)
+}

@@ -22,7 +22,6 @@
 //! The ranges are physical (a 1.5 kg drone, not a 50 t one) and keep every run bounded in time
 //! and memory: no setting can make scene generation, planning or one decision step loop for ever.
 
-mod overrides;
 #[cfg(test)]
 mod tests;
 
@@ -31,7 +30,7 @@ use std::path::Path;
 use openvln_measures::{MeasureConfig, MeasureError};
 use serde::{Deserialize, Serialize};
 
-pub use overrides::{Origin, Source, load_over_defaults, load_toml_with_env};
+pub use openvln_settings::{ConfigError, Origin, Source, load_over_defaults, load_toml_with_env};
 
 use crate::assistance::AssistanceConfig;
 use crate::camera::{CameraConfig, CameraError};
@@ -164,19 +163,6 @@ pub struct SimConfig {
     pub measures: MeasureConfig,
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    #[error("cannot read config file {path}: {source}")]
-    Read {
-        path: String,
-        source: std::io::Error,
-    },
-    #[error("config file {path} is not valid TOML: {message}")]
-    Parse { path: String, message: String },
-    #[error("invalid configuration ({origin}): {message}")]
-    Invalid { origin: String, message: String },
-}
-
 impl SimConfig {
     /// Reads `path` (or starts from the defaults) and applies `OPENVLN_SIM__*` overrides from the
     /// process environment.
@@ -191,11 +177,28 @@ impl SimConfig {
         env: impl IntoIterator<Item = (String, String)>,
     ) -> Result<Self, ConfigError> {
         let (config, origin) =
-            overrides::load::<SimConfig>(path, ENV_PREFIX, env, toml::Table::new())?;
+            openvln_settings::load::<SimConfig>(path, ENV_PREFIX, env, toml::Table::new())?;
         config.validate().map_err(|e| ConfigError::Invalid {
             origin: origin.of(&e.field),
             message: e.to_string(),
         })?;
+        Ok(config)
+    }
+
+    /// The config as TOML: what a coordinator sends its workers so that every host flies the
+    /// same world. Floats print in their shortest exact form, so the text reads back bit-equal.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a simulator config serialises to TOML")
+    }
+
+    /// Parses a whole config from TOML text (no environment overrides) and validates it.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let invalid = |message: String| ConfigError::Invalid {
+            origin: "TOML text".into(),
+            message,
+        };
+        let config: SimConfig = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
+        config.validate().map_err(|e| invalid(e.to_string()))?;
         Ok(config)
     }
 

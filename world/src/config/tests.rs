@@ -434,3 +434,18 @@ proptest! {
         let _ = std::fs::remove_file(&path);
     }
 }
+
+#[test]
+fn a_config_sent_as_toml_reads_back_equal() {
+    let mut c = SimConfig::default();
+    c.airframe.physics_dt = 1.0 / 90.0;
+    c.camera.width = 96;
+    let back = SimConfig::from_toml_str(&c.to_toml()).unwrap();
+    assert_eq!(back, c);
+    assert_eq!(
+        back.airframe.physics_dt.to_bits(),
+        c.airframe.physics_dt.to_bits()
+    );
+    let e = SimConfig::from_toml_str("[camera]\nwidth = 1").unwrap_err();
+    assert!(e.to_string().contains("camera.width"), "{e}");
+}

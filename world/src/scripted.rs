@@ -1,13 +1,17 @@
 //! A scripted pilot that follows a reference path: the simplest policy, used by the main demo
 //! and the speed benchmark (and the benchmark's Oracle).
 
+use std::marker::PhantomData;
+use std::ops::ControlFlow;
+
 use nalgebra::{Rotation3, Vector3};
 use openvln_schemas::{
     Action, AssistanceLevel, EpisodeResult, EpisodeSpec, Observation, UavState, Vec3, wrap_angle,
 };
 
 use crate::config::EpisodeConfig;
-use crate::env::{Env, SimError};
+use crate::env::{Env, SimError, StepOutcome};
+use crate::episode_loop::{Decision, Pilot, fly};
 
 /// Flies `spec` to its end with [`follow_reference`]. `on_observation` sees the observation after
 /// reset and after every step (with whether the episode is done), e.g. to save frames.
@@ -15,23 +19,47 @@ pub fn fly_scripted<E: From<SimError>>(
     env: &mut Env,
     spec: EpisodeSpec,
     level: AssistanceLevel,
-    mut on_observation: impl FnMut(&Observation, bool) -> Result<(), E>,
+    on_observation: impl FnMut(&Observation, bool) -> Result<(), E>,
 ) -> Result<EpisodeResult, E> {
-    let path = spec.reference_path.clone();
-    let bounds = env.config().episode.clone();
-    let mut obs = env.reset(spec, level)?;
-    on_observation(&obs, false)?;
-    // Every step counts towards `max_steps`, where the environment ends the episode, so the
-    // loop ends by then; the bound only makes that explicit.
-    for _ in 0..bounds.max_steps {
-        let outcome = env.step(follow_reference(&obs.state, &path, &bounds))?;
-        on_observation(&outcome.observation, outcome.done)?;
-        if outcome.done {
-            break;
-        }
-        obs = outcome.observation;
+    let mut pilot = Scripted {
+        path: spec.reference_path.clone(),
+        on_observation,
+        error: PhantomData,
+    };
+    fly(env, spec, level, &mut pilot)
+}
+
+/// The [`follow_reference`] pilot behind [`fly_scripted`].
+struct Scripted<F, E> {
+    path: Vec<Vec3>,
+    on_observation: F,
+    error: PhantomData<fn() -> E>,
+}
+
+impl<F, E> Pilot for Scripted<F, E>
+where
+    F: FnMut(&Observation, bool) -> Result<(), E>,
+    E: From<SimError>,
+{
+    type Error = E;
+
+    fn start(&mut self, _env: &Env, observation: &Observation) -> Result<(), E> {
+        (self.on_observation)(observation, false)
     }
-    Ok(env.result()?)
+
+    fn act(&mut self, env: &Env, observation: &Observation) -> Result<Decision, E> {
+        let bounds = &env.config().episode;
+        Ok(Decision::Act(follow_reference(
+            &observation.state,
+            &self.path,
+            bounds,
+        )))
+    }
+
+    fn stepped(&mut self, _env: &Env, outcome: &StepOutcome) -> Result<ControlFlow<()>, E> {
+        (self.on_observation)(&outcome.observation, outcome.done)?;
+        Ok(ControlFlow::Continue(()))
+    }
 }
 
 /// Distance to the path end at which the pilot stops, metres.

@@ -7,7 +7,7 @@
 //! Rows of all five views are rendered in parallel with rayon.
 
 use nalgebra::{UnitQuaternion, Vector3};
-use openvln_schemas::{CameraFrame, CameraView, Pose};
+use openvln_schemas::{CameraFrame, CameraView, InstanceFrame, Pose};
 use rapier3d::glamx::{Mat3, Vec3};
 use rapier3d::prelude::*;
 use rayon::prelude::*;
@@ -54,7 +54,7 @@ impl Default for CameraConfig {
 /// Largest image side, pixels: five 2048 x 2048 views already take seconds per observation.
 pub const MAX_SIDE: u32 = 2048;
 
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum CameraError {
     #[error(transparent)]
     Setting(#[from] SettingError),
@@ -185,12 +185,7 @@ impl Camera {
 
     /// Renders all five views from `pose`, ignoring the colliders of `exclude` (the UAV itself).
     /// The rows of all views form one parallel job, so short views do not leave cores idle.
-    pub fn render(
-        &self,
-        world: &World,
-        pose: &Pose,
-        exclude: Option<RigidBodyHandle>,
-    ) -> Vec<CameraFrame> {
+    pub fn render(&self, world: &World, pose: &Pose, exclude: Option<RigidBodyHandle>) -> Rendered {
         self.render_views(world, pose, &CameraView::ALL, exclude)
     }
 
@@ -200,10 +195,12 @@ impl Camera {
         pose: &Pose,
         view: CameraView,
         exclude: Option<RigidBodyHandle>,
-    ) -> CameraFrame {
-        self.render_views(world, pose, &[view], exclude)
-            .pop()
-            .expect("one view requested")
+    ) -> (CameraFrame, InstanceFrame) {
+        let mut r = self.render_views(world, pose, &[view], exclude);
+        match (r.frames.pop(), r.instances.pop()) {
+            (Some(frame), Some(ids)) => (frame, ids),
+            _ => unreachable!("one view requested, one rendered"),
+        }
     }
 
     pub fn render_views(
@@ -212,7 +209,7 @@ impl Camera {
         pose: &Pose,
         views: &[CameraView],
         exclude: Option<RigidBodyHandle>,
-    ) -> Vec<CameraFrame> {
+    ) -> Rendered {
         let (w, h) = (self.config.width as usize, self.config.height as usize);
         let range = self.config.max_range_m as f32;
         let fog = &self.fog;
@@ -225,18 +222,27 @@ impl Camera {
                 height: h as u32,
                 rgb: vec![0; w * h * 3],
                 depth: vec![0.0; w * h],
-                instance: vec![0; w * h],
+            })
+            .collect();
+        let mut instances: Vec<InstanceFrame> = views
+            .iter()
+            .map(|&view| InstanceFrame {
+                view,
+                width: w as u32,
+                height: h as u32,
+                ids: vec![0; w * h],
             })
             .collect();
         // Every row of every view, written in place.
         let rows: Vec<_> = frames
             .iter_mut()
-            .flat_map(|f| {
+            .zip(instances.iter_mut())
+            .flat_map(|(f, ids)| {
                 let (view, rot) = (f.view, self.view_matrix(pose, f.view));
                 f.rgb
                     .chunks_mut(w * 3)
                     .zip(f.depth.chunks_mut(w))
-                    .zip(f.instance.chunks_mut(w))
+                    .zip(ids.ids.chunks_mut(w))
                     .enumerate()
                     .map(move |(y, ((rgb, depth), inst))| (view, rot, y, rgb, depth, inst))
             })
@@ -275,8 +281,16 @@ impl Camera {
                     inst[k] = id;
                 }
             });
-        frames
+        Rendered { frames, instances }
     }
+}
+
+/// One render of some views: what each view shows (a policy's input) and, view for view, the
+/// instance ids its pixels see (ground truth for the assistant, supervision and tests).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rendered {
+    pub frames: Vec<CameraFrame>,
+    pub instances: Vec<InstanceFrame>,
 }
 
 /// The query pipeline cameras use: everything but the UAV's own body.
@@ -378,7 +392,7 @@ mod tests {
         let pose = Pose::level([100.0, 100.0, 15.0], 0.3);
         let (mut checked, mut hits) = (0, 0);
         for view in CameraView::ALL {
-            let frame = cam.render_view(&world, &pose, view, None);
+            let (frame, ids) = cam.render_view(&world, &pose, view, None);
             for (k, ray) in cam.world_rays(&pose, view).enumerate() {
                 let expect = brute_force_depth(ray.origin, ray.dir, &boxes, 100.0);
                 assert!(
@@ -388,7 +402,7 @@ mod tests {
                 );
                 checked += 1;
                 hits += (expect < 100.0) as usize;
-                assert_eq!(frame.depth[k] >= 100.0, frame.instance[k] == SKY_INSTANCE);
+                assert_eq!(frame.depth[k] >= 100.0, ids.ids[k] == SKY_INSTANCE);
             }
         }
         assert_eq!(checked, 5 * 48 * 48);
@@ -404,7 +418,7 @@ mod tests {
         let world = World::new(box_scene(&[([130.0, 100.0, 50.0], [5.0, 20.0, 50.0])]));
         let cam = Camera::new(CameraConfig::default()).unwrap();
         let centre = (32 * 64 + 32) as usize;
-        let east = cam.render_view(
+        let (east, _) = cam.render_view(
             &world,
             &Pose::level([100.0, 100.0, 20.0], 0.0),
             CameraView::Front,
@@ -415,29 +429,29 @@ mod tests {
             "{}",
             east.depth[centre]
         );
-        let left = cam.render_view(
+        let (left, _) = cam.render_view(
             &world,
             &Pose::level([100.0, 100.0, 20.0], -std::f64::consts::FRAC_PI_2),
             CameraView::Left,
             None,
         );
         assert!((left.depth[centre] - 25.0).abs() < 0.05);
-        let down = cam.render_view(
+        let (down, down_ids) = cam.render_view(
             &world,
             &Pose::level([100.0, 100.0, 20.0], 0.0),
             CameraView::Down,
             None,
         );
         assert!((down.depth[centre] - 20.0).abs() < 0.05);
-        assert_eq!(down.instance[centre], crate::scene::GROUND_INSTANCE);
+        assert_eq!(down_ids.ids[centre], crate::scene::GROUND_INSTANCE);
         // Sky above the horizon in the rear view.
-        let rear = cam.render_view(
+        let (_, rear_ids) = cam.render_view(
             &world,
             &Pose::level([100.0, 100.0, 20.0], 0.0),
             CameraView::Rear,
             None,
         );
-        assert_eq!(rear.instance[64 + 32], SKY_INSTANCE);
+        assert_eq!(rear_ids.ids[64 + 32], SKY_INSTANCE);
     }
 
     #[test]

@@ -12,8 +12,8 @@ use std::sync::mpsc::{Receiver, channel};
 use nalgebra::Vector3;
 use openvln_measures::{MeasureError, measure_episode};
 use openvln_schemas::{
-    Action, AssistanceLevel, CameraFrame, EndReason, EpisodeResult, EpisodeSpec, Hint, Observation,
-    PlanOutcome, StepInfo, UavState, Vec3,
+    Action, AssistanceLevel, EndReason, EpisodeResult, EpisodeSpec, Hint, Observation, PlanOutcome,
+    Privileged, StepInfo, UavState, Vec3,
 };
 use rapier3d::prelude::*;
 
@@ -28,7 +28,7 @@ use crate::settings::SettingError;
 use crate::trajectory::{BoundaryState, yaw_at};
 use crate::world::World;
 
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, thiserror::Error)]
 pub enum SimError {
     #[error(transparent)]
     Camera(#[from] CameraError),
@@ -92,6 +92,8 @@ struct Episode {
     collided_with: Option<u32>,
     /// Why the policy failed, when the episode ended with [`EndReason::PolicyError`].
     error: Option<String>,
+    /// The ground truth of the latest observation.
+    privileged: Option<Privileged>,
 }
 
 /// Most physics steps one decision step may take. Two million is over nine hours of flight at the
@@ -273,6 +275,7 @@ impl Env {
             end: None,
             collided_with: None,
             error: None,
+            privileged: None,
         });
         let state = uav.state(self.world.as_ref().expect("scene loaded"), false);
         Ok(self.observe(&state))
@@ -439,24 +442,28 @@ impl Env {
     fn observe(&mut self, state: &UavState) -> Observation {
         let world = self.world.as_ref().expect("an episode has a world");
         let uav = self.uav.expect("an episode has a UAV");
-        let frames: Vec<CameraFrame> = self.camera.render(world, &state.pose, Some(uav.body));
+        let view = self.camera.render(world, &state.pose, Some(uav.body));
         let episode = self.episode.as_mut().expect("an episode is running");
         let altitude = world.clearance_below(&state.pose.position_vector(), 1e3, Some(uav.body))
             - self.config.airframe.radius_m;
         let hint = hint_for_level(
             episode.level,
             &self.config.assistance,
-            &frames,
+            &view,
             state,
             altitude,
             &episode.spec.reference_path,
             episode.spec.target.instance_id,
         );
         episode.hints.push(hint);
+        episode.privileged = Some(Privileged {
+            step: episode.step,
+            frames: view.instances,
+        });
         Observation {
             step: episode.step,
             state: *state,
-            frames,
+            frames: view.frames,
             instruction: episode.spec.instruction.clone(),
             hint,
         }
@@ -499,6 +506,12 @@ impl Env {
         self.result()
     }
 
+    /// The ground truth of the latest observation (from `reset` or the last `step`): what only
+    /// training supervision, the recorder and the dashboard may read, never a policy.
+    pub fn privileged(&self) -> Option<&Privileged> {
+        self.episode.as_ref().and_then(|e| e.privileged.as_ref())
+    }
+
     /// Whether the current episode has ended, and why.
     pub fn end_reason(&self) -> Option<EndReason> {
         self.episode.as_ref().and_then(|e| e.end)
@@ -531,7 +544,7 @@ fn first_collision(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::world::tests::box_scene;
     use openvln_schemas::{Pose, TargetObject};
@@ -553,7 +566,7 @@ mod tests {
         s
     }
 
-    fn spec(start: [f64; 3], yaw: f64) -> EpisodeSpec {
+    pub(crate) fn spec(start: [f64; 3], yaw: f64) -> EpisodeSpec {
         EpisodeSpec {
             id: "test".into(),
             scene: 0,
@@ -576,7 +589,7 @@ mod tests {
         }
     }
 
-    fn env(config: SimConfig) -> Env {
+    pub(crate) fn env(config: SimConfig) -> Env {
         Env::with_scene(config, scene()).unwrap()
     }
 
@@ -588,7 +601,17 @@ mod tests {
             .unwrap();
         assert_eq!(obs.hint, Some(Hint::TakeOff));
         assert_eq!(obs.frames.len(), 5);
+        let truth = e.privileged().unwrap();
+        assert_eq!((truth.step, truth.frames.len()), (0, 5));
+        assert!(
+            truth
+                .frames
+                .iter()
+                .zip(&obs.frames)
+                .all(|(t, f)| t.view == f.view && t.ids.len() == f.depth.len())
+        );
         let out = e.step(Action::fly(0.0, 0.0, 5.0, 0.0)).unwrap();
+        assert_eq!(e.privileged().unwrap().step, 1);
         assert!(!out.collided && !out.done, "{:?}", out.end_reason);
         assert!(
             (out.state.pose.position[2] - 5.7).abs() < 0.4,
@@ -786,22 +809,10 @@ mod tests {
         let run = || {
             let mut e = env(SimConfig::default());
             let s = spec([100.0, 100.0, 0.5], 0.0);
-            let path = s.reference_path.clone();
-            let mut obs = e.reset(s, AssistanceLevel::L1).unwrap();
-            loop {
-                let out = e
-                    .step(crate::scripted::follow_reference(
-                        &obs.state,
-                        &path,
-                        &e.config().episode,
-                    ))
-                    .unwrap();
-                obs = out.observation;
-                if out.done {
-                    break;
-                }
-            }
-            e.result().unwrap()
+            crate::scripted::fly_scripted(&mut e, s, AssistanceLevel::L1, |_, _| {
+                Ok::<_, SimError>(())
+            })
+            .unwrap()
         };
         let (a, b) = (run(), run());
         assert_eq!(a, b, "same episode, same result, bit for bit");

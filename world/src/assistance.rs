@@ -19,7 +19,7 @@ use nalgebra::Vector3;
 use openvln_schemas::{AssistanceLevel, CameraFrame, CameraView, Hint, UavState, Vec3, wrap_angle};
 use serde::{Deserialize, Serialize};
 
-use crate::camera::MAX_SIDE;
+use crate::camera::{MAX_SIDE, Rendered};
 use crate::settings::{Interval, SettingError, check, check_int};
 
 /// Thresholds of the assistant (defaults from TravelUAV; defaults and ranges documented per
@@ -193,12 +193,12 @@ fn central_min_depth(frame: &CameraFrame) -> f32 {
 /// L2's triggers, checked in the order documented at the top of this module.
 pub fn help_needed(
     cfg: &AssistanceConfig,
-    frames: &[CameraFrame],
+    view: &Rendered,
     state: &UavState,
     path: &[Vec3],
     target_instance: u32,
 ) -> Option<HelpReason> {
-    let near = frames.iter().any(|f| {
+    let near = view.frames.iter().any(|f| {
         let limit = match f.view {
             CameraView::Front => cfg.front_obstacle_m,
             CameraView::Left | CameraView::Right => cfg.side_obstacle_m,
@@ -213,9 +213,10 @@ pub fn help_needed(
     if distance_to_path(path, &state.pose.position_vector()) > cfg.drift_m {
         return Some(HelpReason::Drifting);
     }
-    let seen = frames.iter().any(|f| {
-        f.instance.iter().filter(|&&i| i == target_instance).count() >= cfg.target_min_pixels
-    });
+    let seen = view
+        .instances
+        .iter()
+        .any(|f| f.ids.iter().filter(|&&i| i == target_instance).count() >= cfg.target_min_pixels);
     seen.then_some(HelpReason::TargetInView)
 }
 
@@ -223,7 +224,7 @@ pub fn help_needed(
 pub fn hint_for_level(
     level: AssistanceLevel,
     cfg: &AssistanceConfig,
-    frames: &[CameraFrame],
+    view: &Rendered,
     state: &UavState,
     altitude: f64,
     path: &[Vec3],
@@ -231,7 +232,7 @@ pub fn hint_for_level(
 ) -> Option<Hint> {
     let give = match level {
         AssistanceLevel::L1 => true,
-        AssistanceLevel::L2 => help_needed(cfg, frames, state, path, target_instance).is_some(),
+        AssistanceLevel::L2 => help_needed(cfg, view, state, path, target_instance).is_some(),
         AssistanceLevel::L3 => false,
     };
     give.then(|| reference_hint(cfg, state, altitude, path))
@@ -240,7 +241,7 @@ pub fn hint_for_level(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use openvln_schemas::Pose;
+    use openvln_schemas::{InstanceFrame, Pose};
 
     fn at(p: Vec3, yaw: f64) -> UavState {
         UavState {
@@ -299,17 +300,28 @@ mod tests {
         );
     }
 
-    fn frame(view: CameraView, depth: f32, target_pixels: usize) -> CameraFrame {
-        let mut instance = vec![0; 64];
-        instance[..target_pixels].fill(42);
-        CameraFrame {
+    fn frame(view: CameraView, depth: f32, target_pixels: usize) -> (CameraFrame, InstanceFrame) {
+        let mut ids = vec![0; 64];
+        ids[..target_pixels].fill(42);
+        let frame = CameraFrame {
             view,
             width: 8,
             height: 8,
             rgb: vec![0; 192],
             depth: vec![depth; 64],
-            instance,
-        }
+        };
+        let instances = InstanceFrame {
+            view,
+            width: 8,
+            height: 8,
+            ids,
+        };
+        (frame, instances)
+    }
+
+    fn rendered(views: &[(CameraFrame, InstanceFrame)]) -> Rendered {
+        let (frames, instances) = views.iter().cloned().unzip();
+        Rendered { frames, instances }
     }
 
     #[test]
@@ -318,44 +330,60 @@ mod tests {
         let p = path();
         let on_path = at([50.0, 0.0, 20.0], 0.0);
         let clear: Vec<_> = CameraView::ALL.iter().map(|&v| frame(v, 50.0, 0)).collect();
-        assert_eq!(help_needed(&c, &clear, &on_path, &p, 42), None);
+        assert_eq!(help_needed(&c, &rendered(&clear), &on_path, &p, 42), None);
         assert_eq!(
-            hint_for_level(AssistanceLevel::L2, &c, &clear, &on_path, 20.0, &p, 42),
+            hint_for_level(
+                AssistanceLevel::L2,
+                &c,
+                &rendered(&clear),
+                &on_path,
+                20.0,
+                &p,
+                42
+            ),
             None
         );
         assert_eq!(
-            hint_for_level(AssistanceLevel::L1, &c, &clear, &on_path, 20.0, &p, 42),
+            hint_for_level(
+                AssistanceLevel::L1,
+                &c,
+                &rendered(&clear),
+                &on_path,
+                20.0,
+                &p,
+                42
+            ),
             Some(Hint::Cruise)
         );
 
         let mut wall = clear.clone();
         wall[0] = frame(CameraView::Front, 9.0, 0);
         assert_eq!(
-            help_needed(&c, &wall, &on_path, &p, 42),
+            help_needed(&c, &rendered(&wall), &on_path, &p, 42),
             Some(HelpReason::ObstacleNear)
         );
         let mut rear = clear.clone();
         rear[3] = frame(CameraView::Rear, 1.0, 0);
         assert_eq!(
-            help_needed(&c, &rear, &on_path, &p, 42),
+            help_needed(&c, &rendered(&rear), &on_path, &p, 42),
             None,
             "rear view never triggers"
         );
 
         let off_path = at([50.0, 30.0, 20.0], 0.0);
         assert_eq!(
-            help_needed(&c, &clear, &off_path, &p, 42),
+            help_needed(&c, &rendered(&clear), &off_path, &p, 42),
             Some(HelpReason::Drifting)
         );
 
         let mut seen = clear.clone();
         seen[1] = frame(CameraView::Left, 50.0, 4);
         assert_eq!(
-            help_needed(&c, &seen, &on_path, &p, 42),
+            help_needed(&c, &rendered(&seen), &on_path, &p, 42),
             Some(HelpReason::TargetInView)
         );
         seen[1] = frame(CameraView::Left, 50.0, 3);
-        assert_eq!(help_needed(&c, &seen, &on_path, &p, 42), None);
+        assert_eq!(help_needed(&c, &rendered(&seen), &on_path, &p, 42), None);
     }
 
     #[test]
@@ -366,7 +394,7 @@ mod tests {
             hint_for_level(
                 AssistanceLevel::L3,
                 &c,
-                &frames,
+                &rendered(&frames),
                 &at([0.0; 3], 0.0),
                 0.0,
                 &path(),

@@ -8,7 +8,7 @@ use std::path::Path;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use super::ConfigError;
+use crate::ConfigError;
 
 /// Longest override value quoted in an error; the rest is elided.
 const QUOTE_CHARS: usize = 60;
@@ -88,7 +88,7 @@ impl Origin {
 
     /// [`Origin::source`] for an error message: the override that set `field`, else the file if
     /// it has the field, else the whole description (a check across fields).
-    pub(crate) fn of(&self, field: &str) -> String {
+    pub fn of(&self, field: &str) -> String {
         match self.source(field) {
             Source::Environment { var, value } => describe(var, value),
             Source::File(path) => path.to_string(),
@@ -143,7 +143,8 @@ pub fn load_over_defaults<T: Serialize + DeserializeOwned>(
     load(path, prefix, env, defaults)
 }
 
-pub(crate) fn load<T: DeserializeOwned>(
+/// [`load_over_defaults`] with the defaults given as a TOML table (empty: serde's defaults).
+pub fn load<T: DeserializeOwned>(
     path: Option<&Path>,
     prefix: &str,
     env: impl IntoIterator<Item = (String, String)>,

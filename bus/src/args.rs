@@ -1,0 +1,28 @@
+//! The command-line flags every service and the CLI share to open their session.
+
+use std::path::PathBuf;
+
+use openvln_settings::ConfigError;
+
+use crate::config::BusConfig;
+
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct BusArgs {
+    /// Connect to this Zenoh router (or peer) as a client, e.g. tcp/10.0.0.1:7447.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Option<String>,
+    /// Session config (TOML: mode, connect, listen, multicast_scouting, query_timeout_ms);
+    /// OPENVLN_BUS__* environment variables override it, --connect overrides both.
+    #[arg(long, value_name = "FILE")]
+    pub bus_config: Option<PathBuf>,
+}
+
+impl BusArgs {
+    pub fn config(&self) -> Result<BusConfig, ConfigError> {
+        let config = BusConfig::load(self.bus_config.as_deref())?;
+        Ok(match &self.connect {
+            Some(endpoint) => config.client_of(endpoint),
+            None => config,
+        })
+    }
+}

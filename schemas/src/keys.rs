@@ -1,0 +1,110 @@
+//! Key expressions of the platform: every key a service puts, subscribes to, queries or answers
+//! is built here, so that the table in the crate docs and the code cannot drift apart.
+//!
+//! Segments that come from users (service ids, run names, worker ids) are checked with
+//! [`crate::check_name`], which admits no `/`, `*`, `$`, `?` or `#`: a name can never widen a key
+//! into a wildcard or another service's space.
+
+/// The root of every key.
+pub const ROOT: &str = "openvln";
+
+/// The services of the platform, as they appear in keys.
+pub const SERVICES: [&str; 7] = [
+    "simulator",
+    "policy",
+    "value",
+    "verifier",
+    "trainer",
+    "metrics",
+    "coordinator",
+];
+
+/// Liveliness token of one service instance: `openvln/alive/{service}/{id}`.
+pub fn alive(service: &str, id: &str) -> String {
+    format!("{ROOT}/alive/{service}/{id}")
+}
+
+/// Every liveliness token of a service (`*` for all services).
+pub fn alive_all(service: &str) -> String {
+    format!("{ROOT}/alive/{service}/*")
+}
+
+/// The status queryable of one instance: `openvln/{service}/{id}/status`.
+pub fn status(service: &str, id: &str) -> String {
+    format!("{ROOT}/{service}/{id}/status")
+}
+
+/// The status of every instance of every service.
+pub const STATUS_ALL: &str = "openvln/*/*/status";
+
+/// The coordinator's work queue of an evaluation run: workers ask here for a lease (or renew it).
+pub fn lease(run: &str) -> String {
+    format!("{ROOT}/eval/{run}/lease")
+}
+
+/// Any running evaluation's work queue: what an idle worker asks.
+pub const LEASE_ANY: &str = "openvln/eval/*/lease";
+
+/// Where a worker hands in an episode result; the reply says whether it was accepted.
+pub fn submit(run: &str) -> String {
+    format!("{ROOT}/eval/{run}/submit")
+}
+
+/// Accepted episode results of a run (one put per episode, exactly once):
+/// `openvln/results/{run}/{worker}`.
+pub fn result(run: &str, worker: &str) -> String {
+    format!("{ROOT}/results/{run}/{worker}")
+}
+
+/// Every accepted result of every run.
+pub const RESULTS_ALL: &str = "openvln/results/**";
+
+/// The policy service's decision queryable.
+pub const POLICY_ACT: &str = "openvln/policy/act";
+
+/// New policy weights: a put of [`crate::WeightsAnnouncement`] makes every policy service reload.
+pub const POLICY_WEIGHTS: &str = "openvln/policy/weights";
+
+/// Live pose of a simulator worker, about 10 Hz, for dashboards: `openvln/poses/{worker}`.
+pub fn pose(worker: &str) -> String {
+    format!("{ROOT}/poses/{worker}")
+}
+
+pub const POSES_ALL: &str = "openvln/poses/*";
+
+/// Privileged ground truth of a worker's steps (instance ids): only training supervision, the
+/// recorder and the dashboard subscribe. `openvln/privileged/{worker}`.
+pub fn privileged(worker: &str) -> String {
+    format!("{ROOT}/privileged/{worker}")
+}
+
+/// The metrics service's tables and counters: `openvln/metrics/{run}/...`.
+pub fn metrics(run: &str, rest: &str) -> String {
+    format!("{ROOT}/metrics/{run}/{rest}")
+}
+
+pub const METRICS_ALL: &str = "openvln/metrics/**";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_under_the_root_and_have_no_wildcards_but_the_declared_ones() {
+        for k in [
+            alive("simulator", "w1"),
+            status("policy", "p"),
+            lease("run-1"),
+            submit("run-1"),
+            result("run-1", "w1"),
+            pose("w1"),
+            privileged("w1"),
+            metrics("run-1", "table"),
+            POLICY_ACT.to_string(),
+            POLICY_WEIGHTS.to_string(),
+        ] {
+            assert!(k.starts_with("openvln/") && !k.contains('*'), "{k}");
+        }
+        assert_eq!(status("metrics", "m"), "openvln/metrics/m/status");
+    }
+}

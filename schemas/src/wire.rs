@@ -1,0 +1,143 @@
+//! Messages between services (see [`crate::keys`] for where each travels and
+//! [`crate::codec`] for how it is encoded).
+
+use std::collections::BTreeMap;
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use crate::{Action, AssistanceLevel, EpisodeResult, EpisodeSpec, EpisodeStart, Observation, Pose, Split};
+
+/// A simulator worker asks a coordinator for an episode, or renews the lease it holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LeaseRequest {
+    /// The worker's id (its liveliness token is `openvln/alive/simulator/{worker}`).
+    pub worker: String,
+    /// Renew this lease instead of asking for a new episode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub renew: Option<u64>,
+}
+
+/// One episode handed to one worker until `lease_ms` passes without a renewal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Assignment {
+    pub run: String,
+    pub lease: u64,
+    pub lease_ms: u64,
+    pub episode: EpisodeSpec,
+    pub level: AssistanceLevel,
+    /// The policy's seed for this episode.
+    pub seed: u64,
+    /// The coordinator's simulator config as TOML, so every worker flies the same world.
+    pub sim_config: String,
+}
+
+/// The coordinator's answer to a [`LeaseRequest`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum LeaseReply {
+    Granted(Assignment),
+    /// The lease was renewed until `lease_ms` from now.
+    Renewed { lease_ms: u64 },
+    /// Nothing to hand out now (every open episode is leased); ask again after `retry_ms`.
+    Wait { retry_ms: u64 },
+    /// The lease is no longer this worker's (it expired and was handed on, or the episode is
+    /// done): drop the episode.
+    Lost,
+    /// Every episode of the run is done.
+    Done,
+}
+
+/// A worker hands in the result of its lease.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Submission {
+    pub worker: String,
+    pub lease: u64,
+    pub result: EpisodeResult,
+}
+
+/// Whether a [`Submission`] counted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SubmitReply {
+    Accepted,
+    /// The episode already has a result (from an earlier lease); this one is dropped.
+    Duplicate,
+    /// The run has no such episode or lease.
+    Unknown,
+}
+
+/// An accepted result as the coordinator publishes it, exactly once per episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct AcceptedResult {
+    pub run: String,
+    pub method: String,
+    pub worker: String,
+    pub split: Option<Split>,
+    /// Episodes in this run's (split, level) group, so a listener knows when it is complete.
+    pub group_size: u64,
+    /// The episode's place in its group (the dataset's order): tables average in this order,
+    /// so they are the same bits as the in-process ones.
+    pub index: u64,
+    pub result: EpisodeResult,
+}
+
+/// A simulator worker asks the policy for its next action.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ActRequest {
+    pub worker: String,
+    pub episode_id: String,
+    /// Set on an episode's first request: the policy resets its state for this worker.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<EpisodeStart>,
+    pub observation: Observation,
+}
+
+/// The policy's answer: an action, or why there is none (the worker ends the episode with
+/// `policy_error`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ActReply {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action: Option<Action>,
+    /// Log-probability of the action under the policy, when the policy is stochastic.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub log_prob: Option<f64>,
+    /// The version of the weights that chose it (0 for built-in policies).
+    pub version: u64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+/// New weights for the policy services: a checkpoint directory every policy host can read.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct WeightsAnnouncement {
+    /// Increases with every publication; a service ignores a version it has already passed.
+    pub version: u64,
+    pub checkpoint: String,
+}
+
+/// Where a worker's UAV is, for dashboards (about 10 Hz).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LivePose {
+    pub worker: String,
+    pub episode_id: String,
+    pub step: u32,
+    pub pose: Pose,
+}
+
+/// What a service's status queryable answers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ServiceStatus {
+    pub service: String,
+    pub id: String,
+    /// The crate version of the binary.
+    pub version: String,
+    pub uptime_s: f64,
+    /// Service-specific counters (episodes flown, requests served, ...).
+    pub counters: BTreeMap<String, u64>,
+    /// Messages refused because they did not decode, by key expression.
+    pub rejects: BTreeMap<String, u64>,
+    /// Service-specific facts (the policy's name, the run being served, ...).
+    #[serde(default)]
+    pub detail: BTreeMap<String, String>,
+}

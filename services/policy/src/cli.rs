@@ -1,0 +1,128 @@
+//! The service's command line, shared by its binary and `openvln serve policy`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use openvln_benchmark::policy::{Builtin, PolicyFactory};
+use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
+use openvln_bus::{Bus, BusArgs, Shutdown};
+use openvln_learning::policy_spec::{PolicyInputs, PolicySpec, make_factory};
+use openvln_schemas::EpisodeSpec;
+use openvln_world::config::SimConfig;
+
+use crate::{PolicyService, PolicyServiceConfig, Reloader};
+
+#[derive(Debug, Clone, clap::Parser)]
+#[command(name = "openvln-policy", version, about = "The policy service: answers openvln/policy/act for every simulator worker")]
+pub struct Args {
+    #[command(flatten)]
+    pub bus: BusArgs,
+    /// random, fixed, or checkpoint:PATH (the oracle reads privileged data and runs in-process only).
+    #[arg(long)]
+    pub policy: String,
+    /// Dataset whose instructions a checkpoint policy encodes up front (every split it has).
+    #[arg(long, default_value = "data/openvln-city")]
+    pub data: PathBuf,
+    /// Value-model checkpoint for value-guided selection (policy checkpoints only).
+    #[arg(long)]
+    pub value: Option<PathBuf>,
+    /// Candidates per step for value-guided selection (1 to 256).
+    #[arg(long, default_value_t = 8)]
+    pub candidates: usize,
+    /// MiniLM directory (default: $OPENVLN_MINILM_DIR or the wheel).
+    #[arg(long)]
+    pub model_dir: Option<PathBuf>,
+    /// Simulator config whose action bounds the policy uses (OPENVLN_SIM__* overrides apply).
+    #[arg(long)]
+    pub sim_config: Option<PathBuf>,
+    /// Service config (TOML: batch_window_ms, max_batch, max_workers); OPENVLN_POLICY__* override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Dynamic batching window in ms, over the config (0 = no batching).
+    #[arg(long)]
+    pub batch_window_ms: Option<f64>,
+    /// This instance's id. Default: policy-<pid>.
+    #[arg(long)]
+    pub id: Option<String>,
+}
+
+pub const ENV_PREFIX: &str = "OPENVLN_POLICY__";
+
+/// Every episode the dataset holds (for a checkpoint's instruction embeddings).
+fn dataset_episodes(data: &std::path::Path, sim: &SimConfig) -> Result<Vec<EpisodeSpec>> {
+    let dataset = DatasetDir::open(data)?;
+    let mut all = Vec::new();
+    let stems: Vec<String> = dataset.summary().files.keys().map(|f| f.trim_end_matches(".jsonl").to_string()).collect();
+    for stem in stems {
+        all.extend(dataset.read(&stem, sim, "")?);
+    }
+    Ok(all)
+}
+
+impl Args {
+    pub fn service_config(&self) -> Result<PolicyServiceConfig> {
+        let (mut c, origin) = openvln_settings::load_over_defaults(&PolicyServiceConfig::default(), self.config.as_deref(), ENV_PREFIX, std::env::vars())?;
+        if let Some(w) = self.batch_window_ms {
+            c.batch_window_ms = w;
+        }
+        c.validate().map_err(|e| anyhow::anyhow!("invalid policy service config ({origin}): {e}"))?;
+        Ok(c)
+    }
+
+    /// The factory `--policy` names, and a loader for checkpoints published later.
+    pub fn factory(&self) -> Result<(Box<dyn PolicyFactory>, Option<Reloader>)> {
+        let spec: PolicySpec = self.policy.parse().map_err(anyhow::Error::msg)?;
+        if spec == PolicySpec::Builtin(Builtin::Oracle) {
+            bail!("the oracle reads the reference paths (privileged data), so it runs in-process only: use `openvln eval --policy oracle` without --connect");
+        }
+        let sim = SimConfig::load(self.sim_config.as_deref())?;
+        let episodes = match spec {
+            PolicySpec::Checkpoint(_) => dataset_episodes(&self.data, &sim).with_context(|| format!("reading the instructions of {}", self.data.display()))?,
+            PolicySpec::Builtin(_) => Vec::new(),
+        };
+        let (value, candidates, model_dir, embeddings) = (self.value.clone(), self.candidates, self.model_dir.clone(), self.data.join(EMBEDDINGS_DIR));
+        let bounds = sim.episode.clone();
+        let load = move |spec: &PolicySpec| -> Result<Box<dyn PolicyFactory>> {
+            Ok(make_factory(
+                spec,
+                &PolicyInputs { value: value.as_deref(), candidates, model_dir: model_dir.as_deref(), embeddings: &embeddings, episodes: &episodes, bounds: &bounds },
+            )?)
+        };
+        let factory = load(&spec)?;
+        let reload: Option<Reloader> = match spec {
+            PolicySpec::Checkpoint(_) => Some(Box::new(move |dir: &std::path::Path| load(&PolicySpec::Checkpoint(dir.to_path_buf())))),
+            PolicySpec::Builtin(_) => None,
+        };
+        Ok((factory, reload))
+    }
+
+    pub fn id(&self) -> String {
+        self.id.clone().unwrap_or_else(|| format!("policy-{}", std::process::id()))
+    }
+}
+
+/// Serves until `shutdown`.
+pub fn run(args: &Args, shutdown: &Shutdown) -> Result<()> {
+    let config = args.service_config()?;
+    let (factory, reload) = args.factory()?;
+    let bus = Bus::open(&args.bus.config()?)?;
+    let service = PolicyService::start(&bus, &args.id(), &args.policy, factory, reload, config)?;
+    tracing::info!("policy service {} serving {} on openvln/policy/act", args.id(), args.policy);
+    while !shutdown.sleep(std::time::Duration::from_millis(200)) {}
+    service.stop();
+    bus.close();
+    Ok(())
+}
+
+pub fn main(args: Args) -> ExitCode {
+    openvln_bus::init_logging();
+    let result = Shutdown::on_signals().map_err(anyhow::Error::from).and_then(|s| run(&args, &s));
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", openvln_schemas::error_chain(e.as_ref()));
+            ExitCode::FAILURE
+        }
+    }
+}

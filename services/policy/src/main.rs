@@ -1,0 +1,9 @@
+//! `openvln-policy`: the policy service in its own process (the same as `openvln serve policy`).
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    openvln_policy::cli::main(openvln_policy::cli::Args::parse())
+}

@@ -1,0 +1,57 @@
+//! The service's command line, shared by its binary and `openvln serve simulator`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Result;
+use openvln_bus::{Bus, BusArgs, Shutdown};
+
+use crate::WorkerConfig;
+
+#[derive(Debug, Clone, clap::Parser)]
+#[command(name = "openvln-simulator", version, about = "A simulator worker: flies leased episodes, asking the policy service for every action")]
+pub struct Args {
+    #[command(flatten)]
+    pub bus: BusArgs,
+    /// This worker's id (its keys are openvln/alive/simulator/ID, openvln/simulator/ID/status).
+    /// Default: sim-<pid>.
+    #[arg(long)]
+    pub id: Option<String>,
+    /// Worker config (TOML: pose_hz, idle_ms); OPENVLN_WORKER__* variables override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+pub const ENV_PREFIX: &str = "OPENVLN_WORKER__";
+
+impl Args {
+    pub fn id(&self) -> String {
+        self.id.clone().unwrap_or_else(|| format!("sim-{}", std::process::id()))
+    }
+
+    pub fn worker_config(&self) -> Result<WorkerConfig> {
+        let (c, _) = openvln_settings::load_over_defaults(&WorkerConfig::default(), self.config.as_deref(), ENV_PREFIX, std::env::vars())?;
+        Ok(c)
+    }
+}
+
+pub fn run(args: &Args, shutdown: &Shutdown) -> Result<()> {
+    let bus = Bus::open(&args.bus.config()?)?;
+    let out = crate::serve(bus.clone(), &args.id(), args.worker_config()?, shutdown);
+    bus.close();
+    out
+}
+
+/// A binary's main: logs to stderr, stops on SIGINT/SIGTERM, prints `error: ...` and exits 1 on
+/// failure.
+pub fn main(args: Args) -> ExitCode {
+    openvln_bus::init_logging();
+    let result = Shutdown::on_signals().map_err(anyhow::Error::from).and_then(|s| run(&args, &s));
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", openvln_schemas::error_chain(e.as_ref()));
+            ExitCode::FAILURE
+        }
+    }
+}

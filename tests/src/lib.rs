@@ -1,0 +1,166 @@
+//! Helpers of the end-to-end tests: the `openvln` binary, free ports, a small benchmark, and a
+//! guard that stops every process a test started, pass or fail.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use openvln_benchmark::dataset::{DatasetConfig, DatasetSummary, generate_plans};
+use openvln_benchmark::splits::SplitPlan;
+use openvln_benchmark::store::write_dataset;
+use openvln_schemas::{EpisodeResult, Split, jsonl};
+use openvln_world::config::SimConfig;
+
+/// The `openvln` binary of this build (cargo builds it for `cargo test --workspace`, beside the
+/// test executables).
+pub fn openvln_bin() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable");
+    let dir = exe.parent().and_then(Path::parent).expect("target/<profile>");
+    let bin = dir.join("openvln");
+    assert!(bin.is_file(), "{} is missing: run `cargo build -p openvln-cli` (or the whole `cargo test --workspace`) first", bin.display());
+    bin
+}
+
+pub fn openvln() -> Command {
+    let mut c = Command::new(openvln_bin());
+    c.env_remove("RUST_LOG").env("RUST_LOG", "warn");
+    c
+}
+
+/// Runs `openvln ARGS` to the end; panics with its stderr unless it succeeds.
+pub fn run_ok(args: &[&str]) -> Output {
+    let out = openvln().args(args).output().expect("runs openvln");
+    assert!(out.status.success(), "openvln {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// Processes of one test, killed (SIGKILL) and reaped when it drops, however the test ends.
+#[derive(Default)]
+pub struct Procs(pub Vec<(String, Child)>);
+
+impl Procs {
+    /// Starts `openvln ARGS` in the background (stderr kept in `log_dir/NAME.log`).
+    pub fn spawn(&mut self, name: &str, log_dir: &Path, args: &[&str]) -> &mut Child {
+        self.spawn_cmd(name, log_dir, openvln().args(args))
+    }
+
+    pub fn spawn_cmd(&mut self, name: &str, log_dir: &Path, cmd: &mut Command) -> &mut Child {
+        let log = std::fs::File::create(log_dir.join(format!("{name}.log"))).unwrap();
+        let child = cmd.stdout(Stdio::null()).stderr(log).spawn().unwrap_or_else(|e| panic!("starting {name}: {e}"));
+        self.0.push((name.to_string(), child));
+        &mut self.0.last_mut().unwrap().1
+    }
+
+    pub fn kill(&mut self, name: &str) {
+        if let Some((_, c)) = self.0.iter_mut().find(|(n, _)| n == name) {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+pub fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("openvln-e2e-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A small benchmark: `n` Test-Seen episodes over scenes 2 and 3, written as a dataset.
+pub fn small_dataset(dir: &Path, n: usize) -> PathBuf {
+    let plans = [SplitPlan { split: Split::TestSeen, episodes: n, scenes: vec![2, 3], held_out_targets: false }];
+    let mut data = generate_plans(&DatasetConfig::default(), &SimConfig::default(), &plans, &|| ()).unwrap();
+    let episodes = data.splits.remove(0).1;
+    let out = dir.join("data");
+    write_dataset(&out, &[("test_seen".into(), episodes)], DatasetSummary::default()).unwrap();
+    out
+}
+
+/// An untrained policy checkpoint (seeded): a real network that acts deterministically.
+pub fn checkpoint(dir: &Path) -> PathBuf {
+    let ckpt = dir.join("ckpt");
+    let model = openvln_nn::policy::PolicyModel::new(Default::default(), 0, &openvln_nn::default_device()).unwrap();
+    let scale = openvln_learning::samples::action_scale(&SimConfig::default().episode);
+    model.save(&ckpt, 0, serde_json::json!({ "action_scale": scale }), None).unwrap();
+    ckpt
+}
+
+/// The result lines of a file, by episode id (the order episodes finish in differs between runs).
+pub fn results_by_id(path: &Path) -> Vec<(String, serde_json::Value)> {
+    let results: Vec<EpisodeResult> = jsonl::read(path, "results").unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut v: Vec<(String, serde_json::Value)> =
+        results.into_iter().map(|r| (r.episode_id.clone(), serde_json::to_value(&r).unwrap())).collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+/// Waits until `f` holds, for at most `limit`.
+pub fn wait_for(what: &str, limit: Duration, mut f: impl FnMut() -> bool) {
+    let t = Instant::now();
+    while !f() {
+        assert!(t.elapsed() < limit, "timed out after {limit:?} waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// A distributed stack on loopback: our router and the named services as processes.
+pub struct Stack {
+    pub procs: Procs,
+    pub endpoint: String,
+    pub rest_port: u16,
+    pub logs: PathBuf,
+}
+
+impl Stack {
+    /// A router with REST on loopback, plus `workers` simulators, a policy and a metrics service.
+    pub fn start(logs: &Path, workers: usize, policy: &[&str]) -> Stack {
+        let (port, rest_port) = (free_port(), free_port());
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let mut s = Stack { procs: Procs::default(), endpoint: endpoint.clone(), rest_port, logs: logs.to_path_buf() };
+        let rest = rest_port.to_string();
+        s.procs.spawn("router", logs, &["router", "--listen", &endpoint, "--rest-port", &rest]);
+        wait_for("the router", Duration::from_secs(30), || std::net::TcpStream::connect(("127.0.0.1", port)).is_ok());
+        for k in 0..workers {
+            let id = format!("sim-{k}");
+            s.procs.spawn(&id, logs, &["serve", "simulator", "--connect", &endpoint, "--id", &id]);
+        }
+        let mut args = vec!["serve", "policy", "--connect", &endpoint, "--id", "policy-0"];
+        args.extend_from_slice(policy);
+        s.procs.spawn("policy", logs, &args);
+        s.procs.spawn("metrics", logs, &["serve", "metrics", "--connect", &endpoint, "--id", "metrics-0"]);
+        s
+    }
+
+    /// `openvln eval ... --connect` against this stack.
+    pub fn eval(&self, args: &[&str]) -> Output {
+        let mut a = args.to_vec();
+        a.extend_from_slice(&["--connect", &self.endpoint]);
+        let out = openvln().args(&a).output().unwrap();
+        if !out.status.success() {
+            let mut logs = String::new();
+            for (name, _) in &self.procs.0 {
+                logs += &format!("\n--- {name} ---\n{}", std::fs::read_to_string(self.logs.join(format!("{name}.log"))).unwrap_or_default());
+            }
+            panic!("eval --connect failed: {}{logs}", String::from_utf8_lossy(&out.stderr));
+        }
+        out
+    }
+}
+
+/// A bus client of `endpoint` for tests that speak to the services directly.
+pub fn client(endpoint: &str) -> openvln_bus::Bus {
+    openvln_bus::Bus::open(&openvln_bus::BusConfig::default().client_of(endpoint)).unwrap()
+}
