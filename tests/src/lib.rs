@@ -127,6 +127,11 @@ pub struct Stack {
 impl Stack {
     /// A router with REST on loopback, plus `workers` simulators, a policy and a metrics service.
     pub fn start(logs: &Path, workers: usize, policy: &[&str]) -> Stack {
+        Self::start_with(logs, workers, Some(policy))
+    }
+
+    /// As [`Stack::start`]; `policy` None starts no policy service (the test brings its own).
+    pub fn start_with(logs: &Path, workers: usize, policy: Option<&[&str]>) -> Stack {
         let (port, rest_port) = (free_port(), free_port());
         let endpoint = format!("tcp/127.0.0.1:{port}");
         let mut s = Stack { procs: Procs::default(), endpoint: endpoint.clone(), rest_port, logs: logs.to_path_buf() };
@@ -137,9 +142,11 @@ impl Stack {
             let id = format!("sim-{k}");
             s.procs.spawn(&id, logs, &["serve", "simulator", "--connect", &endpoint, "--id", &id]);
         }
-        let mut args = vec!["serve", "policy", "--connect", &endpoint, "--id", "policy-0"];
-        args.extend_from_slice(policy);
-        s.procs.spawn("policy", logs, &args);
+        if let Some(policy) = policy {
+            let mut args = vec!["serve", "policy", "--connect", &endpoint, "--id", "policy-0"];
+            args.extend_from_slice(policy);
+            s.procs.spawn("policy", logs, &args);
+        }
         s.procs.spawn("metrics", logs, &["serve", "metrics", "--connect", &endpoint, "--id", "metrics-0"]);
         s
     }
@@ -163,4 +170,16 @@ impl Stack {
 /// A bus client of `endpoint` for tests that speak to the services directly.
 pub fn client(endpoint: &str) -> openvln_bus::Bus {
     openvln_bus::Bus::open(&openvln_bus::BusConfig::default().client_of(endpoint)).unwrap()
+}
+
+/// The repository's root.
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+/// The project's Python venv (eclipse-zenoh, cbor2, zenoh-cli), made by `scripts/install-python`.
+pub fn venv() -> PathBuf {
+    let out = Command::new(repo().join("scripts/install-python")).output().expect("scripts/install-python runs");
+    assert!(out.status.success(), "scripts/install-python failed: {}", String::from_utf8_lossy(&out.stderr));
+    PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
 }
