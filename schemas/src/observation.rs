@@ -106,7 +106,20 @@ impl Hint {
 }
 
 /// How much help the UAV gets (TravelUAV's assistance levels).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize, JsonSchema)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Hash,
+    Default,
+    Serialize,
+    Deserialize,
+    JsonSchema,
+)]
 pub enum AssistanceLevel {
     /// A hint every step.
     #[default]
