@@ -1,6 +1,26 @@
 //! Key expressions of the platform: every key a service puts, subscribes to, queries or answers
 //! is built here, so that the table in the crate docs and the code cannot drift apart.
 //!
+//! # The contract
+//!
+//! | key expression | payload (`schemas` type) | encoding | put / answered by | subscribed / queried by |
+//! |---|---|---|---|---|
+//! | `openvln/alive/{service}/{id}` | liveliness token | - | every service instance (and the coordinator) | coordinator (a vanished simulator's leases reopen), `zenoh liveliness get` |
+//! | `openvln/{service}/{id}/status` | `ServiceStatus` (version, uptime, counters, rejects, detail) | JSON | every service (queryable) | `openvln metrics get`, curl, tests |
+//! | `openvln/eval/{job}/lease` | `LeaseRequest` -> `LeaseReply` (`Granted(Assignment)`, `Renewed`, `Wait`, `Lost`, `Done`) | JSON | coordinator (queryable; `{job}` = run, split, level) | simulator workers ask `openvln/eval/*/lease`, renew on `{job}` |
+//! | `openvln/eval/{job}/submit` | `Submission` -> `SubmitReply` (`Accepted`, `Duplicate`, `Unknown`) | JSON | coordinator (queryable) | simulator workers |
+//! | `openvln/policy/act` | `ActRequest` (worker, episode, `EpisodeStart` on the first step, `Observation`) -> `ActReply` (action, log-prob, weights version, or error) | CBOR, camera buffers as byte strings | policy service (queryable; Rust or `examples/python_policy`) | simulator workers |
+//! | `openvln/policy/weights` | `WeightsAnnouncement` (version, checkpoint) | JSON | trainer (issue 10), tests, by hand | policy services |
+//! | `openvln/poses/{worker}` | `LivePose` (about 10 Hz, dropped under congestion) | JSON | simulator workers | dashboards |
+//! | `openvln/privileged/{worker}` | `Privileged` (instance ids per view) | CBOR | reserved: training supervision, recorder, dashboard (issues 10, 11) | - |
+//! | `openvln/results/{run}/{worker}` | `AcceptedResult` (each episode exactly once) | JSON | coordinator | metrics service, recorder |
+//! | `openvln/metrics/{run}/table` | `[TableRow]` (Full / Easy / Hard x SR / OSR / SPL / NE per method, split, level) | JSON | metrics service (queryable on `openvln/metrics/**`) | curl via REST, zenoh CLI, `openvln metrics get` |
+//! | `openvln/metrics/{run}/counters` | `RunCounters` (episodes done/total, episodes/s, steps/s, per worker) | JSON | metrics service | same |
+//!
+//! Every put and reply sets its Zenoh encoding (`application/json` or `application/cbor`) and
+//! every consumer checks it (see [`crate::codec`]); JSON Schema for every payload is in
+//! `schemas/json/`.
+//!
 //! Segments that come from users (service ids, run names, worker ids) are checked with
 //! [`crate::check_name`], which admits no `/`, `*`, `$`, `?` or `#`: a name can never widen a key
 //! into a wildcard or another service's space.

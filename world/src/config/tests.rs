@@ -446,6 +446,6 @@ fn a_config_sent_as_toml_reads_back_equal() {
         back.airframe.physics_dt.to_bits(),
         c.airframe.physics_dt.to_bits()
     );
-    let e = SimConfig::from_toml_str("[camera]\nwidth = 1").unwrap_err();
+    let e = SimConfig::from_toml_str("[camera]\nwidth = 0").unwrap_err();
     assert!(e.to_string().contains("camera.width"), "{e}");
 }
