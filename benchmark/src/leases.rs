@@ -12,7 +12,11 @@ use std::time::{Duration, Instant};
 #[derive(Debug, Clone, PartialEq, Eq)]
 enum State {
     Open,
-    Leased { lease: u64, worker: String, expires: Instant },
+    Leased {
+        lease: u64,
+        worker: String,
+        expires: Instant,
+    },
     Done,
 }
 
@@ -105,7 +109,9 @@ impl LeaseBook {
         self.expire(now);
         let open = |i: &usize| self.states[*i] == State::Open;
         let preferred = self.last_scene.get(worker).and_then(|scene| {
-            (0..self.states.len()).filter(open).find(|&i| self.scenes[i] == *scene)
+            (0..self.states.len())
+                .filter(open)
+                .find(|&i| self.scenes[i] == *scene)
         });
         let Some(index) = preferred.or_else(|| (0..self.states.len()).find(open)) else {
             return Grant::Wait;
@@ -113,8 +119,13 @@ impl LeaseBook {
         let lease = self.next_lease;
         self.next_lease += 1;
         self.leases.insert(lease, index);
-        self.last_scene.insert(worker.to_string(), self.scenes[index]);
-        self.states[index] = State::Leased { lease, worker: worker.to_string(), expires: now + self.ttl };
+        self.last_scene
+            .insert(worker.to_string(), self.scenes[index]);
+        self.states[index] = State::Leased {
+            lease,
+            worker: worker.to_string(),
+            expires: now + self.ttl,
+        };
         Grant::Granted { index, lease }
     }
 
@@ -126,7 +137,11 @@ impl LeaseBook {
             return false;
         };
         match &mut self.states[index] {
-            State::Leased { lease: l, worker: w, expires } if *l == lease && w == worker => {
+            State::Leased {
+                lease: l,
+                worker: w,
+                expires,
+            } if *l == lease && w == worker => {
                 *expires = now + self.ttl;
                 true
             }
@@ -177,13 +192,28 @@ mod tests {
     fn a_silent_or_vanished_worker_loses_its_episode_to_another() {
         let t0 = Instant::now();
         let mut book = LeaseBook::new(vec![0, 0], Duration::from_secs(10));
-        let Grant::Granted { index: a, lease: la } = book.grant("w1", t0) else { panic!() };
-        let Grant::Granted { index: b, lease: lb } = book.grant("w2", t0) else { panic!() };
+        let Grant::Granted {
+            index: a,
+            lease: la,
+        } = book.grant("w1", t0)
+        else {
+            panic!()
+        };
+        let Grant::Granted {
+            index: b,
+            lease: lb,
+        } = book.grant("w2", t0)
+        else {
+            panic!()
+        };
         assert_ne!(a, b);
         assert_eq!(book.grant("w3", t0), Grant::Wait);
         // w1 goes silent: after the ttl its episode is w3's.
         assert!(book.renew("w2", lb, t0 + Duration::from_secs(9)));
-        let Grant::Granted { index, lease: l3 } = book.grant("w3", t0 + Duration::from_secs(11)) else { panic!() };
+        let Grant::Granted { index, lease: l3 } = book.grant("w3", t0 + Duration::from_secs(11))
+        else {
+            panic!()
+        };
         assert_eq!(index, a);
         assert!(!book.renew("w1", la, t0 + Duration::from_secs(11)), "lost");
         // w1's late result still counts once; w3's is then a duplicate.
@@ -191,7 +221,9 @@ mod tests {
         assert_eq!(book.accept(l3), Accept::Duplicate);
         // w2 vanishes: its episode reopens at once.
         assert_eq!(book.worker_gone("w2"), 1);
-        let Grant::Granted { index, lease } = book.grant("w3", t0 + Duration::from_secs(12)) else { panic!() };
+        let Grant::Granted { index, lease } = book.grant("w3", t0 + Duration::from_secs(12)) else {
+            panic!()
+        };
         assert_eq!(index, b);
         assert_eq!(book.accept(lease), Accept::Accepted { index: b });
         assert!(book.is_done());
@@ -203,9 +235,13 @@ mod tests {
     fn workers_keep_to_their_scene() {
         let t0 = Instant::now();
         let mut book = LeaseBook::new(vec![1, 2, 1, 2], Duration::from_secs(10));
-        let Grant::Granted { index: a, lease } = book.grant("w", t0) else { panic!() };
+        let Grant::Granted { index: a, lease } = book.grant("w", t0) else {
+            panic!()
+        };
         book.accept(lease);
-        let Grant::Granted { index: b, .. } = book.grant("w", t0) else { panic!() };
+        let Grant::Granted { index: b, .. } = book.grant("w", t0) else {
+            panic!()
+        };
         assert_eq!((a, b), (0, 2));
     }
 

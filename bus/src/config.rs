@@ -59,10 +59,12 @@ impl BusConfig {
         env: impl IntoIterator<Item = (String, String)>,
     ) -> Result<Self, ConfigError> {
         let (config, origin) = load_over_defaults(&Self::default(), path, ENV_PREFIX, env)?;
-        config.validate().map_err(|(field, message)| ConfigError::Invalid {
-            origin: origin.of(field),
-            message,
-        })?;
+        config
+            .validate()
+            .map_err(|(field, message)| ConfigError::Invalid {
+                origin: origin.of(field),
+                message,
+            })?;
         Ok(config)
     }
 
@@ -88,19 +90,27 @@ impl BusConfig {
         if !(1..=600_000).contains(&self.query_timeout_ms) {
             return Err((
                 "query_timeout_ms",
-                format!("query_timeout_ms = {} must be in 1..=600000", self.query_timeout_ms),
+                format!(
+                    "query_timeout_ms = {} must be in 1..=600000",
+                    self.query_timeout_ms
+                ),
             ));
         }
         for (field, list) in [("connect", &self.connect), ("listen", &self.listen)] {
             if let Some(bad) = list.iter().find(|e| !e.contains('/')) {
                 return Err((
                     field,
-                    format!("{field} endpoint '{bad}' is not of the form PROTOCOL/ADDRESS (e.g. tcp/127.0.0.1:7447)"),
+                    format!(
+                        "{field} endpoint '{bad}' is not of the form PROTOCOL/ADDRESS (e.g. tcp/127.0.0.1:7447)"
+                    ),
                 ));
             }
         }
         if self.mode == Mode::Client && self.connect.is_empty() {
-            return Err(("connect", "a client needs at least one connect endpoint".into()));
+            return Err((
+                "connect",
+                "a client needs at least one connect endpoint".into(),
+            ));
         }
         Ok(())
     }
@@ -113,13 +123,22 @@ impl BusConfig {
             Mode::Client => "\"client\"",
         };
         let set = |c: &mut zenoh::Config, key: &str, value: String| {
-            c.insert_json5(key, &value).map_err(|e| format!("zenoh config {key} = {value}: {e}"))
+            c.insert_json5(key, &value)
+                .map_err(|e| format!("zenoh config {key} = {value}: {e}"))
         };
         set(&mut c, "mode", mode.into())?;
         set(&mut c, "connect/endpoints", json(&self.connect))?;
         set(&mut c, "listen/endpoints", json(&self.listen))?;
-        set(&mut c, "scouting/multicast/enabled", self.multicast_scouting.to_string())?;
-        set(&mut c, "queries_default_timeout", self.query_timeout_ms.to_string())?;
+        set(
+            &mut c,
+            "scouting/multicast/enabled",
+            self.multicast_scouting.to_string(),
+        )?;
+        set(
+            &mut c,
+            "queries_default_timeout",
+            self.query_timeout_ms.to_string(),
+        )?;
         // A peer that cannot connect at start keeps retrying in the background instead of
         // failing: services may start before the router.
         set(&mut c, "connect/exit_on_failure", "false".into())?;
@@ -132,7 +151,10 @@ mod tests {
     use super::*;
 
     fn env(pairs: &[(&str, &str)]) -> Vec<(String, String)> {
-        pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect()
+        pairs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
     }
 
     #[test]
@@ -145,13 +167,23 @@ mod tests {
 
     #[test]
     fn overrides_and_bad_values_name_their_origin() {
-        let c = BusConfig::load_with_env(None, env(&[("OPENVLN_BUS__CONNECT", "[\"tcp/10.0.0.1:7447\"]")])).unwrap();
+        let c = BusConfig::load_with_env(
+            None,
+            env(&[("OPENVLN_BUS__CONNECT", "[\"tcp/10.0.0.1:7447\"]")]),
+        )
+        .unwrap();
         assert_eq!(c.connect, ["tcp/10.0.0.1:7447"]);
-        let e = BusConfig::load_with_env(None, env(&[("OPENVLN_BUS__QUERY_TIMEOUT_MS", "0")])).unwrap_err();
-        assert!(e.to_string().contains("OPENVLN_BUS__QUERY_TIMEOUT_MS"), "{e}");
-        let e = BusConfig::load_with_env(None, env(&[("OPENVLN_BUS__LISTEN", "[\"localhost\"]")])).unwrap_err();
+        let e = BusConfig::load_with_env(None, env(&[("OPENVLN_BUS__QUERY_TIMEOUT_MS", "0")]))
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("OPENVLN_BUS__QUERY_TIMEOUT_MS"),
+            "{e}"
+        );
+        let e = BusConfig::load_with_env(None, env(&[("OPENVLN_BUS__LISTEN", "[\"localhost\"]")]))
+            .unwrap_err();
         assert!(e.to_string().contains("PROTOCOL/ADDRESS"), "{e}");
-        let e = BusConfig::load_with_env(None, env(&[("OPENVLN_BUS__MODE", "router")])).unwrap_err();
+        let e =
+            BusConfig::load_with_env(None, env(&[("OPENVLN_BUS__MODE", "router")])).unwrap_err();
         assert!(e.to_string().contains("OPENVLN_BUS__MODE"), "{e}");
     }
 }

@@ -17,11 +17,20 @@ use crate::rejects::Rejects;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {
-    #[error("cannot open a Zenoh session (mode {mode}, connect {connect:?}, listen {listen:?}): {message}")]
-    Open { mode: String, connect: Vec<String>, listen: Vec<String>, message: String },
+    #[error(
+        "cannot open a Zenoh session (mode {mode}, connect {connect:?}, listen {listen:?}): {message}"
+    )]
+    Open {
+        mode: String,
+        connect: Vec<String>,
+        listen: Vec<String>,
+        message: String,
+    },
     #[error("{key}: {message}")]
     Zenoh { key: String, message: String },
-    #[error("{key}: no reply within {timeout_ms} ms (is the service that answers it running and reachable?)")]
+    #[error(
+        "{key}: no reply within {timeout_ms} ms (is the service that answers it running and reachable?)"
+    )]
     NoReply { key: String, timeout_ms: u128 },
     #[error("{key}: {source}")]
     Decode { key: String, source: DecodeError },
@@ -30,7 +39,10 @@ pub enum BusError {
 }
 
 fn zenoh_error(key: &str, e: impl std::fmt::Display) -> BusError {
-    BusError::Zenoh { key: key.to_string(), message: e.to_string() }
+    BusError::Zenoh {
+        key: key.to_string(),
+        message: e.to_string(),
+    }
 }
 
 fn encoding(e: WireEncoding) -> Encoding {
@@ -95,7 +107,9 @@ impl Bus {
             message,
         };
         let zc = config.to_zenoh().map_err(open_error)?;
-        let session = zenoh::open(zc).wait().map_err(|e| open_error(e.to_string()))?;
+        let session = zenoh::open(zc)
+            .wait()
+            .map_err(|e| open_error(e.to_string()))?;
         Ok(Self {
             session,
             rejects: Arc::default(),
@@ -120,7 +134,12 @@ impl Bus {
     }
 
     /// A reliable put: it waits for room rather than drop the sample (results, weights, ...).
-    pub fn put<T: Serialize>(&self, key: &str, value: &T, enc: WireEncoding) -> Result<(), BusError> {
+    pub fn put<T: Serialize>(
+        &self,
+        key: &str,
+        value: &T,
+        enc: WireEncoding,
+    ) -> Result<(), BusError> {
         self.session
             .put(key, codec::encode(value, enc))
             .encoding(encoding(enc))
@@ -131,7 +150,12 @@ impl Bus {
 
     /// A put that is dropped when the network is congested, for samples the next one replaces
     /// (live poses).
-    pub fn put_latest<T: Serialize>(&self, key: &str, value: &T, enc: WireEncoding) -> Result<(), BusError> {
+    pub fn put_latest<T: Serialize>(
+        &self,
+        key: &str,
+        value: &T,
+        enc: WireEncoding,
+    ) -> Result<(), BusError> {
         self.session
             .put(key, codec::encode(value, enc))
             .encoding(encoding(enc))
@@ -152,7 +176,12 @@ impl Bus {
 
     /// Calls `handler` with every well-formed `T` put on `key` (the sample's key and the value);
     /// the rest is counted in [`Bus::rejects`].
-    pub fn subscribe<T, F>(&self, key: &str, enc: WireEncoding, handler: F) -> Result<Served, BusError>
+    pub fn subscribe<T, F>(
+        &self,
+        key: &str,
+        enc: WireEncoding,
+        handler: F,
+    ) -> Result<Served, BusError>
     where
         T: DeserializeOwned + 'static,
         F: Fn(&str, T) + Send + Sync + 'static,
@@ -191,7 +220,9 @@ impl Bus {
         Rep: Serialize + 'static,
         F: Fn(Req) -> Result<Rep, String> + Send + Sync + 'static,
     {
-        self.serve_deferred(key, req, rep, move |request: Req, pending| pending.reply(handler(request)))
+        self.serve_deferred(key, req, rep, move |request: Req, pending| {
+            pending.reply(handler(request))
+        })
     }
 
     /// Like [`Bus::serve`], but the handler gets a [`Pending`] to answer when it is ready.
@@ -215,10 +246,19 @@ impl Bus {
                 let decoded = match (query.payload(), query.encoding()) {
                     (Some(p), Some(e)) => codec::decode::<Req>(&p.to_bytes(), &e.to_string(), req),
                     (Some(p), None) => codec::decode::<Req>(&p.to_bytes(), "", req),
-                    (None, _) => Err(DecodeError::Payload { what: "request", reason: "the query has no payload".into() }),
+                    (None, _) => Err(DecodeError::Payload {
+                        what: "request",
+                        reason: "the query has no payload".into(),
+                    }),
                 };
                 match decoded {
-                    Ok(r) => handler(r, Pending { query, encoding: rep }),
+                    Ok(r) => handler(
+                        r,
+                        Pending {
+                            query,
+                            encoding: rep,
+                        },
+                    ),
                     Err(e) => {
                         rejects.count(&declared, &key, &e.to_string());
                         let _ = query.reply_err(format!("{key}: {e}")).wait();
@@ -248,7 +288,11 @@ impl Bus {
                         Ok(ke) if ke.intersects(&asked) => {}
                         _ => continue,
                     }
-                    if let Err(e) = query.reply(k.clone(), bytes).encoding(Encoding::APPLICATION_JSON).wait() {
+                    if let Err(e) = query
+                        .reply(k.clone(), bytes)
+                        .encoding(Encoding::APPLICATION_JSON)
+                        .wait()
+                    {
                         tracing::warn!("{k}: could not reply: {e}");
                     }
                 }
@@ -259,7 +303,13 @@ impl Bus {
     }
 
     /// Sends `request` to the one best-matching queryable on `key` and decodes its reply.
-    pub fn query<Req, Rep>(&self, key: &str, request: &Req, req: WireEncoding, rep: WireEncoding) -> Result<Rep, BusError>
+    pub fn query<Req, Rep>(
+        &self,
+        key: &str,
+        request: &Req,
+        req: WireEncoding,
+        rep: WireEncoding,
+    ) -> Result<Rep, BusError>
     where
         Req: Serialize,
         Rep: DeserializeOwned,
@@ -284,18 +334,30 @@ impl Bus {
                         .map_err(|source| BusError::Decode { key: from, source });
                 }
                 Err(e) => {
-                    remote.get_or_insert(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned());
+                    remote.get_or_insert(
+                        String::from_utf8_lossy(&e.payload().to_bytes()).into_owned(),
+                    );
                 }
             }
         }
         Err(match remote {
-            Some(message) => BusError::Remote { key: key.to_string(), message },
-            None => BusError::NoReply { key: key.to_string(), timeout_ms: self.timeout.as_millis() },
+            Some(message) => BusError::Remote {
+                key: key.to_string(),
+                message,
+            },
+            None => BusError::NoReply {
+                key: key.to_string(),
+                timeout_ms: self.timeout.as_millis(),
+            },
         })
     }
 
     /// Every reply to a payload-less query on `selector` (status, metrics), from every answerer.
-    pub fn query_all(&self, selector: &str, timeout: Option<Duration>) -> Result<Vec<Reply>, BusError> {
+    pub fn query_all(
+        &self,
+        selector: &str,
+        timeout: Option<Duration>,
+    ) -> Result<Vec<Reply>, BusError> {
         let replies = self
             .session
             .get(selector)
@@ -323,7 +385,13 @@ impl Bus {
     }
 
     /// A raw query with any payload and encoding (tools and tests); returns every reply.
-    pub fn query_bytes(&self, key: &str, bytes: Vec<u8>, mime: &str, timeout: Duration) -> Result<Vec<Reply>, BusError> {
+    pub fn query_bytes(
+        &self,
+        key: &str,
+        bytes: Vec<u8>,
+        mime: &str,
+        timeout: Duration,
+    ) -> Result<Vec<Reply>, BusError> {
         let replies = self
             .session
             .get(key)
@@ -336,15 +404,27 @@ impl Bus {
         let mut out = Vec::new();
         while let Ok(reply) = replies.recv() {
             out.push(match reply.result() {
-                Ok(s) => Reply { key: s.key_expr().to_string(), payload: Ok(s.payload().to_bytes().into_owned()), encoding: s.encoding().to_string() },
-                Err(e) => Reply { key: key.to_string(), payload: Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()), encoding: e.encoding().to_string() },
+                Ok(s) => Reply {
+                    key: s.key_expr().to_string(),
+                    payload: Ok(s.payload().to_bytes().into_owned()),
+                    encoding: s.encoding().to_string(),
+                },
+                Err(e) => Reply {
+                    key: key.to_string(),
+                    payload: Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
+                    encoding: e.encoding().to_string(),
+                },
             });
         }
         Ok(out)
     }
 
     pub fn token(&self, key: &str) -> Result<zenoh::liveliness::LivelinessToken, BusError> {
-        self.session.liveliness().declare_token(key).wait().map_err(|e| zenoh_error(key, e))
+        self.session
+            .liveliness()
+            .declare_token(key)
+            .wait()
+            .map_err(|e| zenoh_error(key, e))
     }
 
     /// The liveliness tokens alive now under `pattern`.

@@ -15,11 +15,21 @@ pub struct Counters(Mutex<BTreeMap<String, u64>>);
 
 impl Counters {
     pub fn add(&self, name: &str, n: u64) {
-        *self.0.lock().expect("counters lock").entry(name.to_string()).or_default() += n;
+        *self
+            .0
+            .lock()
+            .expect("counters lock")
+            .entry(name.to_string())
+            .or_default() += n;
     }
 
     pub fn get(&self, name: &str) -> u64 {
-        self.0.lock().expect("counters lock").get(name).copied().unwrap_or(0)
+        self.0
+            .lock()
+            .expect("counters lock")
+            .get(name)
+            .copied()
+            .unwrap_or(0)
     }
 
     pub fn snapshot(&self) -> BTreeMap<String, u64> {
@@ -53,14 +63,25 @@ impl Presence {
                     rejects: rejects.snapshot(),
                     detail: detail.lock().expect("detail lock").clone(),
                 };
-                vec![(None, openvln_schemas::codec::encode(&status, WireEncoding::Json))]
+                vec![(
+                    None,
+                    openvln_schemas::codec::encode(&status, WireEncoding::Json),
+                )]
             })?
         };
         let token = bus.token(&keys::alive(service, id))?;
-        Ok(Self { counters, detail, _token: token, _status: status })
+        Ok(Self {
+            counters,
+            detail,
+            _token: token,
+            _status: status,
+        })
     }
 
     pub fn set_detail(&self, key: &str, value: impl Into<String>) {
-        self.detail.lock().expect("detail lock").insert(key.to_string(), value.into());
+        self.detail
+            .lock()
+            .expect("detail lock")
+            .insert(key.to_string(), value.into());
     }
 }

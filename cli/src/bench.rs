@@ -57,10 +57,19 @@ pub fn run(command: BenchCommand) -> Result<()> {
             }
             Ok(())
         }
-        BenchCommand::Bus { episodes, workers, requests, json } => {
+        BenchCommand::Bus {
+            episodes,
+            workers,
+            requests,
+            json,
+        } => {
             let bar = indicatif::ProgressBar::new_spinner();
             bar.enable_steady_tick(std::time::Duration::from_millis(200));
-            let options = crate::bus_bench::BusBenchOptions { episodes, workers, requests };
+            let options = crate::bus_bench::BusBenchOptions {
+                episodes,
+                workers,
+                requests,
+            };
             let rows = crate::bus_bench::run(&options, |what| bar.set_message(what.to_string()))?;
             bar.finish_and_clear();
             println!("{}", markdown(&rows));
@@ -69,8 +78,18 @@ pub fn run(command: BenchCommand) -> Result<()> {
             }
             Ok(())
         }
-        BenchCommand::Sim { scene, poses, episodes, json } => {
-            let options = BenchOptions { scene, poses, episodes, ..Default::default() };
+        BenchCommand::Sim {
+            scene,
+            poses,
+            episodes,
+            json,
+        } => {
+            let options = BenchOptions {
+                scene,
+                poses,
+                episodes,
+                ..Default::default()
+            };
             let bar = indicatif::ProgressBar::new_spinner();
             bar.enable_steady_tick(std::time::Duration::from_millis(200));
             let rows = run_bench(&options, |what| bar.set_message(what.to_string()))?;

@@ -233,16 +233,28 @@ pub fn run_eval_on(args: EvalArgs, via: Option<&openvln_bus::Bus>) -> Result<()>
     let spec: PolicySpec = args.policy.parse().map_err(anyhow::Error::msg)?;
     let engine = match via {
         Some(bus) => {
-            crate::remote::check_policy_service(bus, &args.policy, std::time::Duration::from_secs(args.idle_timeout_s))?;
-            let run = args.run.clone().unwrap_or_else(|| format!("{}-{}", name.to_lowercase(), std::process::id()));
+            crate::remote::check_policy_service(
+                bus,
+                &args.policy,
+                std::time::Duration::from_secs(args.idle_timeout_s),
+            )?;
+            let run = args
+                .run
+                .clone()
+                .unwrap_or_else(|| format!("{}-{}", name.to_lowercase(), std::process::id()));
             check_name("run name (--run)", &run).map_err(anyhow::Error::msg)?;
-            println!("run {run}: query its metrics with `openvln metrics get 'openvln/metrics/{run}/**'` (plus --connect as given here)");
-            Engine::Remote(bus, crate::remote::Coordination {
-                run,
-                method: name.clone(),
-                lease: std::time::Duration::from_millis(args.lease_ms),
-                idle_timeout: std::time::Duration::from_secs(args.idle_timeout_s),
-            })
+            println!(
+                "run {run}: query its metrics with `openvln metrics get 'openvln/metrics/{run}/**'` (plus --connect as given here)"
+            );
+            Engine::Remote(
+                bus,
+                crate::remote::Coordination {
+                    run,
+                    method: name.clone(),
+                    lease: std::time::Duration::from_millis(args.lease_ms),
+                    idle_timeout: std::time::Duration::from_secs(args.idle_timeout_s),
+                },
+            )
         }
         None => Engine::Local(make_factory(
             &spec,
@@ -288,7 +300,9 @@ pub fn run_eval_on(args: EvalArgs, via: Option<&openvln_bus::Bus>) -> Result<()>
                 .map_err(|e| e.to_string())
         };
         let evaluation = match &engine {
-            Engine::Local(factory) => evaluate(&config, &todo, factory.as_ref(), level, args.seed, &on_done),
+            Engine::Local(factory) => {
+                evaluate(&config, &todo, factory.as_ref(), level, args.seed, &on_done)
+            }
             Engine::Remote(bus, c) => crate::remote::evaluate_remote(
                 bus,
                 c,

@@ -52,13 +52,17 @@ pub struct UpEvalArgs {
 }
 
 fn free_port() -> Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
 }
 
 pub fn up(c: UpCommand) -> Result<()> {
     let UpCommand::Eval(a) = c;
     if a.eval.bus.connect.is_some() {
-        anyhow::bail!("`openvln up` runs its own stack; to use the services of a network, run `openvln eval --connect ...`");
+        anyhow::bail!(
+            "`openvln up` runs its own stack; to use the services of a network, run `openvln eval --connect ...`"
+        );
     }
     let port = if a.port == 0 { free_port()? } else { a.port };
     let hub_endpoint = format!("tcp/127.0.0.1:{port}");
@@ -66,7 +70,12 @@ pub fn up(c: UpCommand) -> Result<()> {
     // gossip. Multicast scouting stays off, so two stacks on one machine never meet.
     let hub = Bus::open(&BusConfig::peer(vec![hub_endpoint.clone()], vec![]))
         .with_context(|| format!("listening on {hub_endpoint} (is the port taken? pass --port)"))?;
-    let member = || Bus::open(&BusConfig::peer(vec!["tcp/127.0.0.1:0".into()], vec![hub_endpoint.clone()]));
+    let member = || {
+        Bus::open(&BusConfig::peer(
+            vec!["tcp/127.0.0.1:0".into()],
+            vec![hub_endpoint.clone()],
+        ))
+    };
     let stop = Shutdown::new();
     let metrics_bus = member()?;
     let metrics = openvln_metrics::MetricsService::start(&metrics_bus, "metrics-0")?;
@@ -84,7 +93,14 @@ pub fn up(c: UpCommand) -> Result<()> {
     };
     let (factory, reload) = embedded_factory(&policy_args, &a.eval)?;
     let policy_bus = member()?;
-    let policy = openvln_policy::PolicyService::start(&policy_bus, "policy-0", &a.eval.policy, factory, reload, policy_args.service_config()?)?;
+    let policy = openvln_policy::PolicyService::start(
+        &policy_bus,
+        "policy-0",
+        &a.eval.policy,
+        factory,
+        reload,
+        policy_args.service_config()?,
+    )?;
     let mut workers = Vec::new();
     for k in 0..a.workers {
         let bus = member()?;
@@ -92,10 +108,15 @@ pub fn up(c: UpCommand) -> Result<()> {
         let id = format!("sim-{k}");
         workers.push((
             bus.clone(),
-            std::thread::Builder::new().name(id.clone()).spawn(move || openvln_simulator::serve(bus, &id, Default::default(), &stop))?,
+            std::thread::Builder::new()
+                .name(id.clone())
+                .spawn(move || openvln_simulator::serve(bus, &id, Default::default(), &stop))?,
         ));
     }
-    println!("openvln up: {} simulator worker(s), policy {}, metrics; hub at {hub_endpoint}", a.workers, a.eval.policy);
+    println!(
+        "openvln up: {} simulator worker(s), policy {}, metrics; hub at {hub_endpoint}",
+        a.workers, a.eval.policy
+    );
     println!("metrics while it runs: openvln metrics get --connect {hub_endpoint}");
     let result = crate::eval::run_eval_on(a.eval, Some(&hub));
     stop.request();
@@ -116,7 +137,10 @@ pub fn up(c: UpCommand) -> Result<()> {
 fn embedded_factory(
     p: &openvln_policy::cli::Args,
     eval: &EvalArgs,
-) -> Result<(Box<dyn openvln_benchmark::policy::PolicyFactory>, Option<openvln_policy::Reloader>)> {
+) -> Result<(
+    Box<dyn openvln_benchmark::policy::PolicyFactory>,
+    Option<openvln_policy::Reloader>,
+)> {
     use openvln_benchmark::policy::{Builtin, BuiltinFactory};
     if eval.policy.eq_ignore_ascii_case("oracle") {
         let sim = openvln_world::config::SimConfig::load(eval.config.as_deref())?;
@@ -125,7 +149,14 @@ fn embedded_factory(
         for stem in dataset.summary().files.keys() {
             all.extend(dataset.read(stem.trim_end_matches(".jsonl"), &sim, "")?);
         }
-        return Ok((Box::new(BuiltinFactory::new(Builtin::Oracle, sim.episode.clone(), &all)), None));
+        return Ok((
+            Box::new(BuiltinFactory::new(
+                Builtin::Oracle,
+                sim.episode.clone(),
+                &all,
+            )),
+            None,
+        ));
     }
     p.factory()
 }
@@ -149,7 +180,11 @@ pub fn metrics_get(a: MetricsGetArgs) -> Result<()> {
     bus.close();
     let replies = replies?;
     if replies.is_empty() {
-        anyhow::bail!("nothing answered {} within {} ms (is a metrics service on this network?)", a.keyexpr, a.timeout_ms);
+        anyhow::bail!(
+            "nothing answered {} within {} ms (is a metrics service on this network?)",
+            a.keyexpr,
+            a.timeout_ms
+        );
     }
     for r in replies {
         match r.payload {
@@ -171,6 +206,9 @@ pub struct RouterArgs {
 }
 
 pub fn router(a: RouterArgs) -> Result<()> {
-    let options = openvln_router::RouterOptions { listen: a.listen, rest_port: (a.rest_port != 0).then_some(a.rest_port) };
+    let options = openvln_router::RouterOptions {
+        listen: a.listen,
+        rest_port: (a.rest_port != 0).then_some(a.rest_port),
+    };
     Ok(openvln_router::run(options)?)
 }

@@ -90,7 +90,8 @@ pub fn make_factory(
         inputs.embeddings,
     )?);
     let scale = action_scale(inputs.bounds);
-    let reading = |e: LearnError| LearnError::Data(format!("reading checkpoint {}: {e}", dir.display()));
+    let reading =
+        |e: LearnError| LearnError::Data(format!("reading checkpoint {}: {e}", dir.display()));
     Ok(match checkpoint_kind(dir).map_err(reading)?.as_str() {
         "policy" => {
             let f = LearnedFactory::load(dir, bank, scale)?;

@@ -57,13 +57,22 @@ pub fn decode<T: DeserializeOwned>(
 ) -> Result<T, DecodeError> {
     let mime = got.split(';').next().unwrap_or("");
     if mime != expected.mime() {
-        return Err(DecodeError::Encoding { expected: expected.mime(), got: got.to_string() });
+        return Err(DecodeError::Encoding {
+            expected: expected.mime(),
+            got: got.to_string(),
+        });
     }
-    let what = std::any::type_name::<T>().rsplit("::").next().unwrap_or("payload");
+    let what = std::any::type_name::<T>()
+        .rsplit("::")
+        .next()
+        .unwrap_or("payload");
     if bytes.len() > MAX_PAYLOAD_BYTES {
         return Err(DecodeError::Payload {
             what,
-            reason: format!("{} bytes, over the limit of {MAX_PAYLOAD_BYTES}", bytes.len()),
+            reason: format!(
+                "{} bytes, over the limit of {MAX_PAYLOAD_BYTES}",
+                bytes.len()
+            ),
         });
     }
     let payload = |reason: String| DecodeError::Payload { what, reason };
@@ -95,7 +104,10 @@ pub mod f32_bytes {
                 bytes.len()
             )));
         }
-        Ok(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+        Ok(bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect())
     }
 }
 
@@ -116,7 +128,10 @@ pub mod u32_bytes {
                 bytes.len()
             )));
         }
-        Ok(bytes.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+        Ok(bytes
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect())
     }
 }
 
@@ -130,7 +145,13 @@ mod tests {
         Observation {
             step: 3,
             state: UavState::default(),
-            frames: vec![CameraFrame { view: CameraView::Front, width: w, height: 1, rgb, depth }],
+            frames: vec![CameraFrame {
+                view: CameraView::Front,
+                width: w,
+                height: 1,
+                rgb,
+                depth,
+            }],
             instruction: "fly to the red car".into(),
             hint: Some(Hint::Cruise),
         }
@@ -164,7 +185,12 @@ mod tests {
         assert!(matches!(e, DecodeError::Encoding { .. }), "{e}");
         let e = decode::<Observation>(b"{}", "application/json", WireEncoding::Json).unwrap_err();
         assert!(e.to_string().contains("not a valid Observation"), "{e}");
-        let ok: LeaseRequest = decode(br#"{"worker":"w"}"#, "application/json;x", WireEncoding::Json).unwrap();
+        let ok: LeaseRequest = decode(
+            br#"{"worker":"w"}"#,
+            "application/json;x",
+            WireEncoding::Json,
+        )
+        .unwrap();
         assert_eq!(ok.worker, "w");
     }
 }

@@ -6,7 +6,9 @@ use std::collections::BTreeMap;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::{Action, AssistanceLevel, EpisodeResult, EpisodeSpec, EpisodeStart, Observation, Pose, Split};
+use crate::{
+    Action, AssistanceLevel, EpisodeResult, EpisodeSpec, EpisodeStart, Observation, Pose, Split,
+};
 
 /// A simulator worker asks a coordinator for an episode, or renews the lease it holds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -38,9 +40,13 @@ pub struct Assignment {
 pub enum LeaseReply {
     Granted(Assignment),
     /// The lease was renewed until `lease_ms` from now.
-    Renewed { lease_ms: u64 },
+    Renewed {
+        lease_ms: u64,
+    },
     /// Nothing to hand out now (every open episode is leased); ask again after `retry_ms`.
-    Wait { retry_ms: u64 },
+    Wait {
+        retry_ms: u64,
+    },
     /// The lease is no longer this worker's (it expired and was handed on, or the episode is
     /// done): drop the episode.
     Lost,

@@ -31,4 +31,3 @@ pub enum ConfigError {
     #[error("invalid configuration ({origin}): {message}")]
     Invalid { origin: String, message: String },
 }
-

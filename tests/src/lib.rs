@@ -15,9 +15,16 @@ use openvln_world::config::SimConfig;
 /// test executables).
 pub fn openvln_bin() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable");
-    let dir = exe.parent().and_then(Path::parent).expect("target/<profile>");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>");
     let bin = dir.join("openvln");
-    assert!(bin.is_file(), "{} is missing: run `cargo build -p openvln-cli` (or the whole `cargo test --workspace`) first", bin.display());
+    assert!(
+        bin.is_file(),
+        "{} is missing: run `cargo build -p openvln-cli` (or the whole `cargo test --workspace`) first",
+        bin.display()
+    );
     bin
 }
 
@@ -30,12 +37,20 @@ pub fn openvln() -> Command {
 /// Runs `openvln ARGS` to the end; panics with its stderr unless it succeeds.
 pub fn run_ok(args: &[&str]) -> Output {
     let out = openvln().args(args).output().expect("runs openvln");
-    assert!(out.status.success(), "openvln {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "openvln {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     out
 }
 
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 /// Processes of one test, killed (SIGKILL) and reaped when it drops, however the test ends.
@@ -50,7 +65,11 @@ impl Procs {
 
     pub fn spawn_cmd(&mut self, name: &str, log_dir: &Path, cmd: &mut Command) -> &mut Child {
         let log = std::fs::File::create(log_dir.join(format!("{name}.log"))).unwrap();
-        let child = cmd.stdout(Stdio::null()).stderr(log).spawn().unwrap_or_else(|e| panic!("starting {name}: {e}"));
+        let child = cmd
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {name}: {e}"));
         self.0.push((name.to_string(), child));
         &mut self.0.last_mut().unwrap().1
     }
@@ -81,28 +100,51 @@ pub fn scratch(name: &str) -> PathBuf {
 
 /// A small benchmark: `n` Test-Seen episodes over scenes 2 and 3, written as a dataset.
 pub fn small_dataset(dir: &Path, n: usize) -> PathBuf {
-    let plans = [SplitPlan { split: Split::TestSeen, episodes: n, scenes: vec![2, 3], held_out_targets: false }];
-    let mut data = generate_plans(&DatasetConfig::default(), &SimConfig::default(), &plans, &|| ()).unwrap();
+    let plans = [SplitPlan {
+        split: Split::TestSeen,
+        episodes: n,
+        scenes: vec![2, 3],
+        held_out_targets: false,
+    }];
+    let mut data = generate_plans(
+        &DatasetConfig::default(),
+        &SimConfig::default(),
+        &plans,
+        &|| (),
+    )
+    .unwrap();
     let episodes = data.splits.remove(0).1;
     let out = dir.join("data");
-    write_dataset(&out, &[("test_seen".into(), episodes)], DatasetSummary::default()).unwrap();
+    write_dataset(
+        &out,
+        &[("test_seen".into(), episodes)],
+        DatasetSummary::default(),
+    )
+    .unwrap();
     out
 }
 
 /// An untrained policy checkpoint (seeded): a real network that acts deterministically.
 pub fn checkpoint(dir: &Path) -> PathBuf {
     let ckpt = dir.join("ckpt");
-    let model = openvln_nn::policy::PolicyModel::new(Default::default(), 0, &openvln_nn::default_device()).unwrap();
+    let model =
+        openvln_nn::policy::PolicyModel::new(Default::default(), 0, &openvln_nn::default_device())
+            .unwrap();
     let scale = openvln_learning::samples::action_scale(&SimConfig::default().episode);
-    model.save(&ckpt, 0, serde_json::json!({ "action_scale": scale }), None).unwrap();
+    model
+        .save(&ckpt, 0, serde_json::json!({ "action_scale": scale }), None)
+        .unwrap();
     ckpt
 }
 
 /// The result lines of a file, by episode id (the order episodes finish in differs between runs).
 pub fn results_by_id(path: &Path) -> Vec<(String, serde_json::Value)> {
-    let results: Vec<EpisodeResult> = jsonl::read(path, "results").unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mut v: Vec<(String, serde_json::Value)> =
-        results.into_iter().map(|r| (r.episode_id.clone(), serde_json::to_value(&r).unwrap())).collect();
+    let results: Vec<EpisodeResult> =
+        jsonl::read(path, "results").unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut v: Vec<(String, serde_json::Value)> = results
+        .into_iter()
+        .map(|r| (r.episode_id.clone(), serde_json::to_value(&r).unwrap()))
+        .collect();
     v.sort_by(|a, b| a.0.cmp(&b.0));
     v
 }
@@ -111,7 +153,10 @@ pub fn results_by_id(path: &Path) -> Vec<(String, serde_json::Value)> {
 pub fn wait_for(what: &str, limit: Duration, mut f: impl FnMut() -> bool) {
     let t = Instant::now();
     while !f() {
-        assert!(t.elapsed() < limit, "timed out after {limit:?} waiting for {what}");
+        assert!(
+            t.elapsed() < limit,
+            "timed out after {limit:?} waiting for {what}"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
 }
@@ -134,20 +179,53 @@ impl Stack {
     pub fn start_with(logs: &Path, workers: usize, policy: Option<&[&str]>) -> Stack {
         let (port, rest_port) = (free_port(), free_port());
         let endpoint = format!("tcp/127.0.0.1:{port}");
-        let mut s = Stack { procs: Procs::default(), endpoint: endpoint.clone(), rest_port, logs: logs.to_path_buf() };
+        let mut s = Stack {
+            procs: Procs::default(),
+            endpoint: endpoint.clone(),
+            rest_port,
+            logs: logs.to_path_buf(),
+        };
         let rest = rest_port.to_string();
-        s.procs.spawn("router", logs, &["router", "--listen", &endpoint, "--rest-port", &rest]);
-        wait_for("the router", Duration::from_secs(30), || std::net::TcpStream::connect(("127.0.0.1", port)).is_ok());
+        s.procs.spawn(
+            "router",
+            logs,
+            &["router", "--listen", &endpoint, "--rest-port", &rest],
+        );
+        wait_for("the router", Duration::from_secs(30), || {
+            std::net::TcpStream::connect(("127.0.0.1", port)).is_ok()
+        });
         for k in 0..workers {
             let id = format!("sim-{k}");
-            s.procs.spawn(&id, logs, &["serve", "simulator", "--connect", &endpoint, "--id", &id]);
+            s.procs.spawn(
+                &id,
+                logs,
+                &["serve", "simulator", "--connect", &endpoint, "--id", &id],
+            );
         }
         if let Some(policy) = policy {
-            let mut args = vec!["serve", "policy", "--connect", &endpoint, "--id", "policy-0"];
+            let mut args = vec![
+                "serve",
+                "policy",
+                "--connect",
+                &endpoint,
+                "--id",
+                "policy-0",
+            ];
             args.extend_from_slice(policy);
             s.procs.spawn("policy", logs, &args);
         }
-        s.procs.spawn("metrics", logs, &["serve", "metrics", "--connect", &endpoint, "--id", "metrics-0"]);
+        s.procs.spawn(
+            "metrics",
+            logs,
+            &[
+                "serve",
+                "metrics",
+                "--connect",
+                &endpoint,
+                "--id",
+                "metrics-0",
+            ],
+        );
         s
     }
 
@@ -159,9 +237,16 @@ impl Stack {
         if !out.status.success() {
             let mut logs = String::new();
             for (name, _) in &self.procs.0 {
-                logs += &format!("\n--- {name} ---\n{}", std::fs::read_to_string(self.logs.join(format!("{name}.log"))).unwrap_or_default());
+                logs += &format!(
+                    "\n--- {name} ---\n{}",
+                    std::fs::read_to_string(self.logs.join(format!("{name}.log")))
+                        .unwrap_or_default()
+                );
             }
-            panic!("eval --connect failed: {}{logs}", String::from_utf8_lossy(&out.stderr));
+            panic!(
+                "eval --connect failed: {}{logs}",
+                String::from_utf8_lossy(&out.stderr)
+            );
         }
         out
     }
@@ -174,12 +259,21 @@ pub fn client(endpoint: &str) -> openvln_bus::Bus {
 
 /// The repository's root.
 pub fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 /// The project's Python venv (eclipse-zenoh, cbor2, zenoh-cli), made by `scripts/install-python`.
 pub fn venv() -> PathBuf {
-    let out = Command::new(repo().join("scripts/install-python")).output().expect("scripts/install-python runs");
-    assert!(out.status.success(), "scripts/install-python failed: {}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(repo().join("scripts/install-python"))
+        .output()
+        .expect("scripts/install-python runs");
+    assert!(
+        out.status.success(),
+        "scripts/install-python failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
 }

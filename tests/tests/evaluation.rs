@@ -10,7 +10,9 @@ use openvln_e2e::*;
 const EPISODES: usize = 16;
 
 fn eval_args<'a>(policy: &'a str, data: &'a str, out: &'a str) -> Vec<&'a str> {
-    vec!["eval", "--policy", policy, "--data", data, "--out", out, "--name", "m", "--seed", "7"]
+    vec![
+        "eval", "--policy", policy, "--data", data, "--out", out, "--name", "m", "--seed", "7",
+    ]
 }
 
 #[test]
@@ -18,11 +20,19 @@ fn in_process_embedded_and_distributed_runs_agree() {
     let d = scratch("equivalence");
     let data = small_dataset(&d, EPISODES);
     let ckpt = checkpoint(&d);
-    let (data, ckpt_policy) = (data.to_str().unwrap().to_string(), format!("checkpoint:{}", ckpt.display()));
+    let (data, ckpt_policy) = (
+        data.to_str().unwrap().to_string(),
+        format!("checkpoint:{}", ckpt.display()),
+    );
     let file = "m_test_seen_l1.jsonl";
     for (policy, window) in [("random", "0"), (ckpt_policy.as_str(), "5")] {
         let tag = if policy == "random" { "random" } else { "ckpt" };
-        let out = |what: &str| d.join(format!("{tag}-{what}")).to_str().unwrap().to_string();
+        let out = |what: &str| {
+            d.join(format!("{tag}-{what}"))
+                .to_str()
+                .unwrap()
+                .to_string()
+        };
         let local = out("local");
         run_ok(&eval_args(policy, &data, &local));
         let expected = results_by_id(&d.join(&local).join(file));
@@ -33,30 +43,80 @@ fn in_process_embedded_and_distributed_runs_agree() {
         args.extend(eval_args(policy, &data, &up));
         args.extend(["--workers", "2", "--batch-window-ms", window]);
         run_ok(&args);
-        assert_eq!(results_by_id(&d.join(&up).join(file)), expected, "{policy}: openvln up differs from in-process");
+        assert_eq!(
+            results_by_id(&d.join(&up).join(file)),
+            expected,
+            "{policy}: openvln up differs from in-process"
+        );
 
         let logs = d.join(format!("{tag}-logs"));
         std::fs::create_dir_all(&logs).unwrap();
-        let stack = Stack::start(&logs, 2, &["--policy", policy, "--data", &data, "--batch-window-ms", window]);
+        let stack = Stack::start(
+            &logs,
+            2,
+            &[
+                "--policy",
+                policy,
+                "--data",
+                &data,
+                "--batch-window-ms",
+                window,
+            ],
+        );
         let dist = out("dist");
         let mut args = eval_args(policy, &data, &dist);
         args.extend(["--run", tag]);
         stack.eval(&args);
-        assert_eq!(results_by_id(&d.join(&dist).join(file)), expected, "{policy}: distributed differs from in-process");
+        assert_eq!(
+            results_by_id(&d.join(&dist).join(file)),
+            expected,
+            "{policy}: distributed differs from in-process"
+        );
 
         // Both workers took part, and the metrics service's table is the in-process one.
-        let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join(&local).join("summary.json")).unwrap()).unwrap();
-        let url = format!("http://127.0.0.1:{}/openvln/metrics/{tag}/**", stack.rest_port);
+        let summary: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(d.join(&local).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        let url = format!(
+            "http://127.0.0.1:{}/openvln/metrics/{tag}/**",
+            stack.rest_port
+        );
         let mut replies = serde_json::Value::Null;
         wait_for("the metrics over REST", Duration::from_secs(20), || {
-            let out = Command::new("curl").args(["-sf", &url]).output().expect("curl (installed by scripts/test)");
+            let out = Command::new("curl")
+                .args(["-sf", &url])
+                .output()
+                .expect("curl (installed by scripts/test)");
             replies = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
-            replies.as_array().is_some_and(|a| a.iter().any(|r| r["key"] == format!("openvln/metrics/{tag}/counters") && r["value"]["episodes_done"] == EPISODES))
+            replies.as_array().is_some_and(|a| {
+                a.iter().any(|r| {
+                    r["key"] == format!("openvln/metrics/{tag}/counters")
+                        && r["value"]["episodes_done"] == EPISODES
+                })
+            })
         });
-        let table = replies.as_array().unwrap().iter().find(|r| r["key"] == format!("openvln/metrics/{tag}/table")).expect("a table reply");
-        assert_eq!(table["value"], summary, "metrics service table vs in-process summary.json");
-        let counters = replies.as_array().unwrap().iter().find(|r| r["key"] == format!("openvln/metrics/{tag}/counters")).unwrap();
-        assert_eq!(counters["value"]["workers"].as_object().unwrap().len(), 2, "{counters}");
+        let table = replies
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["key"] == format!("openvln/metrics/{tag}/table"))
+            .expect("a table reply");
+        assert_eq!(
+            table["value"], summary,
+            "metrics service table vs in-process summary.json"
+        );
+        let counters = replies
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["key"] == format!("openvln/metrics/{tag}/counters"))
+            .unwrap();
+        assert_eq!(
+            counters["value"]["workers"].as_object().unwrap().len(),
+            2,
+            "{counters}"
+        );
     }
     let _ = std::fs::remove_dir_all(&d);
 }
@@ -76,25 +136,51 @@ fn killing_a_worker_mid_run_loses_and_doubles_nothing() {
     let dist = d.join("dist");
     let file = dist.join("m_test_seen_l1.jsonl");
     let mut args = eval_args("random", &data, dist.to_str().unwrap());
-    args.extend(["--connect", &stack.endpoint, "--lease-ms", "2000", "--run", "kill"]);
+    args.extend([
+        "--connect",
+        &stack.endpoint,
+        "--lease-ms",
+        "2000",
+        "--run",
+        "kill",
+    ]);
     stack.procs.spawn("eval", &logs, &args);
     // Kill sim-0 once the run is under way (some results written, most not).
     wait_for("the first results", Duration::from_secs(120), || {
-        std::fs::read_to_string(&file).map(|t| t.lines().count() >= 2).unwrap_or(false)
+        std::fs::read_to_string(&file)
+            .map(|t| t.lines().count() >= 2)
+            .unwrap_or(false)
     });
     stack.procs.kill("sim-0");
-    let eval = stack.procs.0.iter_mut().find(|(n, _)| n == "eval").map(|(_, c)| c).unwrap();
+    let eval = stack
+        .procs
+        .0
+        .iter_mut()
+        .find(|(n, _)| n == "eval")
+        .map(|(_, c)| c)
+        .unwrap();
     let mut status = None;
-    wait_for("the evaluation to finish on the other worker", Duration::from_secs(300), || {
-        status = eval.try_wait().unwrap();
-        status.is_some()
-    });
-    assert!(status.unwrap().success(), "{}", std::fs::read_to_string(logs.join("eval.log")).unwrap_or_default());
+    wait_for(
+        "the evaluation to finish on the other worker",
+        Duration::from_secs(300),
+        || {
+            status = eval.try_wait().unwrap();
+            status.is_some()
+        },
+    );
+    assert!(
+        status.unwrap().success(),
+        "{}",
+        std::fs::read_to_string(logs.join("eval.log")).unwrap_or_default()
+    );
     let got = results_by_id(&file);
     let ids: Vec<&str> = got.iter().map(|(id, _)| id.as_str()).collect();
     let mut unique = ids.clone();
     unique.dedup();
     assert_eq!(ids.len(), unique.len(), "an episode counted twice");
-    assert_eq!(got, expected, "every episode exactly once, with the in-process result");
+    assert_eq!(
+        got, expected,
+        "every episode exactly once, with the in-process result"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }

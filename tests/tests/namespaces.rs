@@ -23,8 +23,19 @@ impl Drop for Net {
 }
 
 fn ip(args: &[&str]) -> Result<(), String> {
-    let out = Command::new("ip").args(args).output().map_err(|e| format!("ip: {e}"))?;
-    if out.status.success() { Ok(()) } else { Err(format!("ip {}: {}", args.join(" "), String::from_utf8_lossy(&out.stderr).trim())) }
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .map_err(|e| format!("ip: {e}"))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "ip {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
+    }
 }
 
 const HOSTS: [&str; 5] = ["sim0", "sim1", "policy", "metrics", "coord"];
@@ -39,12 +50,32 @@ fn make_net(tag: &str) -> Result<Net, String> {
         ip(&["-n", &n, "link", "set", "lo", "up"])?;
     }
     for (i, h) in HOSTS.iter().enumerate() {
-        let (ns, a, b) = (format!("ovln{tag}{h}"), format!("ov{tag}h{i}"), format!("ov{tag}r{i}"));
+        let (ns, a, b) = (
+            format!("ovln{tag}{h}"),
+            format!("ov{tag}h{i}"),
+            format!("ov{tag}r{i}"),
+        );
         ip(&["link", "add", &a, "type", "veth", "peer", "name", &b])?;
         ip(&["link", "set", &a, "netns", &ns])?;
         ip(&["link", "set", &b, "netns", &router])?;
-        ip(&["-n", &ns, "addr", "add", &format!("10.77.{}.2/24", i + 1), "dev", &a])?;
-        ip(&["-n", &router, "addr", "add", &format!("10.77.{}.1/24", i + 1), "dev", &b])?;
+        ip(&[
+            "-n",
+            &ns,
+            "addr",
+            "add",
+            &format!("10.77.{}.2/24", i + 1),
+            "dev",
+            &a,
+        ])?;
+        ip(&[
+            "-n",
+            &router,
+            "addr",
+            "add",
+            &format!("10.77.{}.1/24", i + 1),
+            "dev",
+            &b,
+        ])?;
         ip(&["-n", &ns, "link", "set", &a, "up"])?;
         ip(&["-n", &router, "link", "set", &b, "up"])?;
     }
@@ -53,7 +84,10 @@ fn make_net(tag: &str) -> Result<Net, String> {
 
 fn in_ns(ns: &str, args: &[&str]) -> Command {
     let mut c = Command::new("ip");
-    c.args(["netns", "exec", ns]).arg(openvln_bin()).args(args).env("RUST_LOG", "warn");
+    c.args(["netns", "exec", ns])
+        .arg(openvln_bin())
+        .args(args)
+        .env("RUST_LOG", "warn");
     c
 }
 
@@ -63,7 +97,9 @@ fn the_stack_runs_across_network_namespaces() {
     let net = match make_net(&tag) {
         Ok(n) => n,
         Err(e) => {
-            eprintln!("SKIPPED the_stack_runs_across_network_namespaces: cannot make network namespaces here ({e}); CI runs as root and can");
+            eprintln!(
+                "SKIPPED the_stack_runs_across_network_namespaces: cannot make network namespaces here ({e}); CI runs as root and can"
+            );
             return;
         }
     };
@@ -71,43 +107,156 @@ fn the_stack_runs_across_network_namespaces() {
     let data = small_dataset(&d, 8);
     let data = data.to_str().unwrap().to_string();
     let local = d.join("local");
-    run_ok(&["eval", "--policy", "random", "--data", &data, "--out", local.to_str().unwrap(), "--name", "m"]);
+    run_ok(&[
+        "eval",
+        "--policy",
+        "random",
+        "--data",
+        &data,
+        "--out",
+        local.to_str().unwrap(),
+        "--name",
+        "m",
+    ]);
     let expected = results_by_id(&local.join("m_test_seen_l1.jsonl"));
 
     let logs = d.join("logs");
     std::fs::create_dir_all(&logs).unwrap();
     let mut procs = Procs::default();
     let router = format!("ovln{tag}r");
-    procs.spawn_cmd("router", &logs, &mut in_ns(&router, &["router", "--listen", "tcp/0.0.0.0:7447", "--rest-port", "8000"]));
+    procs.spawn_cmd(
+        "router",
+        &logs,
+        &mut in_ns(
+            &router,
+            &[
+                "router",
+                "--listen",
+                "tcp/0.0.0.0:7447",
+                "--rest-port",
+                "8000",
+            ],
+        ),
+    );
     let endpoint = |i: usize| format!("tcp/10.77.{}.1:7447", i + 1);
     let ns = |h: &str| format!("ovln{tag}{h}");
     // Each host reaches the router over its own link.
     wait_for("the router from a host", Duration::from_secs(30), || {
-        Command::new("ip").args(["netns", "exec", &ns("sim0"), "bash", "-c", "exec 3<>/dev/tcp/10.77.1.1/7447"]).status().is_ok_and(|s| s.success())
+        Command::new("ip")
+            .args([
+                "netns",
+                "exec",
+                &ns("sim0"),
+                "bash",
+                "-c",
+                "exec 3<>/dev/tcp/10.77.1.1/7447",
+            ])
+            .status()
+            .is_ok_and(|s| s.success())
     });
     for (i, h) in ["sim0", "sim1"].iter().enumerate() {
-        procs.spawn_cmd(h, &logs, &mut in_ns(&ns(h), &["serve", "simulator", "--connect", &endpoint(i), "--id", h]));
+        procs.spawn_cmd(
+            h,
+            &logs,
+            &mut in_ns(
+                &ns(h),
+                &["serve", "simulator", "--connect", &endpoint(i), "--id", h],
+            ),
+        );
     }
-    procs.spawn_cmd("policy", &logs, &mut in_ns(&ns("policy"), &["serve", "policy", "--policy", "random", "--connect", &endpoint(2), "--id", "policy-0"]));
-    procs.spawn_cmd("metrics", &logs, &mut in_ns(&ns("metrics"), &["serve", "metrics", "--connect", &endpoint(3), "--id", "metrics-0"]));
+    procs.spawn_cmd(
+        "policy",
+        &logs,
+        &mut in_ns(
+            &ns("policy"),
+            &[
+                "serve",
+                "policy",
+                "--policy",
+                "random",
+                "--connect",
+                &endpoint(2),
+                "--id",
+                "policy-0",
+            ],
+        ),
+    );
+    procs.spawn_cmd(
+        "metrics",
+        &logs,
+        &mut in_ns(
+            &ns("metrics"),
+            &[
+                "serve",
+                "metrics",
+                "--connect",
+                &endpoint(3),
+                "--id",
+                "metrics-0",
+            ],
+        ),
+    );
     let dist = d.join("dist");
-    let out = in_ns(&ns("coord"), &["eval", "--policy", "random", "--data", &data, "--out", dist.to_str().unwrap(), "--name", "m", "--run", "netns", "--connect", &endpoint(4)])
-        .output()
-        .unwrap();
+    let out = in_ns(
+        &ns("coord"),
+        &[
+            "eval",
+            "--policy",
+            "random",
+            "--data",
+            &data,
+            "--out",
+            dist.to_str().unwrap(),
+            "--name",
+            "m",
+            "--run",
+            "netns",
+            "--connect",
+            &endpoint(4),
+        ],
+    )
+    .output()
+    .unwrap();
     let log = |n: &str| std::fs::read_to_string(logs.join(format!("{n}.log"))).unwrap_or_default();
-    assert!(out.status.success(), "{}\n{}\n{}", String::from_utf8_lossy(&out.stderr), log("sim0"), log("router"));
-    assert_eq!(results_by_id(&dist.join("m_test_seen_l1.jsonl")), expected, "across namespaces vs in-process");
+    assert!(
+        out.status.success(),
+        "{}\n{}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        log("sim0"),
+        log("router")
+    );
+    assert_eq!(
+        results_by_id(&dist.join("m_test_seen_l1.jsonl")),
+        expected,
+        "across namespaces vs in-process"
+    );
 
     // The metrics service (in its own namespace) agrees with the in-process summary, read over
     // the router's REST API.
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(local.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(local.join("summary.json")).unwrap())
+            .unwrap();
     let mut table = serde_json::Value::Null;
-    wait_for("the metrics table over REST", Duration::from_secs(20), || {
-        let out = Command::new("ip").args(["netns", "exec", &router, "curl", "-sf", "http://127.0.0.1:8000/openvln/metrics/netns/table"]).output().unwrap();
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
-        table = v.get(0).map(|r| r["value"].clone()).unwrap_or_default();
-        table == summary
-    });
+    wait_for(
+        "the metrics table over REST",
+        Duration::from_secs(20),
+        || {
+            let out = Command::new("ip")
+                .args([
+                    "netns",
+                    "exec",
+                    &router,
+                    "curl",
+                    "-sf",
+                    "http://127.0.0.1:8000/openvln/metrics/netns/table",
+                ])
+                .output()
+                .unwrap();
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
+            table = v.get(0).map(|r| r["value"].clone()).unwrap_or_default();
+            table == summary
+        },
+    );
     drop(procs);
     drop(net);
     let _ = std::fs::remove_dir_all(&d);

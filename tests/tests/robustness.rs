@@ -15,13 +15,21 @@ fn bad(i: usize, valid_json: &[u8], valid_cbor: &[u8]) -> (Vec<u8>, &'static str
         1 => (b"{\"not\": \"it\"".to_vec(), "application/json"),
         2 => (valid_json.to_vec(), "text/plain"),
         3 => (valid_cbor.to_vec(), "application/json"),
-        _ => (valid_cbor[..valid_cbor.len() / 2].to_vec(), "application/cbor"),
+        _ => (
+            valid_cbor[..valid_cbor.len() / 2].to_vec(),
+            "application/cbor",
+        ),
     }
 }
 
 fn status(bus: &openvln_bus::Bus, service: &str, id: &str) -> ServiceStatus {
-    let replies = bus.query_all(&keys::status(service, id), Some(Duration::from_secs(5))).unwrap();
-    let payload = replies.into_iter().find_map(|r| r.payload.ok()).unwrap_or_else(|| panic!("{service} {id} does not answer"));
+    let replies = bus
+        .query_all(&keys::status(service, id), Some(Duration::from_secs(5)))
+        .unwrap();
+    let payload = replies
+        .into_iter()
+        .find_map(|r| r.payload.ok())
+        .unwrap_or_else(|| panic!("{service} {id} does not answer"));
     serde_json::from_slice(&payload).unwrap()
 }
 
@@ -31,7 +39,17 @@ fn floods_of_bad_messages_change_nothing() {
     let data = small_dataset(&d, 6);
     let data = data.to_str().unwrap().to_string();
     let local = d.join("local");
-    run_ok(&["eval", "--policy", "random", "--data", &data, "--out", local.to_str().unwrap(), "--name", "m"]);
+    run_ok(&[
+        "eval",
+        "--policy",
+        "random",
+        "--data",
+        &data,
+        "--out",
+        local.to_str().unwrap(),
+        "--name",
+        "m",
+    ]);
     let expected = results_by_id(&local.join("m_test_seen_l1.jsonl"));
 
     let logs = d.join("logs");
@@ -39,29 +57,55 @@ fn floods_of_bad_messages_change_nothing() {
     let stack = Stack::start(&logs, 1, &["--policy", "random"]);
     let bus = client(&stack.endpoint);
     wait_for("the services", Duration::from_secs(30), || {
-        bus.alive("openvln/alive/**", Duration::from_secs(1)).map(|a| a.len() >= 3).unwrap_or(false)
+        bus.alive("openvln/alive/**", Duration::from_secs(1))
+            .map(|a| a.len() >= 3)
+            .unwrap_or(false)
     });
-    let weights = WeightsAnnouncement { version: 1, checkpoint: "/nowhere".into() };
-    let (wj, wc) = (codec::encode(&weights, WireEncoding::Json), codec::encode(&weights, WireEncoding::Cbor));
+    let weights = WeightsAnnouncement {
+        version: 1,
+        checkpoint: "/nowhere".into(),
+    };
+    let (wj, wc) = (
+        codec::encode(&weights, WireEncoding::Json),
+        codec::encode(&weights, WireEncoding::Cbor),
+    );
     for i in 0..FLOOD {
         let (p, mime) = bad(i, &wj, &wc);
-        bus.put_bytes(keys::POLICY_WEIGHTS, p.clone(), mime).unwrap();
+        bus.put_bytes(keys::POLICY_WEIGHTS, p.clone(), mime)
+            .unwrap();
         bus.put_bytes(&keys::result("flood", "w"), p, mime).unwrap();
     }
     // Queries: the policy's act key (it takes CBOR), with a bad payload or none.
     for i in 0..FLOOD {
         let (p, mime) = bad(i, &wj, &wc);
-        let replies = bus.query_bytes(keys::POLICY_ACT, p, mime, Duration::from_secs(5)).unwrap();
-        assert!(replies.iter().all(|r| r.payload.is_err()), "a bad request got an answer: {replies:?}");
+        let replies = bus
+            .query_bytes(keys::POLICY_ACT, p, mime, Duration::from_secs(5))
+            .unwrap();
+        assert!(
+            replies.iter().all(|r| r.payload.is_err()),
+            "a bad request got an answer: {replies:?}"
+        );
     }
-    wait_for("every refusal to be counted", Duration::from_secs(60), || {
-        let p = status(&bus, "policy", "policy-0");
-        let m = status(&bus, "metrics", "metrics-0");
-        p.rejects.get(keys::POLICY_ACT) == Some(&(FLOOD as u64))
-            && p.rejects.get(keys::POLICY_WEIGHTS) == Some(&(FLOOD as u64))
-            && m.rejects.get(keys::RESULTS_ALL) == Some(&(FLOOD as u64))
-    });
-    assert_eq!(status(&bus, "policy", "policy-0").counters.get("reloads").copied().unwrap_or(0), 0, "no bad message reached the policy");
+    wait_for(
+        "every refusal to be counted",
+        Duration::from_secs(60),
+        || {
+            let p = status(&bus, "policy", "policy-0");
+            let m = status(&bus, "metrics", "metrics-0");
+            p.rejects.get(keys::POLICY_ACT) == Some(&(FLOOD as u64))
+                && p.rejects.get(keys::POLICY_WEIGHTS) == Some(&(FLOOD as u64))
+                && m.rejects.get(keys::RESULTS_ALL) == Some(&(FLOOD as u64))
+        },
+    );
+    assert_eq!(
+        status(&bus, "policy", "policy-0")
+            .counters
+            .get("reloads")
+            .copied()
+            .unwrap_or(0),
+        0,
+        "no bad message reached the policy"
+    );
     assert_eq!(status(&bus, "simulator", "sim-0").service, "simulator");
 
     // A good evaluation, with the coordinator's own keys flooded while it runs.
@@ -81,7 +125,19 @@ fn floods_of_bad_messages_change_nothing() {
         })
     };
     let dist = d.join("dist");
-    stack.eval(&["eval", "--policy", "random", "--data", &data, "--out", dist.to_str().unwrap(), "--name", "m", "--run", "flood"]);
+    stack.eval(&[
+        "eval",
+        "--policy",
+        "random",
+        "--data",
+        &data,
+        "--out",
+        dist.to_str().unwrap(),
+        "--name",
+        "m",
+        "--run",
+        "flood",
+    ]);
     flooding.store(false, std::sync::atomic::Ordering::SeqCst);
     let sent = flooder.join().unwrap();
     assert!(sent > 0);

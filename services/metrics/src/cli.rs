@@ -8,7 +8,11 @@ use openvln_bus::{Bus, BusArgs, Shutdown};
 use crate::MetricsService;
 
 #[derive(Debug, Clone, clap::Parser)]
-#[command(name = "openvln-metrics", version, about = "The metrics service: tables and live counters of every evaluation, on openvln/metrics/**")]
+#[command(
+    name = "openvln-metrics",
+    version,
+    about = "The metrics service: tables and live counters of every evaluation, on openvln/metrics/**"
+)]
 pub struct Args {
     #[command(flatten)]
     pub bus: BusArgs,
@@ -19,7 +23,9 @@ pub struct Args {
 
 impl Args {
     pub fn id(&self) -> String {
-        self.id.clone().unwrap_or_else(|| format!("metrics-{}", std::process::id()))
+        self.id
+            .clone()
+            .unwrap_or_else(|| format!("metrics-{}", std::process::id()))
     }
 }
 
@@ -35,7 +41,9 @@ pub fn run(args: &Args, shutdown: &Shutdown) -> Result<()> {
 
 pub fn main(args: Args) -> ExitCode {
     openvln_bus::init_logging();
-    let result = Shutdown::on_signals().map_err(anyhow::Error::from).and_then(|s| run(&args, &s));
+    let result = Shutdown::on_signals()
+        .map_err(anyhow::Error::from)
+        .and_then(|s| run(&args, &s));
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -62,17 +62,26 @@ impl Tables {
     pub fn add(&mut self, a: AcceptedResult, now: Instant) {
         let run = self.runs.entry(a.run.clone()).or_default();
         let group = (a.method.clone(), a.split, a.result.level);
-        if !run.seen.insert((group.clone(), a.result.episode_id.clone())) {
+        if !run
+            .seen
+            .insert((group.clone(), a.result.episode_id.clone()))
+        {
             run.duplicates += 1;
             return;
         }
         run.first.get_or_insert(now);
         run.last = Some(now);
-        let w = run.workers.entry(a.worker.clone()).or_insert((0, 0, now, now));
+        let w = run
+            .workers
+            .entry(a.worker.clone())
+            .or_insert((0, 0, now, now));
         w.0 += 1;
         w.1 += a.result.steps as u64;
         w.3 = now;
-        let g = run.groups.entry(group).or_insert((a.group_size, Vec::new()));
+        let g = run
+            .groups
+            .entry(group)
+            .or_insert((a.group_size, Vec::new()));
         g.0 = g.0.max(a.group_size);
         g.1.push((a.index, a.result));
     }
@@ -113,7 +122,16 @@ impl Tables {
             workers: r
                 .workers
                 .iter()
-                .map(|(w, (e, s, a, b))| (w.clone(), WorkerCounters { episodes: *e, steps: *s, steps_per_s: rate(*s, b.duration_since(*a).as_secs_f64()) }))
+                .map(|(w, (e, s, a, b))| {
+                    (
+                        w.clone(),
+                        WorkerCounters {
+                            episodes: *e,
+                            steps: *s,
+                            steps_per_s: rate(*s, b.duration_since(*a).as_secs_f64()),
+                        },
+                    )
+                })
                 .collect(),
             duplicates: r.duplicates,
         })
@@ -139,10 +157,14 @@ impl MetricsService {
         let tables = Arc::new(Mutex::new(Tables::default()));
         let results = {
             let (tables, counters) = (tables.clone(), presence.counters.clone());
-            bus.subscribe(keys::RESULTS_ALL, WireEncoding::Json, move |_key, a: AcceptedResult| {
-                counters.add("results", 1);
-                tables.lock().expect("tables lock").add(a, Instant::now());
-            })?
+            bus.subscribe(
+                keys::RESULTS_ALL,
+                WireEncoding::Json,
+                move |_key, a: AcceptedResult| {
+                    counters.add("results", 1);
+                    tables.lock().expect("tables lock").add(a, Instant::now());
+                },
+            )?
         };
         let queries = {
             let tables = tables.clone();
@@ -160,7 +182,12 @@ impl MetricsService {
                 out
             })?
         };
-        Ok(Self { tables, _results: results, _queries: queries, _presence: presence })
+        Ok(Self {
+            tables,
+            _results: results,
+            _queries: queries,
+            _presence: presence,
+        })
     }
 }
 
@@ -198,7 +225,15 @@ mod tests {
 
     fn accepted(id: &str, worker: &str, success: bool) -> AcceptedResult {
         let index = if id == "e1" { 0 } else { 1 };
-        AcceptedResult { run: "r".into(), method: "m".into(), worker: worker.into(), split: Some(Split::TestSeen), group_size: 2, index, result: result(id, success) }
+        AcceptedResult {
+            run: "r".into(),
+            method: "m".into(),
+            worker: worker.into(),
+            split: Some(Split::TestSeen),
+            group_size: 2,
+            index,
+            result: result(id, success),
+        }
     }
 
     #[test]
@@ -206,17 +241,34 @@ mod tests {
         let t0 = Instant::now();
         let mut a = Tables::default();
         a.add(accepted("e1", "w1", true), t0);
-        a.add(accepted("e2", "w2", false), t0 + std::time::Duration::from_secs(2));
+        a.add(
+            accepted("e2", "w2", false),
+            t0 + std::time::Duration::from_secs(2),
+        );
         let mut b = Tables::default();
         b.add(accepted("e2", "w1", false), t0);
         b.add(accepted("e1", "w1", true), t0);
         b.add(accepted("e1", "w2", true), t0);
-        let expected = TableRow::from_results("m", AssistanceLevel::L1, Some(Split::TestSeen), &[result("e1", true), result("e2", false)]);
-        assert_eq!(serde_json::to_string(&a.table("r").unwrap()).unwrap(), serde_json::to_string(&vec![expected.clone()]).unwrap());
-        assert_eq!(serde_json::to_string(&b.table("r").unwrap()).unwrap(), serde_json::to_string(&vec![expected]).unwrap());
+        let expected = TableRow::from_results(
+            "m",
+            AssistanceLevel::L1,
+            Some(Split::TestSeen),
+            &[result("e1", true), result("e2", false)],
+        );
+        assert_eq!(
+            serde_json::to_string(&a.table("r").unwrap()).unwrap(),
+            serde_json::to_string(&vec![expected.clone()]).unwrap()
+        );
+        assert_eq!(
+            serde_json::to_string(&b.table("r").unwrap()).unwrap(),
+            serde_json::to_string(&vec![expected]).unwrap()
+        );
         let c = a.counters("r").unwrap();
         assert_eq!((c.episodes_done, c.episodes_total, c.duplicates), (2, 2, 0));
-        assert!((c.episodes_per_s - 1.0).abs() < 1e-9 && (c.steps_per_s - 10.0).abs() < 1e-9, "{c:?}");
+        assert!(
+            (c.episodes_per_s - 1.0).abs() < 1e-9 && (c.steps_per_s - 10.0).abs() < 1e-9,
+            "{c:?}"
+        );
         assert_eq!(b.counters("r").unwrap().duplicates, 1);
     }
 }

@@ -14,7 +14,11 @@ use openvln_world::config::SimConfig;
 use crate::{PolicyService, PolicyServiceConfig, Reloader};
 
 #[derive(Debug, Clone, clap::Parser)]
-#[command(name = "openvln-policy", version, about = "The policy service: answers openvln/policy/act for every simulator worker")]
+#[command(
+    name = "openvln-policy",
+    version,
+    about = "The policy service: answers openvln/policy/act for every simulator worker"
+)]
 pub struct Args {
     #[command(flatten)]
     pub bus: BusArgs,
@@ -53,7 +57,12 @@ pub const ENV_PREFIX: &str = "OPENVLN_POLICY__";
 fn dataset_episodes(data: &std::path::Path, sim: &SimConfig) -> Result<Vec<EpisodeSpec>> {
     let dataset = DatasetDir::open(data)?;
     let mut all = Vec::new();
-    let stems: Vec<String> = dataset.summary().files.keys().map(|f| f.trim_end_matches(".jsonl").to_string()).collect();
+    let stems: Vec<String> = dataset
+        .summary()
+        .files
+        .keys()
+        .map(|f| f.trim_end_matches(".jsonl").to_string())
+        .collect();
     for stem in stems {
         all.extend(dataset.read(&stem, sim, "")?);
     }
@@ -62,11 +71,17 @@ fn dataset_episodes(data: &std::path::Path, sim: &SimConfig) -> Result<Vec<Episo
 
 impl Args {
     pub fn service_config(&self) -> Result<PolicyServiceConfig> {
-        let (mut c, origin) = openvln_settings::load_over_defaults(&PolicyServiceConfig::default(), self.config.as_deref(), ENV_PREFIX, std::env::vars())?;
+        let (mut c, origin) = openvln_settings::load_over_defaults(
+            &PolicyServiceConfig::default(),
+            self.config.as_deref(),
+            ENV_PREFIX,
+            std::env::vars(),
+        )?;
         if let Some(w) = self.batch_window_ms {
             c.batch_window_ms = w;
         }
-        c.validate().map_err(|e| anyhow::anyhow!("invalid policy service config ({origin}): {e}"))?;
+        c.validate()
+            .map_err(|e| anyhow::anyhow!("invalid policy service config ({origin}): {e}"))?;
         Ok(c)
     }
 
@@ -74,31 +89,50 @@ impl Args {
     pub fn factory(&self) -> Result<(Box<dyn PolicyFactory>, Option<Reloader>)> {
         let spec: PolicySpec = self.policy.parse().map_err(anyhow::Error::msg)?;
         if spec == PolicySpec::Builtin(Builtin::Oracle) {
-            bail!("the oracle reads the reference paths (privileged data), so it runs in-process only: use `openvln eval --policy oracle` without --connect");
+            bail!(
+                "the oracle reads the reference paths (privileged data), so it runs in-process only: use `openvln eval --policy oracle` without --connect"
+            );
         }
         let sim = SimConfig::load(self.sim_config.as_deref())?;
         let episodes = match spec {
-            PolicySpec::Checkpoint(_) => dataset_episodes(&self.data, &sim).with_context(|| format!("reading the instructions of {}", self.data.display()))?,
+            PolicySpec::Checkpoint(_) => dataset_episodes(&self.data, &sim)
+                .with_context(|| format!("reading the instructions of {}", self.data.display()))?,
             PolicySpec::Builtin(_) => Vec::new(),
         };
-        let (value, candidates, model_dir, embeddings) = (self.value.clone(), self.candidates, self.model_dir.clone(), self.data.join(EMBEDDINGS_DIR));
+        let (value, candidates, model_dir, embeddings) = (
+            self.value.clone(),
+            self.candidates,
+            self.model_dir.clone(),
+            self.data.join(EMBEDDINGS_DIR),
+        );
         let bounds = sim.episode.clone();
         let load = move |spec: &PolicySpec| -> Result<Box<dyn PolicyFactory>> {
             Ok(make_factory(
                 spec,
-                &PolicyInputs { value: value.as_deref(), candidates, model_dir: model_dir.as_deref(), embeddings: &embeddings, episodes: &episodes, bounds: &bounds },
+                &PolicyInputs {
+                    value: value.as_deref(),
+                    candidates,
+                    model_dir: model_dir.as_deref(),
+                    embeddings: &embeddings,
+                    episodes: &episodes,
+                    bounds: &bounds,
+                },
             )?)
         };
         let factory = load(&spec)?;
         let reload: Option<Reloader> = match spec {
-            PolicySpec::Checkpoint(_) => Some(Box::new(move |dir: &std::path::Path| load(&PolicySpec::Checkpoint(dir.to_path_buf())))),
+            PolicySpec::Checkpoint(_) => Some(Box::new(move |dir: &std::path::Path| {
+                load(&PolicySpec::Checkpoint(dir.to_path_buf()))
+            })),
             PolicySpec::Builtin(_) => None,
         };
         Ok((factory, reload))
     }
 
     pub fn id(&self) -> String {
-        self.id.clone().unwrap_or_else(|| format!("policy-{}", std::process::id()))
+        self.id
+            .clone()
+            .unwrap_or_else(|| format!("policy-{}", std::process::id()))
     }
 }
 
@@ -108,7 +142,11 @@ pub fn run(args: &Args, shutdown: &Shutdown) -> Result<()> {
     let (factory, reload) = args.factory()?;
     let bus = Bus::open(&args.bus.config()?)?;
     let service = PolicyService::start(&bus, &args.id(), &args.policy, factory, reload, config)?;
-    tracing::info!("policy service {} serving {} on openvln/policy/act", args.id(), args.policy);
+    tracing::info!(
+        "policy service {} serving {} on openvln/policy/act",
+        args.id(),
+        args.policy
+    );
     while !shutdown.sleep(std::time::Duration::from_millis(200)) {}
     service.stop();
     bus.close();
@@ -117,7 +155,9 @@ pub fn run(args: &Args, shutdown: &Shutdown) -> Result<()> {
 
 pub fn main(args: Args) -> ExitCode {
     openvln_bus::init_logging();
-    let result = Shutdown::on_signals().map_err(anyhow::Error::from).and_then(|s| run(&args, &s));
+    let result = Shutdown::on_signals()
+        .map_err(anyhow::Error::from)
+        .and_then(|s| run(&args, &s));
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

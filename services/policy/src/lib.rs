@@ -40,20 +40,33 @@ pub struct PolicyServiceConfig {
 
 impl Default for PolicyServiceConfig {
     fn default() -> Self {
-        Self { batch_window_ms: 2.0, max_batch: 64, max_workers: 4096 }
+        Self {
+            batch_window_ms: 2.0,
+            max_batch: 64,
+            max_workers: 4096,
+        }
     }
 }
 
 impl PolicyServiceConfig {
     pub fn validate(&self) -> Result<(), String> {
         if !(0.0..=1000.0).contains(&self.batch_window_ms) {
-            return Err(format!("batch_window_ms = {} must be in [0, 1000]", self.batch_window_ms));
+            return Err(format!(
+                "batch_window_ms = {} must be in [0, 1000]",
+                self.batch_window_ms
+            ));
         }
         if !(1..=4096).contains(&self.max_batch) {
-            return Err(format!("max_batch = {} must be in 1..=4096", self.max_batch));
+            return Err(format!(
+                "max_batch = {} must be in 1..=4096",
+                self.max_batch
+            ));
         }
         if !(1..=1_000_000).contains(&self.max_workers) {
-            return Err(format!("max_workers = {} must be in 1..=1000000", self.max_workers));
+            return Err(format!(
+                "max_workers = {} must be in 1..=1000000",
+                self.max_workers
+            ));
         }
         Ok(())
     }
@@ -87,13 +100,19 @@ impl Batcher {
         self.tick += 1;
         // Take each request's slot out (a new one on an episode's first request), act on all of
         // them in parallel, and put them back.
-        let mut work: Vec<(ActRequest, Pending, Result<Slot, String>)> = Vec::with_capacity(batch.len());
+        let mut work: Vec<(ActRequest, Pending, Result<Slot, String>)> =
+            Vec::with_capacity(batch.len());
         for (req, pending) in batch {
             let slot = match (&req.start, self.slots.remove(&req.worker)) {
                 (Some(start), _) => {
                     let mut policy = self.factory.make();
                     policy.reset(start);
-                    Ok(Slot { episode: req.episode_id.clone(), policy, version: self.version, used: self.tick })
+                    Ok(Slot {
+                        episode: req.episode_id.clone(),
+                        policy,
+                        version: self.version,
+                        used: self.tick,
+                    })
                 }
                 (None, Some(slot)) if slot.episode == req.episode_id => Ok(slot),
                 (None, other) => {
@@ -119,8 +138,18 @@ impl Batcher {
             let (reply, slot) = match slot {
                 Ok(mut slot) => {
                     let reply = match slot.policy.act(&req.observation) {
-                        Ok(a) => ActReply { action: Some(a), log_prob: slot.policy.log_prob(), version: slot.version, error: None },
-                        Err(e) => ActReply { action: None, log_prob: None, version: slot.version, error: Some(e.0) },
+                        Ok(a) => ActReply {
+                            action: Some(a),
+                            log_prob: slot.policy.log_prob(),
+                            version: slot.version,
+                            error: None,
+                        },
+                        Err(e) => ActReply {
+                            action: None,
+                            log_prob: None,
+                            version: slot.version,
+                            error: Some(e.0),
+                        },
                     };
                     (Ok(reply), Some(slot))
                 }
@@ -129,17 +158,27 @@ impl Batcher {
             pending.reply(reply);
             (req.worker, slot)
         };
-        let back: Vec<(String, Option<Slot>)> =
-            if distinct { work.into_par_iter().map(act).collect() } else { work.into_iter().map(act).collect() };
+        let back: Vec<(String, Option<Slot>)> = if distinct {
+            work.into_par_iter().map(act).collect()
+        } else {
+            work.into_iter().map(act).collect()
+        };
         for (worker, slot) in back {
             if let Some(slot) = slot {
                 self.slots.insert(worker, slot);
             }
         }
         if self.slots.len() > self.config.max_workers {
-            let mut by_age: Vec<(u64, String)> = self.slots.iter().map(|(w, s)| (s.used, w.clone())).collect();
+            let mut by_age: Vec<(u64, String)> = self
+                .slots
+                .iter()
+                .map(|(w, s)| (s.used, w.clone()))
+                .collect();
             by_age.sort();
-            for (_, w) in by_age.into_iter().take(self.slots.len() - self.config.max_workers) {
+            for (_, w) in by_age
+                .into_iter()
+                .take(self.slots.len() - self.config.max_workers)
+            {
                 self.slots.remove(&w);
             }
         }
@@ -147,11 +186,18 @@ impl Batcher {
 
     fn reload(&mut self, w: WeightsAnnouncement, presence: &Presence) {
         if w.version <= self.version {
-            tracing::info!("weights version {} ignored: already at {}", w.version, self.version);
+            tracing::info!(
+                "weights version {} ignored: already at {}",
+                w.version,
+                self.version
+            );
             return;
         }
         let Some(reload) = &self.reload else {
-            tracing::warn!("weights version {} ignored: a built-in policy has no weights", w.version);
+            tracing::warn!(
+                "weights version {} ignored: a built-in policy has no weights",
+                w.version
+            );
             self.counters.add("reloads_ignored", 1);
             return;
         };
@@ -166,7 +212,12 @@ impl Batcher {
             }
             Err(e) => {
                 self.counters.add("reload_failures", 1);
-                tracing::error!("weights version {} from {}: {}", w.version, w.checkpoint, openvln_schemas::error_chain(e.as_ref()));
+                tracing::error!(
+                    "weights version {} from {}: {}",
+                    w.version,
+                    w.checkpoint,
+                    openvln_schemas::error_chain(e.as_ref())
+                );
             }
         }
     }
@@ -188,7 +239,14 @@ pub struct PolicyService {
 
 impl PolicyService {
     /// Serves `factory`'s policy (named `name` in the status) on `bus`.
-    pub fn start(bus: &Bus, id: &str, name: &str, factory: Box<dyn PolicyFactory>, reload: Option<Reloader>, config: PolicyServiceConfig) -> Result<Self> {
+    pub fn start(
+        bus: &Bus,
+        id: &str,
+        name: &str,
+        factory: Box<dyn PolicyFactory>,
+        reload: Option<Reloader>,
+        config: PolicyServiceConfig,
+    ) -> Result<Self> {
         config.validate().map_err(anyhow::Error::msg)?;
         openvln_schemas::check_name("policy service id", id).map_err(anyhow::Error::msg)?;
         let presence = Presence::start(bus, SERVICE, id, env!("CARGO_PKG_VERSION"))?;
@@ -199,20 +257,45 @@ impl PolicyService {
         let (tx, rx) = channel::<Input>();
         let act = {
             let tx = tx.clone();
-            bus.serve_deferred(keys::POLICY_ACT, WireEncoding::Cbor, WireEncoding::Cbor, move |req: ActRequest, pending| {
-                let _ = tx.send(Input::Act(req, pending));
-            })?
+            bus.serve_deferred(
+                keys::POLICY_ACT,
+                WireEncoding::Cbor,
+                WireEncoding::Cbor,
+                move |req: ActRequest, pending| {
+                    let _ = tx.send(Input::Act(req, pending));
+                },
+            )?
         };
-        let weights = bus.subscribe(keys::POLICY_WEIGHTS, WireEncoding::Json, move |_key, w: WeightsAnnouncement| {
-            let _ = tx.send(Input::Weights(w));
-        })?;
+        let weights = bus.subscribe(
+            keys::POLICY_WEIGHTS,
+            WireEncoding::Json,
+            move |_key, w: WeightsAnnouncement| {
+                let _ = tx.send(Input::Weights(w));
+            },
+        )?;
         let stop = Shutdown::new();
-        let batcher = Batcher { factory, reload, version: 0, slots: HashMap::new(), tick: 0, config, counters: counters.clone() };
+        let batcher = Batcher {
+            factory,
+            reload,
+            version: 0,
+            slots: HashMap::new(),
+            tick: 0,
+            config,
+            counters: counters.clone(),
+        };
         let thread = {
             let stop = stop.clone();
-            std::thread::Builder::new().name("policy-batcher".into()).spawn(move || run_batcher(batcher, rx, presence, &stop))?
+            std::thread::Builder::new()
+                .name("policy-batcher".into())
+                .spawn(move || run_batcher(batcher, rx, presence, &stop))?
         };
-        Ok(Self { _act: act, _weights: weights, stop, thread: Some(thread), counters })
+        Ok(Self {
+            _act: act,
+            _weights: weights,
+            stop,
+            thread: Some(thread),
+            counters,
+        })
     }
 
     pub fn stop(mut self) {
@@ -237,7 +320,11 @@ fn run_batcher(mut b: Batcher, rx: Receiver<Input>, presence: Presence, stop: &S
     let window = Duration::from_secs_f64(b.config.batch_window_ms / 1000.0);
     let mut pending: Option<Input> = None;
     while !stop.requested() {
-        let first = match pending.take().map(Ok).unwrap_or_else(|| rx.recv_timeout(Duration::from_millis(50))) {
+        let first = match pending
+            .take()
+            .map(Ok)
+            .unwrap_or_else(|| rx.recv_timeout(Duration::from_millis(50)))
+        {
             Ok(i) => i,
             Err(RecvTimeoutError::Timeout) => continue,
             Err(RecvTimeoutError::Disconnected) => break,

@@ -39,49 +39,117 @@ fn observation() -> Observation {
 }
 
 fn ask(bus: &Bus, worker: &str, first: bool) -> ActReply {
-    let start = EpisodeStart { episode_id: format!("{worker}-ep"), scene: 0, instruction: TEXT.into(), start: Pose::default(), level: AssistanceLevel::L3, seed: 3 };
-    let req = ActRequest { worker: worker.into(), episode_id: start.episode_id.clone(), start: first.then_some(start), observation: observation() };
-    bus.query(keys::POLICY_ACT, &req, WireEncoding::Cbor, WireEncoding::Cbor).unwrap()
+    let start = EpisodeStart {
+        episode_id: format!("{worker}-ep"),
+        scene: 0,
+        instruction: TEXT.into(),
+        start: Pose::default(),
+        level: AssistanceLevel::L3,
+        seed: 3,
+    };
+    let req = ActRequest {
+        worker: worker.into(),
+        episode_id: start.episode_id.clone(),
+        start: first.then_some(start),
+        observation: observation(),
+    };
+    bus.query(
+        keys::POLICY_ACT,
+        &req,
+        WireEncoding::Cbor,
+        WireEncoding::Cbor,
+    )
+    .unwrap()
 }
 
 fn status(bus: &Bus) -> ServiceStatus {
-    let r = bus.query_all(&keys::status("policy", "p"), Some(Duration::from_secs(3))).unwrap();
+    let r = bus
+        .query_all(&keys::status("policy", "p"), Some(Duration::from_secs(3)))
+        .unwrap();
     serde_json::from_slice(&r.into_iter().find_map(|r| r.payload.ok()).expect("status")).unwrap()
 }
 
 fn until(what: &str, mut f: impl FnMut() -> bool) {
     let t = Instant::now();
     while !f() {
-        assert!(t.elapsed() < Duration::from_secs(20), "timed out waiting for {what}");
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "timed out waiting for {what}"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 }
 
 #[test]
 fn newer_weights_are_loaded_and_named_in_replies() {
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let server = Bus::open(&BusConfig::peer(vec![endpoint.clone()], vec![])).unwrap();
-    let client = Bus::open(&BusConfig::peer(vec!["tcp/127.0.0.1:0".into()], vec![endpoint])).unwrap();
+    let client = Bus::open(&BusConfig::peer(
+        vec!["tcp/127.0.0.1:0".into()],
+        vec![endpoint],
+    ))
+    .unwrap();
     let scale = action_scale(&SimConfig::default().episode);
     let bank = Arc::new(InstructionBank::hashed(&[TEXT]));
     let device = openvln_nn::default_device();
-    let first = LearnedFactory::from_model("a", PolicyModel::new(Default::default(), 0, &device).unwrap(), bank.clone(), scale);
+    let first = LearnedFactory::from_model(
+        "a",
+        PolicyModel::new(Default::default(), 0, &device).unwrap(),
+        bank.clone(),
+        scale,
+    );
     let dir = std::env::temp_dir().join(format!("openvln-policy-reload-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    PolicyModel::new(Default::default(), 1, &device).unwrap().save(&dir, 0, serde_json::json!({ "action_scale": scale }), None).unwrap();
-    let reload = Box::new(move |d: &std::path::Path| -> anyhow::Result<Box<dyn PolicyFactory>> {
-        Ok(Box::new(LearnedFactory::load(d, bank.clone(), scale)?))
+    PolicyModel::new(Default::default(), 1, &device)
+        .unwrap()
+        .save(&dir, 0, serde_json::json!({ "action_scale": scale }), None)
+        .unwrap();
+    let reload = Box::new(
+        move |d: &std::path::Path| -> anyhow::Result<Box<dyn PolicyFactory>> {
+            Ok(Box::new(LearnedFactory::load(d, bank.clone(), scale)?))
+        },
+    );
+    let service = PolicyService::start(
+        &server,
+        "p",
+        "checkpoint:a",
+        Box::new(first),
+        Some(reload),
+        PolicyServiceConfig::default(),
+    )
+    .unwrap();
+    until("the policy service", || {
+        client
+            .query_all(&keys::status("policy", "p"), Some(Duration::from_secs(1)))
+            .is_ok_and(|r| !r.is_empty())
     });
-    let service = PolicyService::start(&server, "p", "checkpoint:a", Box::new(first), Some(reload), PolicyServiceConfig::default()).unwrap();
-    until("the policy service", || client.query_all(&keys::status("policy", "p"), Some(Duration::from_secs(1))).is_ok_and(|r| !r.is_empty()));
 
     let old = ask(&client, "w0", true);
     assert_eq!(old.version, 0);
     assert!(old.action.is_some() && old.error.is_none(), "{old:?}");
 
-    client.put(keys::POLICY_WEIGHTS, &WeightsAnnouncement { version: 1, checkpoint: dir.display().to_string() }, WireEncoding::Json).unwrap();
-    until("version 1", || status(&client).detail.get("weights_version").map(String::as_str) == Some("1"));
+    client
+        .put(
+            keys::POLICY_WEIGHTS,
+            &WeightsAnnouncement {
+                version: 1,
+                checkpoint: dir.display().to_string(),
+            },
+            WireEncoding::Json,
+        )
+        .unwrap();
+    until("version 1", || {
+        status(&client)
+            .detail
+            .get("weights_version")
+            .map(String::as_str)
+            == Some("1")
+    });
     let new = ask(&client, "w1", true);
     assert_eq!(new.version, 1);
     assert!(new.action.is_some(), "{new:?}");
@@ -89,16 +157,51 @@ fn newer_weights_are_loaded_and_named_in_replies() {
     assert_eq!(ask(&client, "w0", false).version, 0);
 
     // Stale and unloadable announcements leave version 1 in place.
-    client.put(keys::POLICY_WEIGHTS, &WeightsAnnouncement { version: 1, checkpoint: "/elsewhere".into() }, WireEncoding::Json).unwrap();
-    client.put(keys::POLICY_WEIGHTS, &WeightsAnnouncement { version: 2, checkpoint: "/no/such/checkpoint".into() }, WireEncoding::Json).unwrap();
-    until("the failed reload", || status(&client).counters.get("reload_failures") == Some(&1));
+    client
+        .put(
+            keys::POLICY_WEIGHTS,
+            &WeightsAnnouncement {
+                version: 1,
+                checkpoint: "/elsewhere".into(),
+            },
+            WireEncoding::Json,
+        )
+        .unwrap();
+    client
+        .put(
+            keys::POLICY_WEIGHTS,
+            &WeightsAnnouncement {
+                version: 2,
+                checkpoint: "/no/such/checkpoint".into(),
+            },
+            WireEncoding::Json,
+        )
+        .unwrap();
+    until("the failed reload", || {
+        status(&client).counters.get("reload_failures") == Some(&1)
+    });
     let s = status(&client);
-    assert_eq!(s.detail.get("weights_version").map(String::as_str), Some("1"));
+    assert_eq!(
+        s.detail.get("weights_version").map(String::as_str),
+        Some("1")
+    );
     assert_eq!(s.counters.get("reloads"), Some(&1));
     assert_eq!(ask(&client, "w2", true).version, 1);
     // A step of an episode the service never saw start is refused, not guessed.
-    let req = ActRequest { worker: "stranger".into(), episode_id: "x".into(), start: None, observation: observation() };
-    let e = client.query::<_, ActReply>(keys::POLICY_ACT, &req, WireEncoding::Cbor, WireEncoding::Cbor).unwrap_err();
+    let req = ActRequest {
+        worker: "stranger".into(),
+        episode_id: "x".into(),
+        start: None,
+        observation: observation(),
+    };
+    let e = client
+        .query::<_, ActReply>(
+            keys::POLICY_ACT,
+            &req,
+            WireEncoding::Cbor,
+            WireEncoding::Cbor,
+        )
+        .unwrap_err();
     assert!(e.to_string().contains("no state for episode x"), "{e}");
 
     service.stop();

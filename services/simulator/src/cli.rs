@@ -9,7 +9,11 @@ use openvln_bus::{Bus, BusArgs, Shutdown};
 use crate::WorkerConfig;
 
 #[derive(Debug, Clone, clap::Parser)]
-#[command(name = "openvln-simulator", version, about = "A simulator worker: flies leased episodes, asking the policy service for every action")]
+#[command(
+    name = "openvln-simulator",
+    version,
+    about = "A simulator worker: flies leased episodes, asking the policy service for every action"
+)]
 pub struct Args {
     #[command(flatten)]
     pub bus: BusArgs,
@@ -26,11 +30,18 @@ pub const ENV_PREFIX: &str = "OPENVLN_WORKER__";
 
 impl Args {
     pub fn id(&self) -> String {
-        self.id.clone().unwrap_or_else(|| format!("sim-{}", std::process::id()))
+        self.id
+            .clone()
+            .unwrap_or_else(|| format!("sim-{}", std::process::id()))
     }
 
     pub fn worker_config(&self) -> Result<WorkerConfig> {
-        let (c, _) = openvln_settings::load_over_defaults(&WorkerConfig::default(), self.config.as_deref(), ENV_PREFIX, std::env::vars())?;
+        let (c, _) = openvln_settings::load_over_defaults(
+            &WorkerConfig::default(),
+            self.config.as_deref(),
+            ENV_PREFIX,
+            std::env::vars(),
+        )?;
         Ok(c)
     }
 }
@@ -46,7 +57,9 @@ pub fn run(args: &Args, shutdown: &Shutdown) -> Result<()> {
 /// failure.
 pub fn main(args: Args) -> ExitCode {
     openvln_bus::init_logging();
-    let result = Shutdown::on_signals().map_err(anyhow::Error::from).and_then(|s| run(&args, &s));
+    let result = Shutdown::on_signals()
+        .map_err(anyhow::Error::from)
+        .and_then(|s| run(&args, &s));
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -3,8 +3,8 @@
 //! library, asks the policy service for every action, publishes live poses, and hands in the
 //! result. Everything but the keys lives in the libraries.
 
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
@@ -35,7 +35,10 @@ pub struct WorkerConfig {
 
 impl Default for WorkerConfig {
     fn default() -> Self {
-        Self { pose_hz: 10.0, idle_ms: 200 }
+        Self {
+            pose_hz: 10.0,
+            idle_ms: 200,
+        }
     }
 }
 
@@ -72,26 +75,37 @@ impl Policy for RemotePolicy<'_> {
     }
 
     fn act(&mut self, observation: &Observation) -> Result<Action, PolicyError> {
-        let start = self.start.as_ref().ok_or_else(|| PolicyError::new("act before reset"))?;
+        let start = self
+            .start
+            .as_ref()
+            .ok_or_else(|| PolicyError::new("act before reset"))?;
         if self.lost.load(Ordering::SeqCst) {
             self.transport = Some("the lease was lost".into());
             return Err(PolicyError::new("the lease was lost"));
         }
-        self.poses.maybe_put(self.bus, self.worker, &start.episode_id, observation);
+        self.poses
+            .maybe_put(self.bus, self.worker, &start.episode_id, observation);
         let request = ActRequestRef {
             worker: self.worker,
             episode_id: &start.episode_id,
             start: (!self.sent_start).then_some(start),
             observation,
         };
-        match self.bus.query::<_, ActReply>(keys::POLICY_ACT, &request, WireEncoding::Cbor, WireEncoding::Cbor) {
+        match self.bus.query::<_, ActReply>(
+            keys::POLICY_ACT,
+            &request,
+            WireEncoding::Cbor,
+            WireEncoding::Cbor,
+        ) {
             Ok(reply) => {
                 self.sent_start = true;
                 self.log_prob = reply.log_prob;
                 match (reply.action, reply.error) {
                     (Some(a), None) => Ok(a),
                     (_, Some(e)) => Err(PolicyError(e)),
-                    (None, None) => Err(PolicyError::new("the policy replied with neither an action nor an error")),
+                    (None, None) => Err(PolicyError::new(
+                        "the policy replied with neither an action nor an error",
+                    )),
                 }
             }
             // A refused request (the policy service restarted and lost this episode's state, or
@@ -121,7 +135,12 @@ impl PoseThrottle {
             return;
         }
         self.last = Some(Instant::now());
-        let pose = LivePose { worker: worker.into(), episode_id: episode.into(), step: obs.step, pose: obs.state.pose };
+        let pose = LivePose {
+            worker: worker.into(),
+            episode_id: episode.into(),
+            step: obs.step,
+            pose: obs.state.pose,
+        };
         if let Err(e) = bus.put_latest(&keys::pose(worker), &pose, WireEncoding::Json) {
             tracing::debug!("live pose: {e}");
         }
@@ -145,7 +164,13 @@ impl Worker {
             anyhow::bail!("worker.pose_hz = {} must be in [0, 100]", config.pose_hz);
         }
         let presence = Presence::start(&bus, SERVICE, id, env!("CARGO_PKG_VERSION"))?;
-        Ok(Self { bus, id: id.to_string(), config, presence, env: None })
+        Ok(Self {
+            bus,
+            id: id.to_string(),
+            config,
+            presence,
+            env: None,
+        })
     }
 
     pub fn counters(&self) -> Arc<Counters> {
@@ -157,8 +182,16 @@ impl Worker {
     pub fn run(&mut self, shutdown: &Shutdown) -> Result<()> {
         let idle = Duration::from_millis(self.config.idle_ms);
         while !shutdown.requested() {
-            let ask = LeaseRequest { worker: self.id.clone(), renew: None };
-            match self.bus.query::<_, LeaseReply>(keys::LEASE_ANY, &ask, WireEncoding::Json, WireEncoding::Json) {
+            let ask = LeaseRequest {
+                worker: self.id.clone(),
+                renew: None,
+            };
+            match self.bus.query::<_, LeaseReply>(
+                keys::LEASE_ANY,
+                &ask,
+                WireEncoding::Json,
+                WireEncoding::Json,
+            ) {
                 Ok(LeaseReply::Granted(a)) => {
                     if let Err(e) = self.fly(a) {
                         tracing::error!("{}", openvln_schemas::error_chain(e.as_ref()));
@@ -187,7 +220,8 @@ impl Worker {
 
     fn env_for(&mut self, sim_config: &str) -> Result<&mut Env> {
         if self.env.as_ref().is_none_or(|(text, _)| text != sim_config) {
-            let config = SimConfig::from_toml_str(sim_config).context("the assignment's simulator config")?;
+            let config = SimConfig::from_toml_str(sim_config)
+                .context("the assignment's simulator config")?;
             self.env = Some((sim_config.to_string(), Env::new(config)?));
         }
         Ok(&mut self.env.as_mut().expect("just set").1)
@@ -200,10 +234,13 @@ impl Worker {
             let (bus, lost, finished) = (self.bus.clone(), lost.clone(), finished.clone());
             let (run, worker, lease) = (a.run.clone(), self.id.clone(), a.lease);
             let every = Duration::from_millis((a.lease_ms / 3).max(10));
-            std::thread::spawn(move || renew_until(&bus, &run, &worker, lease, every, &finished, &lost))
+            std::thread::spawn(move || {
+                renew_until(&bus, &run, &worker, lease, every, &finished, &lost)
+            })
         };
         let (bus, id) = (self.bus.clone(), self.id.clone());
-        let every = (self.config.pose_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / self.config.pose_hz));
+        let every =
+            (self.config.pose_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / self.config.pose_hz));
         let outcome = (|| -> Result<_> {
             let env = self.env_for(&a.sim_config)?;
             let mut policy = RemotePolicy {
@@ -228,11 +265,20 @@ impl Worker {
             return Ok(());
         }
         let steps = result.steps as u64;
-        let submission = Submission { worker: self.id.clone(), lease: a.lease, result };
+        let submission = Submission {
+            worker: self.id.clone(),
+            lease: a.lease,
+            result,
+        };
         // The coordinator may be briefly unreachable: try a few times, then let the lease expire
         // (the episode is flown again elsewhere; nothing is counted twice).
         for attempt in 0..5 {
-            match self.bus.query::<_, SubmitReply>(&keys::submit(&a.run), &submission, WireEncoding::Json, WireEncoding::Json) {
+            match self.bus.query::<_, SubmitReply>(
+                &keys::submit(&a.run),
+                &submission,
+                WireEncoding::Json,
+                WireEncoding::Json,
+            ) {
                 Ok(reply) => {
                     let counter = match reply {
                         SubmitReply::Accepted => "episodes",
@@ -256,8 +302,19 @@ impl Worker {
     }
 }
 
-fn renew_until(bus: &Bus, run: &str, worker: &str, lease: u64, every: Duration, finished: &AtomicBool, lost: &AtomicBool) {
-    let renew = LeaseRequest { worker: worker.into(), renew: Some(lease) };
+fn renew_until(
+    bus: &Bus,
+    run: &str,
+    worker: &str,
+    lease: u64,
+    every: Duration,
+    finished: &AtomicBool,
+    lost: &AtomicBool,
+) {
+    let renew = LeaseRequest {
+        worker: worker.into(),
+        renew: Some(lease),
+    };
     let mut last = Instant::now();
     while !finished.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(10).min(every));
@@ -265,7 +322,12 @@ fn renew_until(bus: &Bus, run: &str, worker: &str, lease: u64, every: Duration, 
             continue;
         }
         last = Instant::now();
-        match bus.query::<_, LeaseReply>(&keys::lease(run), &renew, WireEncoding::Json, WireEncoding::Json) {
+        match bus.query::<_, LeaseReply>(
+            &keys::lease(run),
+            &renew,
+            WireEncoding::Json,
+            WireEncoding::Json,
+        ) {
             Ok(LeaseReply::Renewed { .. }) => {}
             Ok(LeaseReply::Lost | LeaseReply::Done) => {
                 lost.store(true, Ordering::SeqCst);
