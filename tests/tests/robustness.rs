@@ -142,6 +142,23 @@ fn floods_of_bad_messages_change_nothing() {
     let sent = flooder.join().unwrap();
     assert!(sent > 0);
     assert_eq!(results_by_id(&dist.join("m_test_seen_l1.jsonl")), expected);
+
+    // SIGTERM: each service withdraws its liveliness token and exits 0.
+    let mut stack = stack;
+    for name in ["sim-0", "policy", "metrics"] {
+        let child = stack.procs.0.iter_mut().find(|(n, _)| n == name).map(|(_, c)| c).unwrap();
+        let pid = child.id().to_string();
+        assert!(std::process::Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+        let mut status = None;
+        wait_for(&format!("{name} to stop on SIGTERM"), Duration::from_secs(30), || {
+            status = child.try_wait().unwrap();
+            status.is_some()
+        });
+        assert!(status.unwrap().success(), "{name} exited with {status:?}");
+    }
+    wait_for("the tokens to go", Duration::from_secs(10), || {
+        bus.alive("openvln/alive/**", Duration::from_secs(1)).map(|a| a.is_empty()).unwrap_or(false)
+    });
     bus.close();
     let _ = std::fs::remove_dir_all(&d);
 }
