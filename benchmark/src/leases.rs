@@ -274,7 +274,7 @@ mod tests {
             let mut book = LeaseBook::new((0..n as u32).map(|i| i % 3).collect(), Duration::from_secs(5));
             let mut held: HashMap<u8, Vec<u64>> = HashMap::new();
             let mut accepted = vec![0u32; n];
-            let mut deliver = |book: &mut LeaseBook, lease: u64, accepted: &mut Vec<u32>| {
+            let deliver = |book: &mut LeaseBook, lease: u64, accepted: &mut Vec<u32>| {
                 if let Accept::Accepted { index } = book.accept(lease) {
                     accepted[index] += 1;
                 }
