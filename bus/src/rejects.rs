@@ -13,7 +13,7 @@ impl Rejects {
         let mut map = self.0.lock().expect("rejects lock");
         let n = map.entry(declared.to_string()).or_default();
         *n += 1;
-        if *n == 1 || *n % 1000 == 0 {
+        if *n == 1 || n.is_multiple_of(1000) {
             tracing::warn!("{key}: payload refused ({why}); {n} refused on {declared} so far");
         }
     }

@@ -145,7 +145,7 @@ pub fn evaluate_remote(
                     });
                 }
                 Ok(match s.book.grant(&req.worker, now) {
-                    Grant::Granted { index, lease } => LeaseReply::Granted(Assignment {
+                    Grant::Granted { index, lease } => LeaseReply::Granted(Box::new(Assignment {
                         run: job.clone(),
                         lease,
                         lease_ms,
@@ -153,7 +153,7 @@ pub fn evaluate_remote(
                         level,
                         seed: episode_seed(&specs[index].id, seed),
                         sim_config: sim_config.clone(),
-                    }),
+                    })),
                     Grant::Wait => LeaseReply::Wait { retry_ms: 100 },
                     Grant::Done => LeaseReply::Done,
                 })

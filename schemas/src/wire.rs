@@ -38,7 +38,7 @@ pub struct Assignment {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case", tag = "kind")]
 pub enum LeaseReply {
-    Granted(Assignment),
+    Granted(Box<Assignment>),
     /// The lease was renewed until `lease_ms` from now.
     Renewed {
         lease_ms: u64,

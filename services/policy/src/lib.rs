@@ -224,7 +224,7 @@ impl Batcher {
 }
 
 enum Input {
-    Act(ActRequest, Pending),
+    Act(Box<(ActRequest, Pending)>),
     Weights(WeightsAnnouncement),
 }
 
@@ -262,7 +262,7 @@ impl PolicyService {
                 WireEncoding::Cbor,
                 WireEncoding::Cbor,
                 move |req: ActRequest, pending| {
-                    let _ = tx.send(Input::Act(req, pending));
+                    let _ = tx.send(Input::Act(Box::new((req, pending))));
                 },
             )?
         };
@@ -334,7 +334,7 @@ fn run_batcher(mut b: Batcher, rx: Receiver<Input>, presence: Presence, stop: &S
                 b.reload(w, &presence);
                 continue;
             }
-            Input::Act(r, p) => (r, p),
+            Input::Act(b) => *b,
         };
         let mut batch = vec![(req, reply)];
         let deadline = Instant::now() + window;
@@ -342,7 +342,7 @@ fn run_batcher(mut b: Batcher, rx: Receiver<Input>, presence: Presence, stop: &S
             let left = deadline.saturating_duration_since(Instant::now());
             let next = rx.recv_timeout(left).map_err(|_| ());
             match next {
-                Ok(Input::Act(r, p)) => batch.push((r, p)),
+                Ok(Input::Act(b)) => batch.push(*b),
                 // Weights wait until this batch is answered, so a batch is one version.
                 Ok(w @ Input::Weights(_)) => {
                     pending = Some(w);
@@ -354,8 +354,8 @@ fn run_batcher(mut b: Batcher, rx: Receiver<Input>, presence: Presence, stop: &S
         b.answer(batch);
     }
     // Requests still queued get an answer rather than a timeout.
-    while let Ok(Input::Act(_, p)) = rx.try_recv() {
-        p.reply::<ActReply>(Err("the policy service is shutting down".into()));
+    while let Ok(Input::Act(b)) = rx.try_recv() {
+        b.1.reply::<ActReply>(Err("the policy service is shutting down".into()));
     }
     drop(presence);
 }

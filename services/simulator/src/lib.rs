@@ -193,7 +193,7 @@ impl Worker {
                 WireEncoding::Json,
             ) {
                 Ok(LeaseReply::Granted(a)) => {
-                    if let Err(e) = self.fly(a) {
+                    if let Err(e) = self.fly(*a) {
                         tracing::error!("{}", openvln_schemas::error_chain(e.as_ref()));
                         self.presence.counters.add("failed", 1);
                     }
