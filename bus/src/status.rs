@@ -53,7 +53,8 @@ impl Presence {
         let status = {
             let (counters, detail, rejects) = (counters.clone(), detail.clone(), bus.rejects());
             let (service, id, version) = (service.to_string(), id.to_string(), version.to_string());
-            bus.serve_json(&keys::status(&service, &id), move |_key| {
+            let key = keys::status(&service, &id);
+            bus.serve_json(&key.clone(), move |_asked| {
                 let status = ServiceStatus {
                     service: service.clone(),
                     id: id.clone(),
@@ -63,8 +64,9 @@ impl Presence {
                     rejects: rejects.snapshot(),
                     detail: detail.lock().expect("detail lock").clone(),
                 };
+                // Its own key, not the (possibly wildcard) one asked.
                 vec![(
-                    None,
+                    Some(key.clone()),
                     openvln_schemas::codec::encode(&status, WireEncoding::Json),
                 )]
             })?

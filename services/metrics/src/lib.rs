@@ -122,13 +122,18 @@ impl Tables {
             workers: r
                 .workers
                 .iter()
-                .map(|(w, (e, s, a, b))| {
+                .map(|(w, (e, s, _, b))| {
                     (
                         w.clone(),
                         WorkerCounters {
                             episodes: *e,
                             steps: *s,
-                            steps_per_s: rate(*s, b.duration_since(*a).as_secs_f64()),
+                            // From the run's first result, so a worker that joined late or flew
+                            // one episode is not credited with a burst.
+                            steps_per_s: rate(
+                                *s,
+                                r.first.map_or(0.0, |f| b.duration_since(f).as_secs_f64()),
+                            ),
                         },
                     )
                 })
