@@ -21,8 +21,43 @@ impl BusArgs {
     pub fn config(&self) -> Result<BusConfig, ConfigError> {
         let config = BusConfig::load(self.bus_config.as_deref())?;
         Ok(match &self.connect {
-            Some(endpoint) => config.client_of(endpoint),
+            Some(endpoint) => {
+                let client = config.client_of(endpoint);
+                client
+                    .validate()
+                    .map_err(|(_, message)| ConfigError::Invalid {
+                        origin: format!("--connect {endpoint}"),
+                        message,
+                    })?;
+                client
+            }
             None => config,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn connect_makes_a_client_and_a_bad_endpoint_names_the_flag() {
+        let args = |c: &str| BusArgs {
+            connect: Some(c.into()),
+            bus_config: None,
+        };
+        let c = args("tcp/10.0.0.1:7447").config().unwrap();
+        assert_eq!(
+            (c.mode, c.connect.as_slice()),
+            (
+                crate::Mode::Client,
+                ["tcp/10.0.0.1:7447".to_string()].as_slice()
+            )
+        );
+        let e = args("nonsense").config().unwrap_err().to_string();
+        assert!(
+            e.contains("--connect nonsense") && e.contains("PROTOCOL/ADDRESS"),
+            "{e}"
+        );
     }
 }

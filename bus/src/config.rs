@@ -86,7 +86,7 @@ impl BusConfig {
         }
     }
 
-    fn validate(&self) -> Result<(), (&'static str, String)> {
+    pub(crate) fn validate(&self) -> Result<(), (&'static str, String)> {
         if !(1..=600_000).contains(&self.query_timeout_ms) {
             return Err((
                 "query_timeout_ms",

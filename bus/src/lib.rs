@@ -33,3 +33,21 @@ pub fn init_logging() {
         .with_ansi(std::io::stderr().is_terminal())
         .try_init();
 }
+
+/// A service binary's main: logs to stderr, runs `run` until SIGINT/SIGTERM, prints
+/// `error: ...` with its causes and exits 1 on failure.
+pub fn service_main<E: std::fmt::Display>(
+    run: impl FnOnce(&Shutdown) -> Result<(), E>,
+) -> std::process::ExitCode {
+    init_logging();
+    let result = Shutdown::on_signals()
+        .map_err(|e| e.to_string())
+        .and_then(|s| run(&s).map_err(|e| e.to_string()));
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -90,6 +90,29 @@ impl Pending {
     }
 }
 
+/// Every reply of a query, its errors named after `asked`.
+fn collect_replies(
+    replies: &zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>,
+    asked: &str,
+) -> Vec<Reply> {
+    let mut out = Vec::new();
+    while let Ok(reply) = replies.recv() {
+        out.push(match reply.result() {
+            Ok(s) => Reply {
+                key: s.key_expr().to_string(),
+                payload: Ok(s.payload().to_bytes().into_owned()),
+                encoding: s.encoding().to_string(),
+            },
+            Err(e) => Reply {
+                key: asked.to_string(),
+                payload: Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
+                encoding: e.encoding().to_string(),
+            },
+        });
+    }
+    out
+}
+
 /// A session over the wire contract. Cheap to clone (one session underneath).
 #[derive(Clone)]
 pub struct Bus {
@@ -366,22 +389,7 @@ impl Bus {
             .timeout(timeout.unwrap_or(self.timeout))
             .wait()
             .map_err(|e| zenoh_error(selector, e))?;
-        let mut out = Vec::new();
-        while let Ok(reply) = replies.recv() {
-            out.push(match reply.result() {
-                Ok(s) => Reply {
-                    key: s.key_expr().to_string(),
-                    payload: Ok(s.payload().to_bytes().into_owned()),
-                    encoding: s.encoding().to_string(),
-                },
-                Err(e) => Reply {
-                    key: selector.to_string(),
-                    payload: Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
-                    encoding: e.encoding().to_string(),
-                },
-            });
-        }
-        Ok(out)
+        Ok(collect_replies(&replies, selector))
     }
 
     /// A raw query with any payload and encoding (tools and tests); returns every reply.
@@ -401,22 +409,7 @@ impl Bus {
             .timeout(timeout)
             .wait()
             .map_err(|e| zenoh_error(key, e))?;
-        let mut out = Vec::new();
-        while let Ok(reply) = replies.recv() {
-            out.push(match reply.result() {
-                Ok(s) => Reply {
-                    key: s.key_expr().to_string(),
-                    payload: Ok(s.payload().to_bytes().into_owned()),
-                    encoding: s.encoding().to_string(),
-                },
-                Err(e) => Reply {
-                    key: key.to_string(),
-                    payload: Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
-                    encoding: e.encoding().to_string(),
-                },
-            });
-        }
-        Ok(out)
+        Ok(collect_replies(&replies, key))
     }
 
     pub fn token(&self, key: &str) -> Result<zenoh::liveliness::LivelinessToken, BusError> {

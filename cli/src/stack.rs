@@ -144,11 +144,7 @@ fn embedded_factory(
     use openvln_benchmark::policy::{Builtin, BuiltinFactory};
     if eval.policy.eq_ignore_ascii_case("oracle") {
         let sim = openvln_world::config::SimConfig::load(eval.config.as_deref())?;
-        let dataset = openvln_benchmark::store::DatasetDir::open(&eval.data)?;
-        let mut all = Vec::new();
-        for stem in dataset.summary().files.keys() {
-            all.extend(dataset.read(stem.trim_end_matches(".jsonl"), &sim, "")?);
-        }
+        let all = openvln_policy::cli::dataset_episodes(&eval.data, &sim)?;
         return Ok((
             Box::new(BuiltinFactory::new(
                 Builtin::Oracle,

@@ -40,15 +40,7 @@ pub fn run(args: &Args, shutdown: &Shutdown) -> Result<()> {
 }
 
 pub fn main(args: Args) -> ExitCode {
-    openvln_bus::init_logging();
-    let result = Shutdown::on_signals()
-        .map_err(anyhow::Error::from)
-        .and_then(|s| run(&args, &s));
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {}", openvln_schemas::error_chain(e.as_ref()));
-            ExitCode::FAILURE
-        }
-    }
+    openvln_bus::service_main(|shutdown| {
+        run(&args, shutdown).map_err(|e| openvln_schemas::error_chain(e.as_ref()))
+    })
 }

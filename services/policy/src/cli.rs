@@ -54,7 +54,7 @@ pub struct Args {
 pub const ENV_PREFIX: &str = "OPENVLN_POLICY__";
 
 /// Every episode the dataset holds (for a checkpoint's instruction embeddings).
-fn dataset_episodes(data: &std::path::Path, sim: &SimConfig) -> Result<Vec<EpisodeSpec>> {
+pub fn dataset_episodes(data: &std::path::Path, sim: &SimConfig) -> Result<Vec<EpisodeSpec>> {
     let dataset = DatasetDir::open(data)?;
     let mut all = Vec::new();
     let stems: Vec<String> = dataset
@@ -154,15 +154,7 @@ pub fn run(args: &Args, shutdown: &Shutdown) -> Result<()> {
 }
 
 pub fn main(args: Args) -> ExitCode {
-    openvln_bus::init_logging();
-    let result = Shutdown::on_signals()
-        .map_err(anyhow::Error::from)
-        .and_then(|s| run(&args, &s));
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {}", openvln_schemas::error_chain(e.as_ref()));
-            ExitCode::FAILURE
-        }
-    }
+    openvln_bus::service_main(|shutdown| {
+        run(&args, shutdown).map_err(|e| openvln_schemas::error_chain(e.as_ref()))
+    })
 }
