@@ -337,10 +337,21 @@ impl Bus {
         Req: Serialize,
         Rep: DeserializeOwned,
     {
+        self.query_encoded(key, codec::encode(request, req), req, rep)
+    }
+
+    /// [`Bus::query`] with a request already encoded as `req` (to send one payload again).
+    pub fn query_encoded<Rep: DeserializeOwned>(
+        &self,
+        key: &str,
+        payload: Vec<u8>,
+        req: WireEncoding,
+        rep: WireEncoding,
+    ) -> Result<Rep, BusError> {
         let replies = self
             .session
             .get(key)
-            .payload(codec::encode(request, req))
+            .payload(payload)
             .encoding(encoding(req))
             .target(QueryTarget::BestMatching)
             .consolidation(ConsolidationMode::None)

@@ -16,8 +16,14 @@ pub enum ServeCommand {
     Simulator(openvln_simulator::cli::Args),
     /// The policy service: answers openvln/policy/act, batching requests that arrive together.
     Policy(openvln_policy::cli::Args),
-    /// The metrics service: tables and live counters on openvln/metrics/**.
+    /// The metrics service: tables, live counters and training curves on openvln/metrics/**.
     Metrics(openvln_metrics::cli::Args),
+    /// The value service: frozen features and V(s) on openvln/value/features.
+    Value(openvln_value::cli::Args),
+    /// The reward verifier: answers openvln/verifier/reward for rollout workers.
+    Verifier(openvln_verifier::cli::Args),
+    /// The trainer: RL fine-tuning through the services (`openvln train rl --connect`).
+    Trainer(crate::train::RlArgs),
 }
 
 pub fn serve(c: ServeCommand) -> Result<()> {
@@ -26,6 +32,18 @@ pub fn serve(c: ServeCommand) -> Result<()> {
         ServeCommand::Simulator(a) => openvln_simulator::cli::run(&a, &shutdown),
         ServeCommand::Policy(a) => openvln_policy::cli::run(&a, &shutdown),
         ServeCommand::Metrics(a) => openvln_metrics::cli::run(&a, &shutdown),
+        ServeCommand::Value(a) => openvln_value::cli::run(&a, &shutdown),
+        ServeCommand::Verifier(a) => openvln_verifier::cli::run(&a, &shutdown),
+        ServeCommand::Trainer(a) => {
+            if a.services.bus.connect.is_none() && a.services.bus.bus_config.is_none() {
+                anyhow::bail!(
+                    "the trainer trains through the services of a network: give --connect ENDPOINT (or run `openvln up train rl` for an embedded stack)"
+                );
+            }
+            let s = crate::train::rl(&a, None, &|_, _, _| {})?;
+            println!("{}", serde_json::to_string_pretty(&s)?);
+            Ok(())
+        }
     }
 }
 
@@ -33,6 +51,41 @@ pub fn serve(c: ServeCommand) -> Result<()> {
 pub enum UpCommand {
     /// `openvln eval` on an embedded stack: metrics, policy and simulator services over loopback.
     Eval(UpEvalArgs),
+    /// `openvln train` on an embedded stack: metrics, policy, value, verifier and simulator
+    /// services over loopback, the trainer in front.
+    #[command(subcommand)]
+    Train(UpTrainCommand),
+}
+
+#[derive(Subcommand)]
+pub enum UpTrainCommand {
+    /// RL fine-tuning through the services.
+    Rl {
+        #[command(flatten)]
+        rl: crate::train::RlArgs,
+        #[command(flatten)]
+        stack: TrainStackArgs,
+    },
+    /// SFT and the value model in this process, then RL through the services.
+    All {
+        #[command(flatten)]
+        all: crate::train::AllArgs,
+        #[command(flatten)]
+        stack: TrainStackArgs,
+    },
+}
+
+#[derive(Args)]
+pub struct TrainStackArgs {
+    /// Simulator workers (1 to 64).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub workers: u32,
+    /// The value service's batching window, ms (0 = no batching: bit-identical to in-process).
+    #[arg(long, default_value_t = 0.0)]
+    pub value_batch_window_ms: f64,
+    /// Loopback port the stack's hub session listens on (0: a free one).
+    #[arg(long, default_value_t = 0)]
+    pub port: u16,
 }
 
 #[derive(Args)]
@@ -57,25 +110,72 @@ fn free_port() -> Result<u16> {
         .port())
 }
 
+/// An embedded stack's sessions: every session is a loopback peer; the others connect to the hub
+/// and meet each other by gossip. Multicast scouting stays off, so two stacks on one machine
+/// never meet.
+struct Embedded {
+    hub: Bus,
+    endpoint: String,
+}
+
+impl Embedded {
+    fn open(port: u16) -> Result<Self> {
+        let port = if port == 0 { free_port()? } else { port };
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let hub = Bus::open(&BusConfig::peer(vec![endpoint.clone()], vec![]))
+            .with_context(|| format!("listening on {endpoint} (is the port taken? pass --port)"))?;
+        Ok(Self { hub, endpoint })
+    }
+
+    fn member(&self) -> Result<Bus> {
+        Ok(Bus::open(&BusConfig::peer(
+            vec!["tcp/127.0.0.1:0".into()],
+            vec![self.endpoint.clone()],
+        ))?)
+    }
+
+    /// `n` simulator workers, each on its own session and thread, until `stop`.
+    fn workers(
+        &self,
+        n: u32,
+        stop: &Shutdown,
+    ) -> Result<Vec<(Bus, std::thread::JoinHandle<Result<()>>)>> {
+        let mut workers = Vec::new();
+        for k in 0..n {
+            let bus = self.member()?;
+            let stop = stop.clone();
+            let id = format!("sim-{k}");
+            workers.push((
+                bus.clone(),
+                std::thread::Builder::new()
+                    .name(id.clone())
+                    .spawn(move || openvln_simulator::serve(bus, &id, Default::default(), &stop))?,
+            ));
+        }
+        Ok(workers)
+    }
+}
+
+fn join_workers(workers: Vec<(Bus, std::thread::JoinHandle<Result<()>>)>) {
+    for (bus, t) in workers {
+        let _ = t.join();
+        bus.close();
+    }
+}
+
 pub fn up(c: UpCommand) -> Result<()> {
-    let UpCommand::Eval(a) = c;
+    let a = match c {
+        UpCommand::Eval(a) => a,
+        UpCommand::Train(t) => return up_train(t),
+    };
     if a.eval.bus.connect.is_some() {
         anyhow::bail!(
             "`openvln up` runs its own stack; to use the services of a network, run `openvln eval --connect ...`"
         );
     }
-    let port = if a.port == 0 { free_port()? } else { a.port };
-    let hub_endpoint = format!("tcp/127.0.0.1:{port}");
-    // Every session is a loopback peer; the others connect to the hub and meet each other by
-    // gossip. Multicast scouting stays off, so two stacks on one machine never meet.
-    let hub = Bus::open(&BusConfig::peer(vec![hub_endpoint.clone()], vec![]))
-        .with_context(|| format!("listening on {hub_endpoint} (is the port taken? pass --port)"))?;
-    let member = || {
-        Bus::open(&BusConfig::peer(
-            vec!["tcp/127.0.0.1:0".into()],
-            vec![hub_endpoint.clone()],
-        ))
-    };
+    let stack = Embedded::open(a.port)?;
+    let (hub, hub_endpoint) = (&stack.hub, stack.endpoint.clone());
+    let member = || stack.member();
     let stop = Shutdown::new();
     let metrics_bus = member()?;
     let metrics = openvln_metrics::MetricsService::start(&metrics_bus, "metrics-0")?;
@@ -101,35 +201,123 @@ pub fn up(c: UpCommand) -> Result<()> {
         reload,
         policy_args.service_config()?,
     )?;
-    let mut workers = Vec::new();
-    for k in 0..a.workers {
-        let bus = member()?;
-        let stop = stop.clone();
-        let id = format!("sim-{k}");
-        workers.push((
-            bus.clone(),
-            std::thread::Builder::new()
-                .name(id.clone())
-                .spawn(move || openvln_simulator::serve(bus, &id, Default::default(), &stop))?,
-        ));
-    }
+    let workers = stack.workers(a.workers, &stop)?;
     println!(
         "openvln up: {} simulator worker(s), policy {}, metrics; hub at {hub_endpoint}",
         a.workers, a.eval.policy
     );
     println!("metrics while it runs: openvln metrics get --connect {hub_endpoint}");
-    let result = crate::eval::run_eval_on(a.eval, Some(&hub));
+    let result = crate::eval::run_eval_on(a.eval, Some(hub));
     stop.request();
-    for (bus, t) in workers {
-        let _ = t.join();
-        bus.close();
-    }
+    join_workers(workers);
     policy.stop();
     policy_bus.close();
     drop(metrics);
     metrics_bus.close();
     hub.close();
     result
+}
+
+fn up_train(c: UpTrainCommand) -> Result<()> {
+    let (bar, progress) = crate::train::bar();
+    let (rl, stack) = match c {
+        UpTrainCommand::Rl { rl, stack } => (rl, stack),
+        UpTrainCommand::All { all, stack } => {
+            if all.services.bus.connect.is_some() {
+                anyhow::bail!("`openvln up` runs its own stack; drop --connect");
+            }
+            crate::train::sft_and_value(&all, &progress)?;
+            (all.rl(), stack)
+        }
+    };
+    if rl.services.bus.connect.is_some() {
+        anyhow::bail!(
+            "`openvln up` runs its own stack; to use the services of a network, run `openvln train rl --connect ...`"
+        );
+    }
+    let value_dir = rl.value.clone().ok_or_else(|| {
+        anyhow::anyhow!("--value is required: the embedded value service serves it")
+    })?;
+    let embedded = Embedded::open(stack.port)?;
+    let stop = Shutdown::new();
+    let mut sessions = Vec::new();
+    let mut member = || -> Result<Bus> {
+        let b = embedded.member()?;
+        sessions.push(b.clone());
+        Ok(b)
+    };
+    let metrics = openvln_metrics::MetricsService::start(&member()?, "metrics-0")?;
+    let policy_args = openvln_policy::cli::Args {
+        bus: BusArgs::default(),
+        policy: format!("checkpoint:{}", rl.policy.display()),
+        data: rl.common.data.clone(),
+        value: None,
+        candidates: 8,
+        model_dir: rl.common.model_dir.clone(),
+        sim_config: rl.common.sim_config.clone(),
+        config: None,
+        batch_window_ms: Some(0.0),
+        id: Some("policy-0".into()),
+    };
+    let (factory, reload) = policy_args.factory()?;
+    let policy = openvln_policy::PolicyService::start_sampling(
+        &member()?,
+        "policy-0",
+        &policy_args.policy,
+        factory,
+        reload,
+        policy_args.service_config()?,
+        policy_args.sampler()?,
+    )?;
+    let (encoder, value_model) = openvln_value::cli::load_models(&value_dir)?;
+    let value = openvln_value::ValueService::start(
+        &member()?,
+        "value-0",
+        encoder,
+        value_model,
+        openvln_value::ValueServiceConfig {
+            batch_window_ms: stack.value_batch_window_ms,
+            ..Default::default()
+        },
+    )?;
+    let verifier_args = openvln_verifier::cli::Args {
+        bus: BusArgs::default(),
+        data: rl.common.data.clone(),
+        config: rl.common.config.clone(),
+        sim_config: rl.common.sim_config.clone(),
+        model_dir: rl.common.model_dir.clone(),
+        seed: rl.common.seed,
+        threads: 4,
+        wait_s: 120,
+        id: Some("verifier-0".into()),
+    };
+    let verifier_bus = member()?;
+    let verifier = openvln_verifier::VerifierService::start(
+        &verifier_bus,
+        "verifier-0",
+        openvln_verifier::cli::load_verifier(&verifier_args, &verifier_bus, &stop)?,
+        verifier_args.threads as usize,
+    )?;
+    let workers = embedded.workers(stack.workers, &stop)?;
+    println!(
+        "openvln up train: {} simulator worker(s), policy, value, verifier, metrics; hub at {}",
+        stack.workers, embedded.endpoint
+    );
+    let result = crate::train::rl(&rl, Some(&embedded.hub), &progress);
+    bar.finish_and_clear();
+    stop.request();
+    join_workers(workers);
+    verifier.stop();
+    value.stop();
+    policy.stop();
+    drop(metrics);
+    for s in sessions {
+        s.close();
+    }
+    embedded.hub.close();
+    let s = result?;
+    println!("{}", serde_json::to_string_pretty(&s)?);
+    Ok(())
 }
 
 /// The embedded policy service may serve the oracle: it runs in this process, which already

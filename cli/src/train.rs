@@ -2,15 +2,16 @@
 //! (`--config`, sections `[sft]`, `[value]`, `[rl]`, `[cma]`; see `configs/`).
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::time::Duration;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Args, Subcommand};
-use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
+use openvln_bus::{Bus, BusArgs};
 use openvln_learning::config::TrainConfig;
-use openvln_learning::instructions::InstructionBank;
-use openvln_learning::pipeline::{Progress, RunData, run_cma, run_rl, run_sft, run_value};
-use openvln_schemas::EpisodeSpec;
+use openvln_learning::pipeline::{
+    Progress, RlSummary, RunData, run_cma, run_rl, run_sft, run_value, train_rl,
+};
+use openvln_trainer::{RemoteCollector, TrainerOptions};
 use openvln_world::config::SimConfig;
 
 use crate::paths::refuse_overlap;
@@ -19,20 +20,84 @@ use crate::paths::refuse_overlap;
 pub struct Common {
     /// Directory written by `openvln dataset generate`.
     #[arg(long, default_value = "data/openvln-city")]
-    data: PathBuf,
+    pub data: PathBuf,
     /// Training config (TOML); defaults apply to everything it leaves out. Every setting is
     /// checked against its documented range before any work starts.
     #[arg(long)]
-    config: Option<PathBuf>,
+    pub config: Option<PathBuf>,
     /// Simulator config (TOML).
     #[arg(long)]
-    sim_config: Option<PathBuf>,
+    pub sim_config: Option<PathBuf>,
     /// MiniLM model directory (default: $OPENVLN_MINILM_DIR or the installed wheel).
     #[arg(long)]
-    model_dir: Option<PathBuf>,
+    pub model_dir: Option<PathBuf>,
     /// Override the seed of every stage.
     #[arg(long)]
-    seed: Option<u64>,
+    pub seed: Option<u64>,
+    /// RL: continue from the last checkpoint under OUT (`checkpoints/LATEST`) instead of starting
+    /// over; the finished run is bit-identical to one never interrupted.
+    #[arg(long)]
+    pub resume: bool,
+}
+
+/// How RL runs through services (with `--connect`, or inside `openvln up train`).
+#[derive(Args, Clone)]
+pub struct Services {
+    #[command(flatten)]
+    pub bus: BusArgs,
+    /// Through services: the run's name in keys (default: the last component of --out).
+    #[arg(long)]
+    pub run: Option<String>,
+    /// Through services: a worker's lease on a rollout ends if not renewed for this many ms.
+    #[arg(long, default_value_t = 10_000)]
+    pub lease_ms: u64,
+    /// Through services: give up after this many seconds without a rollout and without a live
+    /// simulator worker.
+    #[arg(long, default_value_t = 120)]
+    pub idle_timeout_s: u64,
+    /// Through services: give up when the policy services do not load new weights within this
+    /// many seconds.
+    #[arg(long, default_value_t = 120)]
+    pub weights_timeout_s: u64,
+}
+
+#[derive(Args, Clone)]
+pub struct RlArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// The SFT checkpoint (start and reference policy).
+    #[arg(long)]
+    pub policy: PathBuf,
+    /// The value-model checkpoint (in-process; through services the value service holds it).
+    #[arg(long)]
+    pub value: Option<PathBuf>,
+    #[arg(long, default_value = "out/train/rl")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub services: Services,
+}
+
+#[derive(Args, Clone)]
+pub struct AllArgs {
+    #[command(flatten)]
+    pub common: Common,
+    #[arg(long, default_value = "out/train")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub services: Services,
+}
+
+impl AllArgs {
+    /// The RL stage of `train all`: RUN/sft and RUN/value into RUN/rl.
+    pub fn rl(&self) -> RlArgs {
+        RlArgs {
+            common: self.common.clone(),
+            policy: self.out.join("sft"),
+            value: Some(self.out.join("value")),
+            out: self.out.join("rl"),
+            services: self.services.clone(),
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -54,19 +119,9 @@ pub enum TrainCommand {
         #[arg(long, default_value = "out/train/value")]
         out: PathBuf,
     },
-    /// Stage 3+4: PPO + KL fine-tuning with the reward verifier and the value model.
-    Rl {
-        #[command(flatten)]
-        common: Common,
-        /// The SFT checkpoint (start and reference policy).
-        #[arg(long)]
-        policy: PathBuf,
-        /// The value-model checkpoint.
-        #[arg(long)]
-        value: PathBuf,
-        #[arg(long, default_value = "out/train/rl")]
-        out: PathBuf,
-    },
+    /// Stage 3+4: PPO + KL fine-tuning with the reward verifier and the value model; with
+    /// --connect, through the simulator, policy, value and verifier services of a network.
+    Rl(RlArgs),
     /// The CMA baseline: imitation on the full training split (train.jsonl).
     Cma {
         #[command(flatten)]
@@ -75,28 +130,7 @@ pub enum TrainCommand {
         out: PathBuf,
     },
     /// SFT, value model and RL in sequence into RUN/sft, RUN/value, RUN/rl.
-    All {
-        #[command(flatten)]
-        common: Common,
-        #[arg(long, default_value = "out/train")]
-        out: PathBuf,
-    },
-}
-
-/// Validation slice: training-split episodes outside the partition, first `n` by id order.
-fn validation_slice(
-    train: Vec<EpisodeSpec>,
-    partition: &[EpisodeSpec],
-    n: usize,
-) -> Vec<EpisodeSpec> {
-    let used: std::collections::HashSet<&str> = partition.iter().map(|e| e.id.as_str()).collect();
-    let mut rest: Vec<EpisodeSpec> = train
-        .into_iter()
-        .filter(|e| !used.contains(e.id.as_str()))
-        .collect();
-    rest.sort_by(|a, b| a.id.cmp(&b.id));
-    rest.truncate(n);
-    rest
+    All(AllArgs),
 }
 
 /// Config, data and instruction embeddings for a stage writing to `out`, after checking that `out`
@@ -114,48 +148,20 @@ fn load(
     refuse_overlap("--out", out, &inputs)?;
     let mut config = TrainConfig::load(common.config.as_deref())?;
     if let Some(s) = common.seed {
-        config.sft.seed = s;
-        config.value.seed = s;
-        config.rl.seed = s;
-        config.cma.seed = s;
+        config.set_seed(s);
     }
     let sim = SimConfig::load(common.sim_config.as_deref())?;
-    let dataset = DatasetDir::open(&common.data)?;
-    let all = dataset.read("train", &sim, "the dataset has no training split")?;
-    let (train, validation) = if full_train {
-        (all, Vec::new())
-    } else {
-        let hint = format!(
-            "generate the dataset with `--fraction 0.25`: `openvln dataset generate --out {} --fraction 0.25`",
-            common.data.display()
-        );
-        let part = dataset.read("train_25pct", &sim, &hint)?;
-        let validation = validation_slice(all, &part, config.rl.validation_episodes);
-        (part, validation)
-    };
-    let texts: Vec<&str> = train
-        .iter()
-        .chain(&validation)
-        .map(|e| e.instruction.as_str())
-        .collect();
-    let bank = InstructionBank::encode(
-        &texts,
+    let data = RunData::load(
+        &common.data,
+        sim,
+        full_train,
+        config.rl.validation_episodes,
         common.model_dir.as_deref(),
-        &common.data.join(EMBEDDINGS_DIR),
-    )
-    .context("encoding the instructions")?;
-    Ok((
-        config,
-        RunData {
-            sim,
-            train,
-            validation,
-            bank: Arc::new(bank),
-        },
-    ))
+    )?;
+    Ok((config, data))
 }
 
-fn bar() -> (indicatif::ProgressBar, impl Fn(&str, u64, u64) + Sync) {
+pub fn bar() -> (indicatif::ProgressBar, impl Fn(&str, u64, u64) + Sync) {
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len}, eta {eta}")
@@ -177,6 +183,100 @@ fn report(out: &Path) {
         "checkpoint, curves.csv and summary.json in {}",
         out.display()
     );
+}
+
+/// Stages 1 and 2 of `train all`, in this process.
+pub fn sft_and_value(a: &AllArgs, progress: Progress) -> Result<()> {
+    let (config, data) = load(&a.common, false, &a.out, &[])?;
+    let (sft, value) = (a.out.join("sft"), a.out.join("value"));
+    let s = run_sft(&data, &config.sft, &sft, progress)?;
+    println!("sft: {}", serde_json::to_string(&s)?);
+    let v = run_value(
+        &data,
+        &sft,
+        &config.value,
+        config.sft.level,
+        &value,
+        progress,
+    )?;
+    println!("value: {}", serde_json::to_string(&v)?);
+    Ok(())
+}
+
+/// RL in this process, or through the services of `hub` (`openvln up train`) or of
+/// `--connect`.
+pub fn rl(a: &RlArgs, hub: Option<&Bus>, progress: Progress) -> Result<RlSummary> {
+    let mut inputs: Vec<(&str, &Path)> = vec![("--policy", &a.policy)];
+    inputs.extend(a.value.as_deref().map(|v| ("--value", v)));
+    let (config, data) = load(&a.common, false, &a.out, &inputs)?;
+    let remote = hub.is_some() || a.services.bus.connect.is_some();
+    if !remote {
+        let value = a.value.as_deref().ok_or_else(|| {
+            anyhow::anyhow!("--value is required in-process (through services, with --connect, the value service holds it)")
+        })?;
+        return Ok(run_rl(
+            &data,
+            &a.policy,
+            value,
+            &config.rl,
+            &a.out,
+            a.common.resume,
+            progress,
+        )?);
+    }
+    let opened;
+    let bus = match hub {
+        Some(b) => b,
+        None => {
+            opened = Bus::open(&a.services.bus.config()?)?;
+            &opened
+        }
+    };
+    let run = match &a.services.run {
+        Some(r) => r.clone(),
+        None => a
+            .out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "rl".into()),
+    };
+    let options = TrainerOptions {
+        run: run.clone(),
+        lease: Duration::from_millis(a.services.lease_ms.max(1)),
+        idle_timeout: Duration::from_secs(a.services.idle_timeout_s),
+        weights_timeout: Duration::from_secs(a.services.weights_timeout_s),
+    };
+    let mut collector = RemoteCollector::new(bus, options, &data)?;
+    println!(
+        "run {run}: its curves: openvln metrics get 'openvln/metrics/curves/{run}' (plus --connect)"
+    );
+    // The same sidecar info as in-process, so the checkpoints compare byte for byte.
+    let info = match &a.value {
+        Some(v) => serde_json::json!({"value": v.display().to_string()}),
+        None => serde_json::json!({}),
+    };
+    let s = train_rl(
+        &data,
+        &a.policy,
+        &config.rl,
+        &a.out,
+        a.common.resume,
+        info,
+        &mut collector,
+        progress,
+    )?;
+    if !collector.broadcast_seconds.is_empty() {
+        let b = &collector.broadcast_seconds;
+        tracing::info!(
+            "weights broadcast: mean {:.1} ms over {} iterations",
+            1e3 * b.iter().sum::<f64>() / b.len() as f64,
+            b.len()
+        );
+    }
+    if hub.is_none() {
+        bus.close();
+    }
+    Ok(s)
 }
 
 pub fn run(command: TrainCommand) -> Result<()> {
@@ -208,22 +308,11 @@ pub fn run(command: TrainCommand) -> Result<()> {
             println!("{}", serde_json::to_string_pretty(&s)?);
             report(&out);
         }
-        TrainCommand::Rl {
-            common,
-            policy,
-            value,
-            out,
-        } => {
-            let (config, data) = load(
-                &common,
-                false,
-                &out,
-                &[("--policy", &policy), ("--value", &value)],
-            )?;
-            let s = run_rl(&data, &policy, &value, &config.rl, &out, progress)?;
+        TrainCommand::Rl(a) => {
+            let s = rl(&a, None, progress)?;
             bar.finish_and_clear();
             println!("{}", serde_json::to_string_pretty(&s)?);
-            report(&out);
+            report(&a.out);
         }
         TrainCommand::Cma { common, out } => {
             let (config, data) = load(&common, true, &out, &[])?;
@@ -232,24 +321,17 @@ pub fn run(command: TrainCommand) -> Result<()> {
             println!("{}", serde_json::to_string_pretty(&s)?);
             report(&out);
         }
-        TrainCommand::All { common, out } => {
-            let (config, data) = load(&common, false, &out, &[])?;
-            let (sft, value, rl) = (out.join("sft"), out.join("value"), out.join("rl"));
-            let s = run_sft(&data, &config.sft, &sft, progress)?;
-            println!("sft: {}", serde_json::to_string(&s)?);
-            let v = run_value(
-                &data,
-                &sft,
-                &config.value,
-                config.sft.level,
-                &value,
-                progress,
-            )?;
-            println!("value: {}", serde_json::to_string(&v)?);
-            let r = run_rl(&data, &sft, &value, &config.rl, &rl, progress)?;
+        TrainCommand::All(a) => {
+            if a.services.bus.connect.is_some() {
+                anyhow::bail!(
+                    "`train all --connect`: the policy, value and verifier services start from the SFT and value checkpoints, which this command has yet to train; run `openvln train sft` and `openvln train value`, start the services on them, then `openvln train rl --connect ...` (or run everything in one process: `openvln up train all ...`)"
+                );
+            }
+            sft_and_value(&a, progress)?;
+            let r = rl(&a.rl(), None, progress)?;
             bar.finish_and_clear();
             println!("rl: {}", serde_json::to_string(&r)?);
-            report(&out);
+            report(&a.out);
         }
     }
     Ok(())

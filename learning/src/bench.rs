@@ -16,11 +16,12 @@ use crate::LearnError;
 use crate::curves::CurveWriter;
 use crate::instructions::InstructionBank;
 use crate::ppo::{RlConfig, update};
-use crate::rollout::{RolloutModels, collect_rollouts, expert_references};
+use crate::rollout::{RolloutModels, collect_rollouts};
 use crate::samples::{action_scale, collect};
 use crate::sft::{SFT_COLUMNS, SftConfig, fit};
 use crate::synthetic::{scripted_specs, synthetic_trajectories};
 use crate::value::ValueModel;
+use crate::verifier::expert_references;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -40,7 +41,15 @@ pub fn run(mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, LearnError> 
     for &t in &threads {
         for b in [1usize, 32] {
             progress(&format!("inference, batch {b}, {t} thread(s)"));
-            let items: Vec<_> = trajs.iter().flat_map(|tr| tr.steps.iter().map(move |s| (&s.obs, tr.instruction.as_ref()))).take(b).collect();
+            let items: Vec<_> = trajs
+                .iter()
+                .flat_map(|tr| {
+                    tr.steps
+                        .iter()
+                        .map(move |s| (&s.obs, tr.instruction.as_ref()))
+                })
+                .take(b)
+                .collect();
             let batch = Batch::new(&items, &device)?;
             let times = pool(t).install(|| -> Result<Vec<f64>, LearnError> {
                 (0..40)
@@ -51,7 +60,12 @@ pub fn run(mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, LearnError> 
                     })
                     .collect()
             })?;
-            rows.push(BenchRow { what: format!("policy inference latency, batch {b}"), threads: t, value: median(times), unit: "ms" });
+            rows.push(BenchRow {
+                what: format!("policy inference latency, batch {b}"),
+                threads: t,
+                value: median(times),
+                unit: "ms",
+            });
         }
     }
 
@@ -65,8 +79,26 @@ pub fn run(mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, LearnError> 
         let dir = std::env::temp_dir().join(format!("openvln-bench-{}", std::process::id()));
         let mut curves = CurveWriter::create(&dir.join("curves.csv"), &SFT_COLUMNS)?;
         let scale = action_scale(&sim.episode);
-        let r = pool(t).install(|| fit(&model, &mut adam, &trajs, &[], &scale, &config, 2, &mut curves, 0, &mut |_, _| {}))?;
-        rows.push(BenchRow { what: "SFT samples (batch 64, forward + backward + Adam)".into(), threads: t, value: r.samples_per_second, unit: "samples/s" });
+        let r = pool(t).install(|| {
+            fit(
+                &model,
+                &mut adam,
+                &trajs,
+                &[],
+                &scale,
+                &config,
+                2,
+                &mut curves,
+                0,
+                &mut |_, _| {},
+            )
+        })?;
+        rows.push(BenchRow {
+            what: "SFT samples (batch 64, forward + backward + Adam)".into(),
+            threads: t,
+            value: r.samples_per_second,
+            unit: "samples/s",
+        });
     }
 
     // RL: rollouts (simulation + inference) and the PPO update, then the split of a step's time.
@@ -78,32 +110,97 @@ pub fn run(mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, LearnError> 
     let reference = policy.duplicate()?;
     let experts = expert_references(&reference, &experts_t)?;
     let value = ValueModel::new(Default::default(), std::path::PathBuf::new(), 0, &device)?;
-    let config = RlConfig { max_steps: 30, ..RlConfig::default() };
+    let config = RlConfig {
+        max_steps: 30,
+        ..RlConfig::default()
+    };
     let scale = action_scale(&sim.episode);
     for &t in &threads {
         progress(&format!("RL iteration, {t} thread(s)"));
-        let models = RolloutModels { policy: &policy, reference: &reference, value: &value, experts: &experts, rewards: config.rewards, scale, gamma: config.gamma };
+        let models = RolloutModels {
+            policy: &policy,
+            reference: &reference,
+            value: &value,
+            experts: &experts,
+            rewards: config.rewards,
+            scale,
+            gamma: config.gamma,
+        };
         let (rollouts, secs) = pool(t).install(|| -> Result<_, LearnError> {
             let s = Instant::now();
-            let r = collect_rollouts(&sim, &models, &specs, &bank, AssistanceLevel::L1, config.max_steps, 0)?;
+            let r = collect_rollouts(
+                &sim,
+                &models,
+                &specs,
+                &bank,
+                AssistanceLevel::L1,
+                config.max_steps,
+                0,
+            )?;
             Ok((r, s.elapsed().as_secs_f64()))
         })?;
         let steps: usize = rollouts.iter().map(|r| r.steps.len()).sum();
         let trainee = policy.duplicate()?;
         let mut adam = Adam::new(&trainee.varmap, config.adam)?;
         let s = Instant::now();
-        pool(t).install(|| update(&trainee, &reference, &mut adam, &rollouts, &config, false, 0))?;
+        pool(t).install(|| {
+            update(
+                &trainee, &reference, &mut adam, &rollouts, &config, false, 0,
+            )
+        })?;
         let upd = s.elapsed().as_secs_f64();
-        rows.push(BenchRow { what: "RL rollout steps (simulation + inference)".into(), threads: t, value: steps as f64 / secs, unit: "steps/s" });
-        rows.push(BenchRow { what: "RL env steps incl. PPO update (4 epochs)".into(), threads: t, value: steps as f64 / (secs + upd), unit: "steps/s" });
+        rows.push(BenchRow {
+            what: "RL rollout steps (simulation + inference)".into(),
+            threads: t,
+            value: steps as f64 / secs,
+            unit: "steps/s",
+        });
+        rows.push(BenchRow {
+            what: "RL env steps incl. PPO update (4 epochs)".into(),
+            threads: t,
+            value: steps as f64 / (secs + upd),
+            unit: "steps/s",
+        });
         // Where a rollout step's time goes (summed over the rollouts' own clocks, per step).
-        let sum = |f: &dyn Fn(&crate::rollout::RolloutTiming) -> f64| rollouts.iter().map(|r| f(&r.timing)).sum::<f64>() * 1e3 / steps as f64;
-        let (sim_ms, feat_ms, inf_ms, total_ms) = (sum(&|x| x.simulation), sum(&|x| x.features), sum(&|x| x.inference), sum(&|x| x.total));
-        rows.push(BenchRow { what: "  per rollout step: simulation + rendering".into(), threads: t, value: sim_ms, unit: "ms" });
-        rows.push(BenchRow { what: "  per rollout step: feature pooling".into(), threads: t, value: feat_ms, unit: "ms" });
-        rows.push(BenchRow { what: "  per rollout step: policy + frozen encoder + value".into(), threads: t, value: inf_ms, unit: "ms" });
-        rows.push(BenchRow { what: "  per rollout step: everything else".into(), threads: t, value: total_ms - sim_ms - feat_ms - inf_ms, unit: "ms" });
-        rows.push(BenchRow { what: "  per env step: PPO update".into(), threads: t, value: upd * 1e3 / steps as f64, unit: "ms" });
+        let sum = |f: &dyn Fn(&crate::rollout::RolloutTiming) -> f64| {
+            rollouts.iter().map(|r| f(&r.timing)).sum::<f64>() * 1e3 / steps as f64
+        };
+        let (sim_ms, feat_ms, inf_ms, total_ms) = (
+            sum(&|x| x.simulation),
+            sum(&|x| x.features),
+            sum(&|x| x.inference),
+            sum(&|x| x.total),
+        );
+        rows.push(BenchRow {
+            what: "  per rollout step: simulation + rendering".into(),
+            threads: t,
+            value: sim_ms,
+            unit: "ms",
+        });
+        rows.push(BenchRow {
+            what: "  per rollout step: feature pooling".into(),
+            threads: t,
+            value: feat_ms,
+            unit: "ms",
+        });
+        rows.push(BenchRow {
+            what: "  per rollout step: policy + frozen encoder + value".into(),
+            threads: t,
+            value: inf_ms,
+            unit: "ms",
+        });
+        rows.push(BenchRow {
+            what: "  per rollout step: everything else".into(),
+            threads: t,
+            value: total_ms - sim_ms - feat_ms - inf_ms,
+            unit: "ms",
+        });
+        rows.push(BenchRow {
+            what: "  per env step: PPO update".into(),
+            threads: t,
+            value: upd * 1e3 / steps as f64,
+            unit: "ms",
+        });
     }
 
     Ok(rows)

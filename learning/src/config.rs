@@ -48,6 +48,16 @@ pub struct TrainConfig {
     pub guidance: GuidanceConfig,
 }
 
+impl TrainConfig {
+    /// Sets the seed of every stage (`--seed`).
+    pub fn set_seed(&mut self, seed: u64) {
+        self.sft.seed = seed;
+        self.value.seed = seed;
+        self.rl.seed = seed;
+        self.cma.seed = seed;
+    }
+}
+
 /// One setting outside its range.
 #[derive(Debug, Clone, PartialEq)]
 pub struct InvalidSetting {

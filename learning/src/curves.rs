@@ -8,6 +8,8 @@ use crate::LearnError;
 
 pub struct CurveWriter {
     columns: Vec<String>,
+    /// Everything written so far (a checkpoint keeps it, so a resumed run rewrites it).
+    text: String,
     file: std::io::BufWriter<std::fs::File>,
     path: String,
 }
@@ -20,18 +22,46 @@ impl CurveWriter {
         }
         let f = std::fs::File::create(path).map_err(LearnError::io(path))?;
         let mut w = Self {
+            text: String::new(),
             columns: columns.iter().map(|c| c.to_string()).collect(),
             file: std::io::BufWriter::new(f),
             path: path.display().to_string(),
         };
         let header = format!("step,{}\n", columns.join(","));
-        w.file
-            .write_all(header.as_bytes())
+        w.write(&header)?;
+        Ok(w)
+    }
+
+    /// Recreates `path` with `text`, what [`CurveWriter::text`] gave for the same columns (a
+    /// resumed run's curves so far); refuses text with another header.
+    pub fn restore(path: &Path, columns: &[&str], text: &str) -> Result<Self, LearnError> {
+        let header = format!("step,{}\n", columns.join(","));
+        let Some(rows) = text.strip_prefix(&header) else {
+            return Err(LearnError::Data(format!(
+                "{}: the saved curves have another header than {}",
+                path.display(),
+                header.trim_end()
+            )));
+        };
+        let mut w = Self::create(path, columns)?;
+        w.write(rows)?;
+        Ok(w)
+    }
+
+    pub fn text(&self) -> &str {
+        &self.text
+    }
+
+    fn write(&mut self, text: &str) -> Result<(), LearnError> {
+        self.file
+            .write_all(text.as_bytes())
+            .and_then(|_| self.file.flush())
             .map_err(|source| LearnError::Io {
-                path: w.path.clone(),
+                path: self.path.clone(),
                 source,
             })?;
-        Ok(w)
+        self.text.push_str(text);
+        Ok(())
     }
 
     /// Writes one row; metrics not named in `values` are left empty. Unknown names are an error
@@ -53,13 +83,7 @@ impl CurveWriter {
             cells[k] = format!("{v}");
         }
         let line = format!("{step},{}\n", cells.join(","));
-        self.file
-            .write_all(line.as_bytes())
-            .and_then(|_| self.file.flush())
-            .map_err(|source| LearnError::Io {
-                path: self.path.clone(),
-                source,
-            })
+        self.write(&line)
     }
 }
 

@@ -8,13 +8,15 @@
 //! - [`sft`]: supervised pre-training, the "supervised waypoint predictor" and pi_ref.
 //! - [`value`]: the value model (the paper's Eq. 1, made well-posed).
 //! - [`verifier`]: the reward verifier and the other reward terms.
-//! - [`ppo`], [`rollout`]: RL fine-tuning, PPO's clipped surrogate plus beta KL(pi || pi_ref).
+//! - [`ppo`], [`rollout`]: RL fine-tuning, PPO's clipped surrogate plus beta KL(pi || pi_ref);
+//!   [`resume`]: its atomic, exactly resumable checkpoints.
 //! - [`cma`]: the CMA baseline's training.
 //! - [`learned`]: saved policies as harness policies (`checkpoint:PATH`), with optional
 //!   value-guided waypoint selection.
 //! - [`pipeline`]: the stages as runs (what `openvln train ...` calls).
 //! - [`config`]: the TOML config of all stages, checked at load; [`curves`]: training curves as CSV.
 //! - [`guard`]: the non-finite guard of every optimiser step.
+//! - [`wire`]: network inputs, rollouts and reward terms to and from their wire forms.
 //! - [`bench`]: `openvln bench learn`; [`synthetic`]: generated data for tests and the bench.
 
 pub mod bench;
@@ -29,11 +31,13 @@ pub mod learned;
 pub mod pipeline;
 pub mod policy_spec;
 pub mod ppo;
+pub mod resume;
 pub mod rollout;
 pub mod samples;
 pub mod sft;
 pub mod synthetic;
 pub mod value;
 pub mod verifier;
+pub mod wire;
 
 pub use error::LearnError;

@@ -28,10 +28,11 @@ use crate::curves::CurveWriter;
 use crate::instructions::InstructionBank;
 use crate::learned::{LearnedFactory, policy_row};
 use crate::ppo::{RL_COLUMNS, RlConfig, update};
-use crate::rollout::{RolloutModels, collect_rollouts, expert_references};
+use crate::rollout::{RolloutModels, collect_rollouts};
 use crate::samples::{Learner, Trajectory, action_scale, collect};
 use crate::sft::{SFT_COLUMNS, SftConfig, fit, split_validation};
 use crate::value::{VALUE_COLUMNS, ValueModel, ValueTrainConfig, train_value};
+use crate::verifier::{ExpertReferences, expert_references};
 
 /// Reports progress: (what, done, total).
 pub type Progress<'a> = &'a (dyn Fn(&str, u64, u64) + Sync);
@@ -46,6 +47,68 @@ pub struct RunData {
     pub bank: Arc<InstructionBank>,
 }
 
+/// Validation slice: training-split episodes outside the partition, first `n` by id order.
+fn validation_slice(
+    train: Vec<EpisodeSpec>,
+    partition: &[EpisodeSpec],
+    n: usize,
+) -> Vec<EpisodeSpec> {
+    let used: std::collections::HashSet<&str> = partition.iter().map(|e| e.id.as_str()).collect();
+    let mut rest: Vec<EpisodeSpec> = train
+        .into_iter()
+        .filter(|e| !used.contains(e.id.as_str()))
+        .collect();
+    rest.sort_by(|a, b| a.id.cmp(&b.id));
+    rest.truncate(n);
+    rest
+}
+
+impl RunData {
+    /// The episodes of the dataset in `data` (written by `openvln dataset generate`): the 25%
+    /// partition and `validation_episodes` of the rest of the training split, or with
+    /// `full_train` the whole training split; with the instructions' MiniLM features (cached in
+    /// the dataset's embeddings directory). The trainer, the verifier and the in-process stages
+    /// read their episodes through here, so they agree on them.
+    pub fn load(
+        data: &Path,
+        sim: SimConfig,
+        full_train: bool,
+        validation_episodes: usize,
+        model_dir: Option<&Path>,
+    ) -> Result<Self, LearnError> {
+        use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
+        let store = |e: openvln_benchmark::store::StoreError| LearnError::Data(e.to_string());
+        let dataset = DatasetDir::open(data).map_err(store)?;
+        let all = dataset
+            .read("train", &sim, "the dataset has no training split")
+            .map_err(store)?;
+        let (train, validation) = if full_train {
+            (all, Vec::new())
+        } else {
+            let hint = format!(
+                "generate the dataset with `--fraction 0.25`: `openvln dataset generate --out {} --fraction 0.25`",
+                data.display()
+            );
+            let part = dataset.read("train_25pct", &sim, &hint).map_err(store)?;
+            let validation = validation_slice(all, &part, validation_episodes);
+            (part, validation)
+        };
+        let texts: Vec<&str> = train
+            .iter()
+            .chain(&validation)
+            .map(|e| e.instruction.as_str())
+            .collect();
+        let bank = InstructionBank::encode(&texts, model_dir, &data.join(EMBEDDINGS_DIR))
+            .map_err(|e| LearnError::Data(format!("encoding the instructions: {e}")))?;
+        Ok(Self {
+            sim,
+            train,
+            validation,
+            bank: Arc::new(bank),
+        })
+    }
+}
+
 fn write_summary(out: &Path, summary: &impl Serialize) -> Result<(), LearnError> {
     let p = out.join("summary.json");
     std::fs::create_dir_all(out).map_err(LearnError::io(out))?;
@@ -56,7 +119,8 @@ fn write_summary(out: &Path, summary: &impl Serialize) -> Result<(), LearnError>
     .map_err(LearnError::io(&p))
 }
 
-fn expert_trajectories(
+/// The expert flights of `data.train` at `level` (what SFT, the value model and the verifier learn from).
+pub fn expert_trajectories(
     data: &RunData,
     level: openvln_schemas::AssistanceLevel,
     seed: u64,
@@ -221,6 +285,8 @@ pub fn run_value(
 #[derive(Debug, Serialize)]
 pub struct RlSummary {
     pub iterations: usize,
+    /// The checkpoint's iteration this run resumed after, if it resumed.
+    pub resumed_from: Option<usize>,
     pub env_steps: usize,
     pub env_steps_per_second: f64,
     pub rollout_seconds: f64,
@@ -275,24 +341,90 @@ pub fn validate(
     ))
 }
 
-/// Stage 4: PPO + KL fine-tuning of the SFT policy in `sft_dir` with the value model in `value_dir`.
-pub fn run_rl(
-    data: &RunData,
+/// One iteration's episodes, as a [`Collector`] flies them.
+pub struct RolloutBatch<'a> {
+    /// 1-based; also the version of the weights that fly it (see [`Collector::publish`]).
+    pub iteration: usize,
+    pub episodes: &'a [EpisodeSpec],
+    pub level: openvln_schemas::AssistanceLevel,
+    pub max_steps: usize,
+    /// Rollout `k` is seeded `episode_seed(id, seed ^ k)`.
+    pub seed: u64,
+}
+
+/// Where RL rollouts are flown: in this process ([`LocalCollector`]) or by simulator workers
+/// through the policy, value and verifier services (the trainer service). The run's loop, its
+/// updates, checkpoints and curves are the same either way.
+pub trait Collector {
+    /// The policy to fly from now on, as weights version `version` (called before each
+    /// iteration's collection, `version` = the iteration).
+    fn publish(&mut self, _version: u64, _policy: &PolicyModel) -> Result<(), LearnError> {
+        Ok(())
+    }
+    /// Flies `batch` with the published policy; the rollouts in input order.
+    fn collect(
+        &mut self,
+        policy: &PolicyModel,
+        batch: &RolloutBatch,
+    ) -> Result<Vec<crate::rollout::Rollout>, LearnError>;
+    /// One row of the curves, as written to `curves.csv` (plus steps/s, which the file leaves
+    /// out so that runs compare bit for bit).
+    fn curves(&mut self, _iteration: usize, _row: &[(&str, f64)]) {}
+}
+
+/// Flies rollouts in this process: the frozen encoder, value model and expert references live
+/// here.
+pub struct LocalCollector<'a> {
+    pub data: &'a RunData,
+    pub reference: &'a PolicyModel,
+    pub value: &'a ValueModel,
+    pub experts: &'a ExpertReferences,
+    pub config: &'a RlConfig,
+}
+
+impl Collector for LocalCollector<'_> {
+    fn collect(
+        &mut self,
+        policy: &PolicyModel,
+        batch: &RolloutBatch,
+    ) -> Result<Vec<crate::rollout::Rollout>, LearnError> {
+        let models = RolloutModels {
+            policy,
+            reference: self.reference,
+            value: self.value,
+            experts: self.experts,
+            rewards: self.config.rewards,
+            scale: action_scale(&self.data.sim.episode),
+            gamma: self.config.gamma,
+        };
+        collect_rollouts(
+            &self.data.sim,
+            &models,
+            batch.episodes,
+            &self.data.bank,
+            batch.level,
+            batch.max_steps,
+            batch.seed,
+        )
+    }
+}
+
+/// The start policy of RL (the SFT policy, with the configured exploration noise) and pi_ref.
+pub fn rl_start(
     sft_dir: &Path,
-    value_dir: &Path,
     config: &RlConfig,
-    out: &Path,
-    progress: Progress,
-) -> Result<RlSummary, LearnError> {
-    check_section("rl", |c| config.check(c))?;
-    let t0 = Instant::now();
-    let device = default_device();
-    let (policy, _) = PolicyModel::load(sft_dir, &device)?;
+) -> Result<(PolicyModel, PolicyModel), LearnError> {
+    let (policy, _) = PolicyModel::load(sft_dir, &default_device())?;
     if let Some(s) = config.exploration_log_std {
         policy.set_log_std(s)?;
     }
     let reference = policy.duplicate()?;
-    let value = ValueModel::load(value_dir, &device)?;
+    Ok((policy, reference))
+}
+
+/// Loads the value model of `value_dir` and checks it reads the SFT policy's features.
+pub fn rl_value(sft_dir: &Path, value_dir: &Path) -> Result<ValueModel, LearnError> {
+    let value = ValueModel::load(value_dir, &default_device())?;
     let sft_abs = std::fs::canonicalize(sft_dir).map_err(LearnError::io(sft_dir))?;
     if value.encoder_dir != sft_abs {
         return Err(LearnError::Data(format!(
@@ -302,47 +434,159 @@ pub fn run_rl(
             sft_abs.display()
         )));
     }
+    Ok(value)
+}
+
+/// The expert references of the RL training episodes (what the verifier compares with).
+pub fn rl_experts(
+    data: &RunData,
+    reference: &PolicyModel,
+    config: &RlConfig,
+    progress: Progress,
+) -> Result<ExpertReferences, LearnError> {
     let trajs = expert_trajectories(data, config.level, config.seed, progress)?;
-    let experts = expert_references(&reference, &trajs)?;
-    let mut adam = Adam::new(&policy.varmap, config.adam)?;
-    let mut curves = CurveWriter::create(&out.join("curves.csv"), &RL_COLUMNS)?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
+    expert_references(reference, &trajs)
+}
+
+/// Stage 4: PPO + KL fine-tuning of the SFT policy in `sft_dir` with the value model in
+/// `value_dir`, flown in this process. With `resume`, continues from the last checkpoint under
+/// `out` (see [`crate::resume`]).
+pub fn run_rl(
+    data: &RunData,
+    sft_dir: &Path,
+    value_dir: &Path,
+    config: &RlConfig,
+    out: &Path,
+    resume: bool,
+    progress: Progress,
+) -> Result<RlSummary, LearnError> {
+    check_section("rl", |c| config.check(c))?;
+    let (_, reference) = rl_start(sft_dir, config)?;
+    let value = rl_value(sft_dir, value_dir)?;
+    let experts = rl_experts(data, &reference, config, progress)?;
+    let mut collector = LocalCollector {
+        data,
+        reference: &reference,
+        value: &value,
+        experts: &experts,
+        config,
+    };
+    let info = serde_json::json!({"value": value_dir.display().to_string()});
+    train_rl(
+        data,
+        sft_dir,
+        config,
+        out,
+        resume,
+        info,
+        &mut collector,
+        progress,
+    )
+}
+
+/// The RL loop (CleanRL's shape: sample episodes, collect, update, log), shared by the in-process
+/// run and the trainer service; `collector` decides where the episodes fly.
+#[allow(clippy::too_many_arguments)]
+pub fn train_rl(
+    data: &RunData,
+    sft_dir: &Path,
+    config: &RlConfig,
+    out: &Path,
+    resume: bool,
+    info: serde_json::Value,
+    collector: &mut dyn Collector,
+    progress: Progress,
+) -> Result<RlSummary, LearnError> {
+    check_section("rl", |c| config.check(c))?;
+    let t0 = Instant::now();
+    let (start, reference) = rl_start(sft_dir, config)?;
+    let resumed = if resume {
+        crate::resume::load_latest(out, &start, config)?
+    } else {
+        let old = out.join(crate::resume::CHECKPOINTS);
+        if old.exists() {
+            std::fs::remove_dir_all(&old).map_err(LearnError::io(&old))?;
+        }
+        None
+    };
+    let curves_path = out.join("curves.csv");
+    let (policy, mut adam, mut rng, first, mut env_steps, mut val, mut curves) = match resumed {
+        Some(r) => {
+            tracing::info!(
+                "resuming from {} (iteration {} done)",
+                r.dir.display(),
+                r.state.iteration
+            );
+            let rng = r.state.rng().map_err(LearnError::Data)?;
+            let curves = CurveWriter::restore(&curves_path, &RL_COLUMNS, &r.state.curves)?;
+            (
+                r.policy,
+                r.adam,
+                rng,
+                r.state.iteration + 1,
+                r.state.env_steps,
+                r.state.validation_sr,
+                curves,
+            )
+        }
+        None => {
+            let adam = Adam::new(&start.varmap, config.adam)?;
+            let curves = CurveWriter::create(&curves_path, &RL_COLUMNS)?;
+            (
+                start,
+                adam,
+                rand_chacha::ChaCha8Rng::seed_from_u64(config.seed),
+                1,
+                0,
+                Vec::new(),
+                curves,
+            )
+        }
+    };
+    let resumed_from = (first > 1).then_some(first - 1);
     let scale = action_scale(&data.sim.episode);
-    let (mut env_steps, mut rollout_s, mut update_s, mut val) = (0usize, 0.0, 0.0, Vec::new());
+    let (mut rollout_s, mut update_s) = (0.0, 0.0);
     let mut timing = crate::rollout::RolloutTiming::default();
     // Without validation episodes nothing is measured (no empty or NaN rows).
     let validating = config.eval_every > 0 && !data.validation.is_empty();
-    if validating {
+    if validating && first == 1 {
         let (sr0, spl0) = validate(data, &policy, config.level)?;
-        curves.row(0, &[("val_sr", sr0), ("val_spl", spl0)])?;
+        let row = [("val_sr", sr0), ("val_spl", spl0)];
+        curves.row(0, &row)?;
+        collector.curves(0, &row);
         val.push((0, sr0));
     }
-    for it in 1..=config.iterations {
+    let ckpt_info = |it: usize| {
+        let mut i = info.clone();
+        i["stage"] = "rl".into();
+        i["seed"] = config.seed.into();
+        i["sft"] = sft_dir.display().to_string().into();
+        i["r_level"] = config.rewards.r_level.into();
+        i["objective"] = serde_json::to_value(config.objective).expect("serialises");
+        i["action_scale"] = serde_json::to_value(scale).expect("serialises");
+        i["iteration"] = it.into();
+        i
+    };
+    for it in first..=config.iterations {
         let episodes: Vec<EpisodeSpec> = data
             .train
             .choose_multiple(&mut rng, config.episodes_per_iteration)
             .cloned()
             .collect();
         let tr = Instant::now();
-        let models = RolloutModels {
-            policy: &policy,
-            reference: &reference,
-            value: &value,
-            experts: &experts,
-            rewards: config.rewards,
-            scale,
-            gamma: config.gamma,
-        };
-        let rollouts = collect_rollouts(
-            &data.sim,
-            &models,
-            &episodes,
-            &data.bank,
-            config.level,
-            config.max_steps,
-            config.seed.wrapping_mul(1000).wrapping_add(it as u64),
+        collector.publish(it as u64, &policy)?;
+        let rollouts = collector.collect(
+            &policy,
+            &RolloutBatch {
+                iteration: it,
+                episodes: &episodes,
+                level: config.level,
+                max_steps: config.max_steps,
+                seed: config.seed.wrapping_mul(1000).wrapping_add(it as u64),
+            },
         )?;
-        rollout_s += tr.elapsed().as_secs_f64();
+        let rollout_it = tr.elapsed().as_secs_f64();
+        rollout_s += rollout_it;
         for r in &rollouts {
             timing.simulation += r.timing.simulation;
             timing.features += r.timing.features;
@@ -395,15 +639,30 @@ pub fn run_rl(
             val.push((it, sr));
         }
         curves.row(it as u64, &row)?;
+        row.push(("steps_per_second", steps as f64 / rollout_it.max(1e-9)));
+        collector.curves(it, &row);
+        if it % config.checkpoint_every == 0 && it < config.iterations {
+            let (rng_seed, rng_stream, rng_word_pos) =
+                crate::resume::TrainerState::rng_fields(&rng);
+            let state = crate::resume::TrainerState {
+                version: crate::resume::STATE_VERSION,
+                iteration: it,
+                rng_seed,
+                rng_stream,
+                rng_word_pos,
+                env_steps,
+                validation_sr: val.clone(),
+                curves: curves.text().to_string(),
+                config: serde_json::to_value(config).expect("configs serialise"),
+            };
+            crate::resume::save(out, &policy, &adam, ckpt_info(it), &state)?;
+        }
         progress("rl iterations", it as u64, config.iterations as u64);
     }
-    let info = serde_json::json!({
-        "stage": "rl", "seed": config.seed, "sft": sft_dir.display().to_string(), "value": value_dir.display().to_string(),
-        "r_level": config.rewards.r_level, "objective": config.objective, "action_scale": scale,
-    });
-    policy.save(out, adam.steps(), info, Some(&adam))?;
+    policy.save(out, adam.steps(), ckpt_info(config.iterations), Some(&adam))?;
     let summary = RlSummary {
         iterations: config.iterations,
+        resumed_from,
         env_steps,
         env_steps_per_second: env_steps as f64 / (rollout_s + update_s),
         rollout_seconds: rollout_s,

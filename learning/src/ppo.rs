@@ -85,6 +85,9 @@ pub struct RlConfig {
     pub validation_episodes: usize,
     /// Seed of episode sampling and action sampling (default 0).
     pub seed: u64,
+    /// Write a resumable checkpoint (`OUT/checkpoints/`) every this many iterations (default 5).
+    /// Range [1, 100000].
+    pub checkpoint_every: usize,
 }
 
 impl Default for RlConfig {
@@ -111,6 +114,7 @@ impl Default for RlConfig {
             eval_every: 5,
             validation_episodes: 24,
             seed: 0,
+            checkpoint_every: 5,
         }
     }
 }
@@ -154,6 +158,7 @@ impl RlConfig {
             c.real("collision_penalty", r.collision_penalty, NON_NEGATIVE);
         });
         c.count("eval_every", self.eval_every, 0, MAX_EPOCHS);
+        c.count("checkpoint_every", self.checkpoint_every, 1, MAX_EPOCHS);
         c.count(
             "validation_episodes",
             self.validation_episodes,

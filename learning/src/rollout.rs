@@ -2,15 +2,19 @@
 //! (inputs, sampled action, its log-prob, the critic's estimate) and the reward terms of the
 //! verifier. (The reference policy's distribution for the KL term is computed at update time, in
 //! batches.)
+//!
+//! What a rollout asks at each step (the policy's distribution, a frozen value, a step's reward)
+//! goes through a [`Brain`]: [`LocalBrain`] answers in-process, the simulator service's brain asks
+//! the policy, value and verifier services. The pilot, its sampling and its bookkeeping are the
+//! same code either way, so both give the same rollouts bit for bit.
 
-use std::collections::HashMap;
 use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::time::Instant;
 
 use openvln_benchmark::eval::{clamp_action, episode_seed};
 use openvln_nn::action::{ACTION_DIM, ActionScale};
-use openvln_nn::distribution::ActionSample;
+use openvln_nn::distribution::{ActionSample, DistRow};
 use openvln_nn::features::{
     Batch, EpisodeContext, InstructionFeatures, ObsFeatures, observation_features,
 };
@@ -26,67 +30,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::LearnError;
 use crate::instructions::InstructionBank;
 use crate::learned::policy_row;
-use crate::samples::Trajectory;
 use crate::value::ValueModel;
-use crate::verifier::{RewardConfig, RewardTerms, StepOutcome, reference_waypoint, step_terms};
-
-/// The expert's trajectory of an episode, as the verifier sees it.
-#[derive(Debug, Clone)]
-pub struct ExpertReference {
-    pub positions: Vec<[f64; 3]>,
-    /// Frozen-encoder features of the expert's observation at each step.
-    pub features: Vec<Vec<f32>>,
-}
-
-/// The verifier's view of the expert data: a reference per episode, and the mean expert feature.
-pub struct ExpertReferences {
-    pub episodes: HashMap<String, ExpertReference>,
-    /// Mean frozen feature over all expert steps. The encoder's features share a large common
-    /// component (cosines between unrelated states are about 0.8), so the verifier compares
-    /// features with this mean removed when `RewardConfig::center_features` is set.
-    pub mean: Vec<f32>,
-}
-
-impl ExpertReferences {
-    /// `f` centred (when configured) for the verifier's cosine.
-    pub fn prepare(&self, f: &[f32], config: &RewardConfig) -> Vec<f32> {
-        if config.center_features {
-            f.iter().zip(&self.mean).map(|(a, m)| a - m).collect()
-        } else {
-            f.to_vec()
-        }
-    }
-}
-
-/// Expert references of `trajectories` (features from the frozen `encoder`).
-pub fn expert_references(
-    encoder: &PolicyModel,
-    trajectories: &[Trajectory],
-) -> Result<ExpertReferences, LearnError> {
-    let device = encoder.device();
-    let dim = encoder.config.backbone.dim;
-    let mut sum = vec![0f64; dim];
-    let mut n = 0usize;
-    let mut episodes = HashMap::new();
-    // Summed in trajectory order (not map order) so the mean is the same bits in every run.
-    for t in trajectories.iter().filter(|t| !t.steps.is_empty()) {
-        let features = crate::value::trajectory_features(encoder, t, &device)?.to_vec2::<f32>()?;
-        for f in &features {
-            sum.iter_mut().zip(f).for_each(|(m, v)| *m += *v as f64);
-            n += 1;
-        }
-        let positions = t.steps.iter().map(|s| s.pose.position).collect();
-        episodes.insert(
-            t.spec.id.clone(),
-            ExpertReference {
-                positions,
-                features,
-            },
-        );
-    }
-    let mean = sum.iter().map(|m| (m / n.max(1) as f64) as f32).collect();
-    Ok(ExpertReferences { episodes, mean })
-}
+use crate::verifier::{ExpertReferences, RewardConfig, RewardTerms, Scored, StepInput, score};
 
 #[derive(Debug, Clone)]
 pub struct RolloutStep {
@@ -136,41 +81,90 @@ pub struct RolloutModels<'a> {
     pub gamma: f64,
 }
 
-/// Frozen features (of the clock-free inputs) and value of one observation.
-fn frozen(
-    models: &RolloutModels,
-    obs: &ObsFeatures,
-    ins: &InstructionFeatures,
-) -> Result<(Vec<f32>, f64), LearnError> {
-    let input = obs.without_clock();
-    let f = models
-        .reference
+/// Frozen features `[B, D]` (of the clock-free inputs) and values of observations (each with
+/// its instruction), in one forward pass of the frozen encoder (the reference policy's backbone)
+/// and the value head.
+pub fn frozen_batch(
+    encoder: &PolicyModel,
+    value: &ValueModel,
+    observations: &[(&ObsFeatures, &InstructionFeatures)],
+) -> Result<(Vec<Vec<f32>>, Vec<f32>), LearnError> {
+    let inputs: Vec<ObsFeatures> = observations
+        .iter()
+        .map(|(o, _)| o.without_clock())
+        .collect();
+    let items: Vec<_> = inputs
+        .iter()
+        .zip(observations)
+        .map(|(o, (_, ins))| (o, *ins))
+        .collect();
+    let f = encoder
         .net
         .backbone
-        .forward(&Batch::new(&[(&input, ins)], &models.reference.device())?)?
+        .forward(&Batch::new(&items, &encoder.device())?)?
         .features;
-    let v = models.value.values(&f)?[0] as f64;
-    Ok((f.flatten_all()?.to_vec1()?, v))
+    let v = value.values(&f)?;
+    Ok((f.to_vec2()?, v))
+}
+
+/// What a rollout asks at each step. Implementations must answer each question as
+/// [`LocalBrain`] does for the same models (the services do).
+pub trait Brain {
+    /// The policy's distribution at `obs` and its critic's estimate.
+    fn policy(
+        &mut self,
+        obs: &ObsFeatures,
+        ins: &InstructionFeatures,
+    ) -> Result<(DistRow, f32), LearnError>;
+    /// V of the episode's first observation (frozen encoder, value head).
+    fn value(&mut self, obs: &ObsFeatures, ins: &InstructionFeatures) -> Result<f64, LearnError>;
+    /// The reward terms of one step, their weighted sum and V of the state reached.
+    fn reward(&mut self, step: &StepInput) -> Result<Scored, LearnError>;
+}
+
+/// The in-process brain: the models themselves.
+pub struct LocalBrain<'a> {
+    pub models: &'a RolloutModels<'a>,
+}
+
+impl Brain for LocalBrain<'_> {
+    fn policy(
+        &mut self,
+        obs: &ObsFeatures,
+        ins: &InstructionFeatures,
+    ) -> Result<(DistRow, f32), LearnError> {
+        policy_row(self.models.policy, obs, ins)
+    }
+
+    fn value(&mut self, obs: &ObsFeatures, ins: &InstructionFeatures) -> Result<f64, LearnError> {
+        let m = self.models;
+        Ok(frozen_batch(m.reference, m.value, &[(obs, ins)])?.1[0] as f64)
+    }
+
+    fn reward(&mut self, step: &StepInput) -> Result<Scored, LearnError> {
+        let m = self.models;
+        let (f, v) = frozen_batch(m.reference, m.value, &[(step.next, step.instruction)])?;
+        score(m.experts, &m.rewards, m.gamma, step, &f[0], v[0] as f64)
+    }
 }
 
 /// Flies one episode with the stochastic policy, for at most `max_steps` decisions.
+#[allow(clippy::too_many_arguments)]
 pub fn rollout_episode(
     env: &mut Env,
-    models: &RolloutModels,
+    brain: &mut dyn Brain,
+    scale: ActionScale,
     spec: &EpisodeSpec,
     instruction: Arc<InstructionFeatures>,
     level: AssistanceLevel,
     max_steps: usize,
     seed: u64,
 ) -> Result<Rollout, LearnError> {
-    let expert =
-        models.experts.episodes.get(&spec.id).ok_or_else(|| {
-            LearnError::Data(format!("no expert reference for episode {}", spec.id))
-        })?;
     let started = Instant::now();
     let mut pilot = Roller {
-        models,
-        expert,
+        brain,
+        scale,
+        episode: &spec.id,
         instruction: &instruction,
         max_steps,
         rng: ChaCha8Rng::seed_from_u64(seed),
@@ -202,8 +196,9 @@ pub fn rollout_episode(
 /// The pilot behind [`rollout_episode`]: samples each action from the policy and scores each
 /// step with the verifier's reward terms.
 struct Roller<'a> {
-    models: &'a RolloutModels<'a>,
-    expert: &'a ExpertReference,
+    brain: &'a mut dyn Brain,
+    scale: ActionScale,
+    episode: &'a str,
     instruction: &'a InstructionFeatures,
     max_steps: usize,
     rng: ChaCha8Rng,
@@ -211,8 +206,8 @@ struct Roller<'a> {
     /// The current observation's features and frozen value.
     now: Option<(ObsFeatures, f64)>,
     /// What was chosen at the current observation: the sample, its log-prob and critic estimate,
-    /// and the expert waypoint the verifier compares the next state with.
-    pending: Option<(ActionSample, f32, f32, usize)>,
+    /// and where the UAV was (the verifier picks its reference waypoint from there).
+    pending: Option<(ActionSample, f32, f32, [f64; 3])>,
     steps: Vec<RolloutStep>,
     bootstrap: f32,
     timing: RolloutTiming,
@@ -222,15 +217,12 @@ struct Roller<'a> {
 }
 
 impl Roller<'_> {
-    /// Features and frozen value of an observation, timed.
-    fn features(&mut self, obs: &Observation) -> Result<(ObsFeatures, Vec<f32>, f64), LearnError> {
+    /// Network inputs of an observation, timed.
+    fn features(&mut self, obs: &Observation) -> Result<ObsFeatures, LearnError> {
         let clock = Instant::now();
         let features = observation_features(obs, &self.context)?;
         self.timing.features += clock.elapsed().as_secs_f64();
-        let clock = Instant::now();
-        let (f, v) = frozen(self.models, &features, self.instruction)?;
-        self.timing.inference += clock.elapsed().as_secs_f64();
-        Ok((features, f, v))
+        Ok(features)
     }
 }
 
@@ -240,7 +232,10 @@ impl Pilot for Roller<'_> {
     fn start(&mut self, _env: &Env, obs: &Observation) -> Result<(), LearnError> {
         self.timing.simulation += self.started.elapsed().as_secs_f64();
         self.context.start = obs.state.pose;
-        let (features, _, v) = self.features(obs)?;
+        let features = self.features(obs)?;
+        let clock = Instant::now();
+        let v = self.brain.value(&features, self.instruction)?;
+        self.timing.inference += clock.elapsed().as_secs_f64();
         self.now = Some((features, v));
         Ok(())
     }
@@ -248,17 +243,17 @@ impl Pilot for Roller<'_> {
     fn act(&mut self, env: &Env, obs: &Observation) -> Result<Decision, LearnError> {
         let (features, _) = self.now.as_ref().expect("start or the last step set it");
         let clock = Instant::now();
-        let (row, critic) = policy_row(self.models.policy, features, self.instruction)?;
+        let (row, critic) = self.brain.policy(features, self.instruction)?;
         self.timing.inference += clock.elapsed().as_secs_f64();
         let sample = row.sample(&mut self.rng);
         let action = clamp_action(
-            self.models.scale.action(&sample.u, sample.stop),
+            self.scale.action(&sample.u, sample.stop),
             &env.config().episode,
         )?;
-        let waypoint = reference_waypoint(&self.expert.positions, &obs.state.pose.position);
-        self.pending = Some((sample, row.log_prob(&sample) as f32, critic, waypoint));
+        let position = obs.state.pose.position;
+        self.pending = Some((sample, row.log_prob(&sample) as f32, critic, position));
         if !action.stop {
-            self.context.previous = self.models.scale.normalise(&action);
+            self.context.previous = self.scale.normalise(&action);
         }
         self.clock = Instant::now();
         Ok(Decision::Act(action))
@@ -266,43 +261,39 @@ impl Pilot for Roller<'_> {
 
     fn stepped(&mut self, env: &Env, out: &EnvOutcome) -> Result<ControlFlow<()>, LearnError> {
         self.timing.simulation += self.clock.elapsed().as_secs_f64();
-        let (models, expert) = (self.models, self.expert);
         let (features, v_now) = self.now.take().expect("start or the last step set it");
-        let (sample, log_prob, critic, waypoint) = self.pending.take().expect("act set it");
-        let (next, f_next, v_next) = self.features(&out.observation)?;
+        let (sample, log_prob, critic, position) = self.pending.take().expect("act set it");
+        let next = self.features(&out.observation)?;
         let terminal = out.done && out.end_reason != Some(EndReason::StepLimit);
         let success = out.done && env.result()?.metrics.success;
-        let (fs, fw) = (
-            models.experts.prepare(&f_next, &models.rewards),
-            models
-                .experts
-                .prepare(&expert.features[waypoint], &models.rewards),
-        );
-        let outcome = StepOutcome {
-            f_next: &fs,
-            f_waypoint: &fw,
+        let clock = Instant::now();
+        let scored = self.brain.reward(&StepInput {
+            episode: self.episode,
+            position,
+            next: &next,
+            instruction: self.instruction,
             value_before: v_now,
-            value_after: if terminal { 0.0 } else { v_next },
+            terminal,
             success,
             collided: out.collided,
-        };
-        let terms = step_terms(&outcome, models.gamma, &models.rewards);
+        })?;
+        self.timing.inference += clock.elapsed().as_secs_f64();
         self.steps.push(RolloutStep {
             obs: features,
             log_prob,
             sample,
             critic,
-            reward: terms.total(&models.rewards),
-            terms,
+            reward: scored.reward,
+            terms: scored.terms,
             terminal,
         });
         if out.done || self.steps.len() >= self.max_steps {
             if !terminal {
-                self.bootstrap = policy_row(models.policy, &next, self.instruction)?.1;
+                self.bootstrap = self.brain.policy(&next, self.instruction)?.1;
             }
             return Ok(ControlFlow::Break(()));
         }
-        self.now = Some((next, v_next));
+        self.now = Some((next, scored.value_next));
         Ok(ControlFlow::Continue(()))
     }
 }
@@ -327,7 +318,8 @@ pub fn collect_rollouts(
             let spec = &episodes[i];
             rollout_episode(
                 env,
-                models,
+                &mut LocalBrain { models },
+                models.scale,
                 spec,
                 bank.get(&spec.instruction)?,
                 level,

@@ -12,7 +12,14 @@
 //!
 //! Each term has a weight; the reward of a step is the weighted sum.
 
+use std::collections::HashMap;
+
+use openvln_nn::features::{InstructionFeatures, ObsFeatures};
+use openvln_nn::policy::PolicyModel;
 use serde::{Deserialize, Serialize};
+
+use crate::LearnError;
+use crate::samples::Trajectory;
 
 /// Reward weights and the verifier cap (defaults and ranges documented per field; checked by
 /// `RlConfig::check`).
@@ -33,7 +40,7 @@ pub struct RewardConfig {
     /// Penalty when the UAV collides (default 2). Finite and >= 0.
     pub collision_penalty: f64,
     /// Compare features after removing the mean expert feature (default true; see
-    /// `rollout::ExpertReferences`). False is the literal cosine of the raw features.
+    /// [`ExpertReferences`]). False is the literal cosine of the raw features.
     pub center_features: bool,
 }
 
@@ -120,6 +127,143 @@ pub fn step_terms(o: &StepOutcome, gamma: f64, config: &RewardConfig) -> RewardT
         success: if success { 1.0 } else { 0.0 },
         collision: if collided { 1.0 } else { 0.0 },
     }
+}
+
+/// The expert's trajectory of an episode, as the verifier sees it.
+#[derive(Debug, Clone)]
+pub struct ExpertReference {
+    pub positions: Vec<[f64; 3]>,
+    /// Frozen-encoder features of the expert's observation at each step.
+    pub features: Vec<Vec<f32>>,
+}
+
+/// The verifier's view of the expert data: a reference per episode, and the mean expert feature.
+pub struct ExpertReferences {
+    pub episodes: HashMap<String, ExpertReference>,
+    /// Mean frozen feature over all expert steps. The encoder's features share a large common
+    /// component (cosines between unrelated states are about 0.8), so the verifier compares
+    /// features with this mean removed when `RewardConfig::center_features` is set.
+    pub mean: Vec<f32>,
+}
+
+impl ExpertReferences {
+    /// `f` centred (when configured) for the verifier's cosine.
+    pub fn prepare(&self, f: &[f32], config: &RewardConfig) -> Vec<f32> {
+        if config.center_features {
+            f.iter().zip(&self.mean).map(|(a, m)| a - m).collect()
+        } else {
+            f.to_vec()
+        }
+    }
+}
+
+/// Expert references of `trajectories` (features from the frozen `encoder`).
+pub fn expert_references(
+    encoder: &PolicyModel,
+    trajectories: &[Trajectory],
+) -> Result<ExpertReferences, LearnError> {
+    let device = encoder.device();
+    expert_references_with(trajectories, |t| {
+        Ok(crate::value::trajectory_features(encoder, t, &device)?.to_vec2::<f32>()?)
+    })
+}
+
+/// Expert references of `trajectories`, their frozen features per step from `features_of`
+/// (in-process, [`expert_references`]; the verifier service asks the value service).
+pub fn expert_references_with(
+    trajectories: &[Trajectory],
+    mut features_of: impl FnMut(&Trajectory) -> Result<Vec<Vec<f32>>, LearnError>,
+) -> Result<ExpertReferences, LearnError> {
+    let mut sum: Vec<f64> = Vec::new();
+    let mut n = 0usize;
+    let mut episodes = HashMap::new();
+    // Summed in trajectory order (not map order) so the mean is the same bits in every run.
+    for t in trajectories.iter().filter(|t| !t.steps.is_empty()) {
+        let features = features_of(t)?;
+        if features.len() != t.steps.len() {
+            return Err(LearnError::Data(format!(
+                "expert {}: {} feature rows for {} steps",
+                t.spec.id,
+                features.len(),
+                t.steps.len()
+            )));
+        }
+        for f in &features {
+            if sum.is_empty() {
+                sum = vec![0f64; f.len()];
+            }
+            sum.iter_mut().zip(f).for_each(|(m, v)| *m += *v as f64);
+            n += 1;
+        }
+        let positions = t.steps.iter().map(|s| s.pose.position).collect();
+        episodes.insert(
+            t.spec.id.clone(),
+            ExpertReference {
+                positions,
+                features,
+            },
+        );
+    }
+    let mean = sum.iter().map(|m| (m / n.max(1) as f64) as f32).collect();
+    Ok(ExpertReferences { episodes, mean })
+}
+
+/// One step as the verifier scores it.
+#[derive(Debug, Clone, Copy)]
+pub struct StepInput<'a> {
+    pub episode: &'a str,
+    /// Where the UAV was when it chose the step (the reference waypoint is picked from there).
+    pub position: [f64; 3],
+    /// Network inputs of the state reached.
+    pub next: &'a ObsFeatures,
+    pub instruction: &'a InstructionFeatures,
+    /// V of the state the step left.
+    pub value_before: f64,
+    /// The episode ended in a terminal state (nothing follows: V after is 0).
+    pub terminal: bool,
+    pub success: bool,
+    pub collided: bool,
+}
+
+/// A scored step: the unweighted terms, their weighted sum and V of the state reached.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scored {
+    pub terms: RewardTerms,
+    pub reward: f64,
+    pub value_next: f64,
+}
+
+/// The verifier's score of `step`, given the frozen features and value of the state reached.
+pub fn score(
+    experts: &ExpertReferences,
+    rewards: &RewardConfig,
+    gamma: f64,
+    step: &StepInput,
+    f_next: &[f32],
+    value_next: f64,
+) -> Result<Scored, LearnError> {
+    let expert = experts.episodes.get(step.episode).ok_or_else(|| {
+        LearnError::Data(format!("no expert reference for episode {}", step.episode))
+    })?;
+    let waypoint = reference_waypoint(&expert.positions, &step.position);
+    let (fs, fw) = (
+        experts.prepare(f_next, rewards),
+        experts.prepare(&expert.features[waypoint], rewards),
+    );
+    let outcome = StepOutcome {
+        f_next: &fs,
+        f_waypoint: &fw,
+        value_before: step.value_before,
+        value_after: if step.terminal { 0.0 } else { value_next },
+        success: step.success,
+        collided: step.collided,
+    };
+    let terms = step_terms(&outcome, gamma, rewards);
+    Ok(Scored {
+        terms,
+        reward: terms.total(rewards),
+        value_next,
+    })
 }
 
 #[cfg(test)]

@@ -7,12 +7,17 @@ use std::sync::Arc;
 use openvln_benchmark::eval::evaluate;
 use openvln_learning::instructions::InstructionBank;
 use openvln_learning::learned::{GuidanceConfig, LearnedFactory};
-use openvln_learning::pipeline::{RunData, run_rl, run_sft, run_value};
+use openvln_learning::pipeline::{
+    Collector, LocalCollector, RolloutBatch, RunData, rl_experts, rl_start, rl_value, run_rl,
+    run_sft, run_value, train_rl,
+};
 use openvln_learning::ppo::RlConfig;
+use openvln_learning::rollout::Rollout;
 use openvln_learning::samples::action_scale;
 use openvln_learning::sft::SftConfig;
 use openvln_learning::synthetic::scripted_specs;
 use openvln_learning::value::ValueTrainConfig;
+use openvln_nn::policy::PolicyModel;
 use openvln_schemas::AssistanceLevel;
 use openvln_world::config::SimConfig;
 
@@ -75,6 +80,7 @@ fn sft_value_rl_and_evaluation_run_on_real_flights() {
         &dir.join("value"),
         &rl,
         &dir.join("rl"),
+        false,
         &none,
     )
     .unwrap();
@@ -117,4 +123,162 @@ fn sft_value_rl_and_evaluation_run_on_real_flights() {
         assert_eq!(results.len(), 2);
         assert!(results.iter().all(|r| r.steps >= 1));
     }
+}
+
+/// Fails at one iteration, as a killed trainer would stop there.
+struct Interrupted<'a> {
+    inner: LocalCollector<'a>,
+    at: usize,
+}
+
+impl Collector for Interrupted<'_> {
+    fn collect(
+        &mut self,
+        policy: &PolicyModel,
+        batch: &RolloutBatch,
+    ) -> Result<Vec<Rollout>, openvln_learning::LearnError> {
+        if batch.iteration == self.at {
+            return Err(openvln_learning::LearnError::Data("interrupted".into()));
+        }
+        self.inner.collect(policy, batch)
+    }
+}
+
+#[test]
+fn an_interrupted_rl_run_resumes_bit_identically_and_refuses_bad_checkpoints() {
+    let sim = SimConfig::default();
+    let specs = scripted_specs(&sim, 4).unwrap();
+    let texts: Vec<&str> = specs.iter().map(|e| e.instruction.as_str()).collect();
+    let data = RunData {
+        sim: sim.clone(),
+        train: specs[..3].to_vec(),
+        validation: specs[3..].to_vec(),
+        bank: Arc::new(InstructionBank::hashed(&texts)),
+    };
+    let dir = std::env::temp_dir().join(format!("openvln-resume-{}", std::process::id()));
+    let none = |_: &str, _: u64, _: u64| {};
+    let sft = SftConfig {
+        epochs: 1,
+        dagger_rounds: 0,
+        batch_size: 32,
+        validation_fraction: 0.25,
+        ..Default::default()
+    };
+    run_sft(&data, &sft, &dir.join("sft"), &none).unwrap();
+    let value = ValueTrainConfig {
+        epochs: 1,
+        ..Default::default()
+    };
+    run_value(
+        &data,
+        &dir.join("sft"),
+        &value,
+        AssistanceLevel::L1,
+        &dir.join("value"),
+        &none,
+    )
+    .unwrap();
+    let rl = RlConfig {
+        iterations: 4,
+        episodes_per_iteration: 2,
+        max_steps: 5,
+        eval_every: 2,
+        minibatch: 8,
+        checkpoint_every: 2,
+        exploration_log_std: Some(-1.0),
+        ..Default::default()
+    };
+    let (sft_dir, value_dir) = (dir.join("sft"), dir.join("value"));
+    let (_, reference) = rl_start(&sft_dir, &rl).unwrap();
+    let value_model = rl_value(&sft_dir, &value_dir).unwrap();
+    let experts = rl_experts(&data, &reference, &rl, &none).unwrap();
+    let run = |out: &std::path::Path, resume: bool, at: usize| {
+        let mut c = Interrupted {
+            inner: LocalCollector {
+                data: &data,
+                reference: &reference,
+                value: &value_model,
+                experts: &experts,
+                config: &rl,
+            },
+            at,
+        };
+        train_rl(
+            &data,
+            &sft_dir,
+            &rl,
+            out,
+            resume,
+            serde_json::json!({}),
+            &mut c,
+            &none,
+        )
+        .map_err(|e| e.to_string())
+    };
+    let whole = dir.join("whole");
+    run(&whole, false, 0).unwrap();
+    let cut = dir.join("cut");
+    let e = run(&cut, false, 3).unwrap_err().to_string();
+    assert!(e.contains("interrupted"), "{e}");
+    let ckpt = cut.join("checkpoints/it-000002");
+    assert!(ckpt.join("trainer.json").is_file());
+    assert_eq!(
+        std::fs::read_to_string(cut.join("checkpoints/LATEST"))
+            .unwrap()
+            .trim(),
+        "it-000002"
+    );
+    let s = run(&cut, true, 0).unwrap();
+    assert_eq!(s.resumed_from, Some(2));
+    for f in ["curves.csv", "model.safetensors", "optimizer.safetensors"] {
+        assert!(
+            std::fs::read(whole.join(f)).unwrap() == std::fs::read(cut.join(f)).unwrap(),
+            "{f} differs between the resumed and the uninterrupted run"
+        );
+    }
+
+    // Bad checkpoints are refused, naming the file, and left as they were.
+    let bad = |name: &str, damage: &dyn Fn(&std::path::Path), want: &str| {
+        let out = dir.join(name);
+        let _ = run(&out, false, 3);
+        let c = out.join("checkpoints/it-000002");
+        damage(&c);
+        let before = std::fs::read_dir(out.join("checkpoints")).unwrap().count();
+        let e = run(&out, true, 0).unwrap_err().to_string();
+        assert!(e.contains("it-000002") && e.contains(want), "{name}: {e}");
+        assert_eq!(
+            std::fs::read_dir(out.join("checkpoints")).unwrap().count(),
+            before
+        );
+    };
+    bad(
+        "truncated",
+        &|c| {
+            let w = c.join("model.safetensors");
+            let bytes = std::fs::read(&w).unwrap();
+            std::fs::write(&w, &bytes[..bytes.len() / 3]).unwrap();
+        },
+        "model.safetensors",
+    );
+    bad(
+        "version",
+        &|c| {
+            let p = c.join("trainer.json");
+            let t = std::fs::read_to_string(&p).unwrap();
+            std::fs::write(&p, t.replace("\"version\": 1", "\"version\": 99")).unwrap();
+        },
+        "format version 99",
+    );
+    bad(
+        "architecture",
+        &|c| {
+            let p = c.join("model.json");
+            let mut side: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+            side["config"]["backbone"]["dim"] = 32.into();
+            std::fs::write(&p, side.to_string()).unwrap();
+        },
+        "another architecture",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

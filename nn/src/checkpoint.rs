@@ -104,6 +104,64 @@ pub fn read_sidecar(dir: &Path, expected_kind: &str) -> Result<Sidecar, NnError>
     Ok(s)
 }
 
+/// The weights of `varmap` as safetensors bytes, what a trainer publishes on the bus. Refuses a
+/// non-finite weight (naming it).
+pub fn weights_bytes(varmap: &VarMap) -> Result<Vec<u8>, NnError> {
+    let vars = sorted_vars(varmap);
+    for (name, var) in &vars {
+        check_finite(NonFiniteKind::Parameter, name, var.as_tensor())?;
+    }
+    let tensors: Vec<(String, candle_core::Tensor)> = vars
+        .iter()
+        .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
+        .collect();
+    safetensors::serialize(tensors.iter().map(|(n, t)| (n.as_str(), t)), None)
+        .map_err(|e| NnError::Input(format!("serialising weights: {e}")))
+}
+
+/// Sets every variable of `varmap` from safetensors `bytes` (from [`weights_bytes`]). The bytes
+/// must hold exactly the varmap's variables with their shapes and only finite values; otherwise
+/// nothing is changed and the error says what differs (`what` names the source in it).
+pub fn load_weights_bytes(bytes: &[u8], varmap: &VarMap, what: &str) -> Result<(), NnError> {
+    let bad = |message: String| NnError::Weights {
+        what: what.to_string(),
+        message,
+    };
+    let vars = sorted_vars(varmap);
+    let device = vars
+        .first()
+        .map(|(_, v)| v.device().clone())
+        .unwrap_or(candle_core::Device::Cpu);
+    let map = candle_core::safetensors::load_buffer(bytes, &device)
+        .map_err(|e| bad(format!("not safetensors: {e}")))?;
+    if map.len() != vars.len() {
+        return Err(bad(format!(
+            "{} tensors, this model has {}",
+            map.len(),
+            vars.len()
+        )));
+    }
+    for (name, var) in &vars {
+        let t = map
+            .get(name)
+            .ok_or_else(|| bad(format!("no tensor {name}")))?;
+        if t.dims() != var.as_tensor().dims() || t.dtype() != var.as_tensor().dtype() {
+            return Err(bad(format!(
+                "tensor {name} is {:?} {:?}, this model's is {:?} {:?}",
+                t.dtype(),
+                t.dims(),
+                var.as_tensor().dtype(),
+                var.as_tensor().dims()
+            )));
+        }
+        check_finite(NonFiniteKind::Parameter, name, t)?;
+    }
+    for (name, var) in &vars {
+        var.set(&map[name])?;
+    }
+    Ok(())
+}
+
 /// Loads weights into a varmap whose variables were created by building the model from the
 /// sidecar's config.
 pub fn load_weights(dir: &Path, varmap: &mut VarMap) -> Result<(), NnError> {
@@ -135,6 +193,35 @@ mod tests {
         )
         .unwrap();
         (vm, net)
+    }
+
+    #[test]
+    fn weights_round_trip_through_bytes_and_other_shapes_are_refused() {
+        let (vm, _) = policy();
+        let bytes = weights_bytes(&vm).unwrap();
+        let (other, _) = policy();
+        load_weights_bytes(&bytes, &other, "test").unwrap();
+        for ((_, a), (_, b)) in sorted_vars(&vm).iter().zip(sorted_vars(&other).iter()) {
+            let (a, b) = (
+                a.as_tensor().flatten_all().unwrap(),
+                b.as_tensor().flatten_all().unwrap(),
+            );
+            assert_eq!(a.to_vec1::<f32>().unwrap(), b.to_vec1::<f32>().unwrap());
+        }
+        let small = VarMap::new();
+        let _ = PolicyNet::new(
+            &PolicyConfig {
+                backbone: crate::backbone::BackboneConfig { dim: 32 },
+                ..Default::default()
+            },
+            VarBuilder::from_varmap(&small, DType::F32, &Device::Cpu),
+        )
+        .unwrap();
+        let e = load_weights_bytes(&bytes, &small, "weights v3")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("weights v3") && e.contains("this model"), "{e}");
+        assert!(load_weights_bytes(&bytes[..bytes.len() / 2], &small, "cut").is_err());
     }
 
     fn out(net: &PolicyNet, b: &Batch) -> Vec<f32> {

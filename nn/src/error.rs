@@ -9,6 +9,8 @@ pub enum NnError {
     },
     #[error("{path}: invalid checkpoint sidecar: {message}")]
     Sidecar { path: String, message: String },
+    #[error("{what}: {message}")]
+    Weights { what: String, message: String },
     #[error("checkpoint {path} holds a {found} model, expected {expected}")]
     WrongKind {
         path: String,

@@ -10,7 +10,15 @@
 //! | `openvln/eval/{job}/lease` | `LeaseRequest` -> `LeaseReply` (`Granted(Assignment)`, `Renewed`, `Wait`, `Lost`, `Done`) | JSON | coordinator (queryable; `{job}` = run, split, level) | simulator workers ask `openvln/eval/*/lease`, renew on `{job}` |
 //! | `openvln/eval/{job}/submit` | `Submission` -> `SubmitReply` (`Accepted`, `Duplicate`, `Unknown`) | JSON | coordinator (queryable) | simulator workers |
 //! | `openvln/policy/act` | `ActRequest` (worker, episode, `EpisodeStart` on the first step, `Observation`) -> `ActReply` (action, log-prob, weights version, or error) | CBOR, camera buffers as byte strings | policy service (queryable; Rust or `examples/python_policy`) | simulator workers |
-//! | `openvln/policy/weights` | `WeightsAnnouncement` (version, checkpoint) | JSON | trainer (issue 10), tests, by hand | policy services |
+//! | `openvln/policy/weights` | `WeightsAnnouncement` (version, checkpoint path on a shared file system) | JSON | by hand, tests | policy services |
+//! | `openvln/policy/weights/update` | `WeightsUpdate` (run, version, architecture, action bounds, safetensors bytes) | CBOR | trainer (before each iteration) | policy services (reload, or refuse another architecture) |
+//! | `openvln/policy/sample` | `SampleRequest` (version, network inputs, instruction features) -> `SampleReply` (`Row`: mean, log-std, stop logit, critic; `Stale`) | CBOR | policy service (checkpoint policies) | simulator workers flying rollouts |
+//! | `openvln/value/features` | `FeaturesRequest` (observations of one instruction) -> `FeaturesReply` (frozen features, V) | CBOR | value service | simulator workers (V of a rollout's start), verifier |
+//! | `openvln/value/weights/update` | `WeightsUpdate` (the value head) | CBOR | trainer, tests | value services |
+//! | `openvln/verifier/reward` | `RewardRequest` (episode, position, state reached, V before, outcome) -> `RewardReply` (terms, weighted reward, V after) | CBOR | verifier (holds the expert references) | simulator workers flying rollouts |
+//! | `openvln/train/{job}/lease`, `openvln/train/{job}/submit` | as the eval lease and submit; the `Assignment` carries a `RolloutJob`, the hand-in is a `RolloutSubmission` (CBOR) | JSON / CBOR | trainer (one `{job}` per run and iteration) | simulator workers ask `openvln/*/*/lease` |
+//! | `openvln/train/{run}/curves` | `CurvePoint` (one row per iteration) | JSON | trainer | metrics service, recorder |
+//! | `openvln/metrics/curves/{run}` | `[CurvePoint]` (the run's curves so far) | JSON | metrics service | curl via REST, `openvln metrics get`, dashboards |
 //! | `openvln/poses/{worker}` | `LivePose` (about 10 Hz, dropped under congestion) | JSON | simulator workers | dashboards |
 //! | `openvln/privileged/{worker}` | `Privileged` (instance ids per view) | CBOR | reserved: training supervision, recorder, dashboard (issues 10, 11) | - |
 //! | `openvln/results/{run}/{worker}` | `AcceptedResult` (each episode exactly once) | JSON | coordinator | metrics service, recorder |
@@ -62,8 +70,45 @@ pub fn lease(run: &str) -> String {
     format!("{ROOT}/eval/{run}/lease")
 }
 
-/// Any running evaluation's work queue: what an idle worker asks.
-pub const LEASE_ANY: &str = "openvln/eval/*/lease";
+/// Any running evaluation's or training run's work queue: what an idle worker asks.
+pub const LEASE_ANY: &str = "openvln/*/*/lease";
+
+/// A training run's work queue for one iteration (`{job}` = run and iteration).
+pub fn train_lease(job: &str) -> String {
+    format!("{ROOT}/train/{job}/lease")
+}
+
+/// Where a worker hands in a rollout of a training job.
+pub fn train_submit(job: &str) -> String {
+    format!("{ROOT}/train/{job}/submit")
+}
+
+/// A training run's curves, one put per iteration.
+pub fn train_curves(run: &str) -> String {
+    format!("{ROOT}/train/{run}/curves")
+}
+
+pub const TRAIN_CURVES_ALL: &str = "openvln/train/*/curves";
+
+/// Policy weights as bytes (a [`crate::WeightsUpdate`]).
+pub const POLICY_WEIGHTS_UPDATE: &str = "openvln/policy/weights/update";
+
+/// The policy's distribution at one observation, for rollouts.
+pub const POLICY_SAMPLE: &str = "openvln/policy/sample";
+
+/// Frozen features and values.
+pub const VALUE_FEATURES: &str = "openvln/value/features";
+
+/// Value-head weights as bytes (a [`crate::WeightsUpdate`]).
+pub const VALUE_WEIGHTS_UPDATE: &str = "openvln/value/weights/update";
+
+/// A step's reward terms.
+pub const VERIFIER_REWARD: &str = "openvln/verifier/reward";
+
+/// The metrics service's curves of a run.
+pub fn metrics_curves(run: &str) -> String {
+    format!("{ROOT}/metrics/curves/{run}")
+}
 
 /// Where a worker hands in an episode result; the reply says whether it was accepted.
 pub fn submit(run: &str) -> String {
@@ -122,6 +167,15 @@ mod tests {
             metrics("run-1", "table"),
             POLICY_ACT.to_string(),
             POLICY_WEIGHTS.to_string(),
+            POLICY_WEIGHTS_UPDATE.to_string(),
+            POLICY_SAMPLE.to_string(),
+            VALUE_FEATURES.to_string(),
+            VALUE_WEIGHTS_UPDATE.to_string(),
+            VERIFIER_REWARD.to_string(),
+            train_lease("run-1-it3"),
+            train_submit("run-1-it3"),
+            train_curves("run-1"),
+            metrics_curves("run-1"),
         ] {
             assert!(k.starts_with("openvln/") && !k.contains('*'), "{k}");
         }

@@ -22,6 +22,7 @@ mod observation;
 mod pose;
 mod report;
 mod schema_export;
+mod training;
 mod wire;
 pub mod keys;
 
@@ -31,5 +32,6 @@ pub use observation::*;
 pub use pose::*;
 pub use report::error_chain;
 pub use schema_export::json_schemas;
+pub use training::*;
 pub use wire::*;
 pub use codec::{DecodeError, WireEncoding};

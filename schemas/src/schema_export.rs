@@ -34,6 +34,16 @@ pub fn json_schemas() -> Vec<(&'static str, Schema)> {
         ("weights_announcement", schema_for!(WeightsAnnouncement)),
         ("live_pose", schema_for!(LivePose)),
         ("service_status", schema_for!(ServiceStatus)),
+        ("rollout_job", schema_for!(RolloutJob)),
+        ("sample_request", schema_for!(SampleRequest)),
+        ("sample_reply", schema_for!(SampleReply)),
+        ("features_request", schema_for!(FeaturesRequest)),
+        ("features_reply", schema_for!(FeaturesReply)),
+        ("reward_request", schema_for!(RewardRequest)),
+        ("reward_reply", schema_for!(RewardReply)),
+        ("rollout_submission", schema_for!(RolloutSubmission)),
+        ("weights_update", schema_for!(WeightsUpdate)),
+        ("curve_point", schema_for!(CurvePoint)),
     ]
 }
 

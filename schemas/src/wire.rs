@@ -32,6 +32,27 @@ pub struct Assignment {
     pub seed: u64,
     /// The coordinator's simulator config as TOML, so every worker flies the same world.
     pub sim_config: String,
+    /// Set by a trainer: fly the episode as an RL rollout (hand in a `RolloutSubmission`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rollout: Option<Box<crate::RolloutJob>>,
+}
+
+impl Assignment {
+    /// Where the worker renews this lease (an evaluation's or a training run's queue).
+    pub fn lease_key(&self) -> String {
+        match self.rollout {
+            Some(_) => crate::keys::train_lease(&self.run),
+            None => crate::keys::lease(&self.run),
+        }
+    }
+
+    /// Where the worker hands in what it flew.
+    pub fn submit_key(&self) -> String {
+        match self.rollout {
+            Some(_) => crate::keys::train_submit(&self.run),
+            None => crate::keys::submit(&self.run),
+        }
+    }
 }
 
 /// The coordinator's answer to a [`LeaseRequest`].

@@ -277,3 +277,155 @@ pub fn venv() -> PathBuf {
     );
     PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
 }
+
+/// A small training benchmark: `n` training episodes over scenes 2 and 3 (`train.jsonl`) and a
+/// half of them as the partition RL trains on (`train_25pct.jsonl`), the rest for validation.
+pub fn training_dataset(dir: &Path, n: usize) -> PathBuf {
+    let plans = [SplitPlan {
+        split: Split::Train,
+        episodes: n,
+        scenes: vec![2, 3],
+        held_out_targets: false,
+    }];
+    let mut data = generate_plans(
+        &DatasetConfig::default(),
+        &SimConfig::default(),
+        &plans,
+        &|| (),
+    )
+    .unwrap();
+    let train = data.splits.remove(0).1;
+    let part = openvln_benchmark::partition::partition(&train, 0.5, 0).unwrap();
+    let out = dir.join("data");
+    write_dataset(
+        &out,
+        &[("train".into(), train), ("train_25pct".into(), part)],
+        DatasetSummary::default(),
+    )
+    .unwrap();
+    out
+}
+
+/// A training config small enough for a test: a few RL iterations of a few short rollouts.
+pub const TRAIN_CONFIG: &str = r#"
+[sft]
+epochs = 1
+batch_size = 32
+dagger_rounds = 0
+
+[value]
+epochs = 1
+
+[rl]
+iterations = 4
+episodes_per_iteration = 4
+max_steps = 6
+minibatch = 16
+update_epochs = 1
+eval_every = 4
+validation_episodes = 1
+checkpoint_every = 2
+exploration_log_std = -1.0
+seed = 3
+"#;
+
+/// `openvln train sft` and `train value` on `data` with [`TRAIN_CONFIG`]: (config, sft, value).
+pub fn sft_and_value(dir: &Path, data: &Path) -> (PathBuf, PathBuf, PathBuf) {
+    let config = dir.join("train.toml");
+    std::fs::write(&config, TRAIN_CONFIG).unwrap();
+    let (sft, value) = (dir.join("sft"), dir.join("value"));
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    run_ok(&[
+        "train",
+        "sft",
+        "--data",
+        &s(data),
+        "--config",
+        &s(&config),
+        "--out",
+        &s(&sft),
+    ]);
+    run_ok(&[
+        "train",
+        "value",
+        "--data",
+        &s(data),
+        "--config",
+        &s(&config),
+        "--policy",
+        &s(&sft),
+        "--out",
+        &s(&value),
+    ]);
+    (config, sft, value)
+}
+
+impl Stack {
+    /// Starts the training services against this stack's router: a value service on `value`
+    /// and a verifier reading `data` and `config` (the policy service comes with [`Stack::start`]).
+    pub fn start_training(&mut self, value: &Path, data: &Path, config: &Path) {
+        let logs = self.logs.clone();
+        let e = self.endpoint.clone();
+        let s = |p: &Path| p.to_str().unwrap().to_string();
+        self.procs.spawn(
+            "value",
+            &logs,
+            &[
+                "serve",
+                "value",
+                "--connect",
+                &e,
+                "--id",
+                "value-0",
+                "--value",
+                &s(value),
+            ],
+        );
+        self.procs.spawn(
+            "verifier",
+            &logs,
+            &[
+                "serve",
+                "verifier",
+                "--connect",
+                &e,
+                "--id",
+                "verifier-0",
+                "--data",
+                &s(data),
+                "--config",
+                &s(config),
+            ],
+        );
+    }
+
+    /// Every process's log, for a failure message.
+    pub fn logs(&self) -> String {
+        let mut logs = String::new();
+        for (name, _) in &self.procs.0 {
+            logs += &format!(
+                "\n--- {name} ---\n{}",
+                std::fs::read_to_string(self.logs.join(format!("{name}.log"))).unwrap_or_default()
+            );
+        }
+        logs
+    }
+}
+
+/// The status of service instance `service/id` on `bus`, if it answers.
+pub fn status_of(
+    bus: &openvln_bus::Bus,
+    service: &str,
+    id: &str,
+) -> Option<openvln_schemas::ServiceStatus> {
+    let replies = bus
+        .query_all(
+            &openvln_schemas::keys::status(service, id),
+            Some(Duration::from_secs(2)),
+        )
+        .ok()?;
+    replies
+        .into_iter()
+        .find_map(|r| r.payload.ok())
+        .and_then(|p| serde_json::from_slice(&p).ok())
+}

@@ -1,7 +1,8 @@
 //! The stack across hosts: a router, two simulator hosts, a policy host, a metrics host and the
-//! coordinator, each in a network namespace this test makes, linked to the router's by veth
-//! pairs. The evaluation completes and its results and metrics agree with the in-process run.
-//! Skipped, with a message, where namespaces cannot be made (not root, no `ip`).
+//! coordinator (and for training a value host, a verifier host and the trainer), each in a
+//! network namespace the test makes, linked to the router's by veth pairs. The evaluation and the
+//! RL run complete and agree with the in-process ones. Skipped, with a message, where namespaces
+//! cannot be made (not root, no `ip`).
 
 use std::process::Command;
 use std::time::Duration;
@@ -41,15 +42,15 @@ fn ip(args: &[&str]) -> Result<(), String> {
 const HOSTS: [&str; 5] = ["sim0", "sim1", "policy", "metrics", "coord"];
 
 /// Router namespace plus one per host; host `i` is 10.77.i.2 on a link to the router's 10.77.i.1.
-fn make_net(tag: &str) -> Result<Net, String> {
+fn make_net(tag: &str, hosts: &[&str]) -> Result<Net, String> {
     let router = format!("ovln{tag}r");
     let mut net = Net { names: vec![] };
-    for n in std::iter::once(router.clone()).chain(HOSTS.iter().map(|h| format!("ovln{tag}{h}"))) {
+    for n in std::iter::once(router.clone()).chain(hosts.iter().map(|h| format!("ovln{tag}{h}"))) {
         ip(&["netns", "add", &n])?;
         net.names.push(n.clone());
         ip(&["-n", &n, "link", "set", "lo", "up"])?;
     }
-    for (i, h) in HOSTS.iter().enumerate() {
+    for (i, h) in hosts.iter().enumerate() {
         let (ns, a, b) = (
             format!("ovln{tag}{h}"),
             format!("ov{tag}h{i}"),
@@ -93,8 +94,8 @@ fn in_ns(ns: &str, args: &[&str]) -> Command {
 
 #[test]
 fn the_stack_runs_across_network_namespaces() {
-    let tag = format!("{}", std::process::id() % 10_000);
-    let net = match make_net(&tag) {
+    let tag = format!("{}e", std::process::id() % 10_000);
+    let net = match make_net(&tag, &HOSTS) {
         Ok(n) => n,
         Err(e) => {
             eprintln!(
@@ -257,6 +258,145 @@ fn the_stack_runs_across_network_namespaces() {
             table == summary
         },
     );
+    drop(procs);
+    drop(net);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+const TRAIN_HOSTS: [&str; 7] = [
+    "sim0", "sim1", "policy", "metrics", "coord", "value", "verifier",
+];
+
+#[test]
+fn training_runs_across_network_namespaces() {
+    let tag = format!("{}t", std::process::id() % 10_000);
+    let net = match make_net(&tag, &TRAIN_HOSTS) {
+        Ok(n) => n,
+        Err(e) => {
+            eprintln!(
+                "SKIPPED training_runs_across_network_namespaces: cannot make network namespaces here ({e}); CI runs as root and can"
+            );
+            return;
+        }
+    };
+    let d = scratch("netns-train");
+    let data = training_dataset(&d, 16);
+    let (config, sft, value) = sft_and_value(&d, &data);
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    let (data, config, sft, value) = (s(&data), s(&config), s(&sft), s(&value));
+    let local = d.join("local");
+    let rl = |out: &std::path::Path| {
+        vec![
+            "train".to_string(),
+            "rl".into(),
+            "--data".into(),
+            data.clone(),
+            "--config".into(),
+            config.clone(),
+            "--policy".into(),
+            sft.clone(),
+            "--value".into(),
+            value.clone(),
+            "--out".into(),
+            s(out),
+        ]
+    };
+    run_ok(&rl(&local).iter().map(String::as_str).collect::<Vec<_>>());
+
+    let logs = d.join("logs");
+    std::fs::create_dir_all(&logs).unwrap();
+    let mut procs = Procs::default();
+    let router = format!("ovln{tag}r");
+    procs.spawn_cmd(
+        "router",
+        &logs,
+        &mut in_ns(
+            &router,
+            &["router", "--listen", "tcp/0.0.0.0:7447", "--rest-port", "0"],
+        ),
+    );
+    let endpoint = |h: &str| {
+        let i = TRAIN_HOSTS.iter().position(|x| *x == h).unwrap();
+        format!("tcp/10.77.{}.1:7447", i + 1)
+    };
+    let ns = |h: &str| format!("ovln{tag}{h}");
+    wait_for("the router from a host", Duration::from_secs(30), || {
+        Command::new("ip")
+            .args([
+                "netns",
+                "exec",
+                &ns("sim0"),
+                "bash",
+                "-c",
+                "exec 3<>/dev/tcp/10.77.1.1/7447",
+            ])
+            .status()
+            .is_ok_and(|s| s.success())
+    });
+    let policy = format!("checkpoint:{sft}");
+    let services: [(&str, Vec<&str>); 6] = [
+        ("sim0", vec!["serve", "simulator", "--id", "sim0"]),
+        ("sim1", vec!["serve", "simulator", "--id", "sim1"]),
+        (
+            "policy",
+            vec![
+                "serve", "policy", "--policy", &policy, "--data", &data, "--id", "policy-0",
+            ],
+        ),
+        ("metrics", vec!["serve", "metrics", "--id", "metrics-0"]),
+        (
+            "value",
+            vec!["serve", "value", "--value", &value, "--id", "value-0"],
+        ),
+        (
+            "verifier",
+            vec![
+                "serve",
+                "verifier",
+                "--data",
+                &data,
+                "--config",
+                &config,
+                "--id",
+                "verifier-0",
+            ],
+        ),
+    ];
+    for (host, args) in &services {
+        let e = endpoint(host);
+        let mut a = args.clone();
+        a.extend(["--connect", &e]);
+        procs.spawn_cmd(host, &logs, &mut in_ns(&ns(host), &a));
+    }
+    let dist = d.join("dist");
+    let mut args = rl(&dist);
+    args.extend([
+        "--connect".into(),
+        endpoint("coord"),
+        "--run".into(),
+        "netns".into(),
+    ]);
+    let out = in_ns(
+        &ns("coord"),
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+    )
+    .output()
+    .unwrap();
+    let log = |n: &str| std::fs::read_to_string(logs.join(format!("{n}.log"))).unwrap_or_default();
+    assert!(
+        out.status.success(),
+        "{}\n{}\n{}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        log("sim0"),
+        log("verifier"),
+        log("router")
+    );
+    for f in ["curves.csv", "model.safetensors", "optimizer.safetensors"] {
+        assert!(
+            std::fs::read(local.join(f)).unwrap() == std::fs::read(dist.join(f)).unwrap(),
+            "{f}: across namespaces vs in-process"
+        );
+    }
     drop(procs);
     drop(net);
     let _ = std::fs::remove_dir_all(&d);

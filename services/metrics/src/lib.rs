@@ -3,7 +3,10 @@
 //! rows `openvln eval` writes) and live counters (episodes done, episodes/s, steps/s per worker).
 //! It answers `openvln/metrics/**` with JSON:
 //! - `openvln/metrics/{run}/table`: the table rows of the run;
-//! - `openvln/metrics/{run}/counters`: [`RunCounters`].
+//! - `openvln/metrics/{run}/counters`: [`RunCounters`];
+//! - `openvln/metrics/curves/{run}`: a training run's curves so far (`[CurvePoint]`, one per
+//!   iteration, from the trainer's puts on `openvln/train/{run}/curves`; a resumed trainer's
+//!   repeated iterations replace the earlier ones).
 
 pub mod cli;
 
@@ -14,7 +17,9 @@ use std::time::Instant;
 use anyhow::Result;
 use openvln_benchmark::report::TableRow;
 use openvln_bus::{Bus, Presence, Served};
-use openvln_schemas::{AcceptedResult, AssistanceLevel, EpisodeResult, Split, WireEncoding, keys};
+use openvln_schemas::{
+    AcceptedResult, AssistanceLevel, CurvePoint, EpisodeResult, Split, WireEncoding, keys,
+};
 use serde::Serialize;
 
 pub const SERVICE: &str = "metrics";
@@ -56,9 +61,22 @@ struct Run {
 #[derive(Default)]
 pub struct Tables {
     runs: BTreeMap<String, Run>,
+    curves: BTreeMap<String, BTreeMap<u64, CurvePoint>>,
 }
 
 impl Tables {
+    pub fn add_curve(&mut self, p: CurvePoint) {
+        self.curves
+            .entry(p.run.clone())
+            .or_default()
+            .insert(p.iteration, p);
+    }
+
+    /// The curves of every training run, by run, in iteration order.
+    pub fn curves(&self) -> impl Iterator<Item = (&String, Vec<&CurvePoint>)> {
+        self.curves.iter().map(|(r, c)| (r, c.values().collect()))
+    }
+
     pub fn add(&mut self, a: AcceptedResult, now: Instant) {
         let run = self.runs.entry(a.run.clone()).or_default();
         let group = (a.method.clone(), a.split, a.result.level);
@@ -151,6 +169,7 @@ impl Tables {
 pub struct MetricsService {
     pub tables: Arc<Mutex<Tables>>,
     _results: Served,
+    _curves: Served,
     _queries: Served,
     _presence: Presence,
 }
@@ -171,6 +190,17 @@ impl MetricsService {
                 },
             )?
         };
+        let curves = {
+            let (tables, counters) = (tables.clone(), presence.counters.clone());
+            bus.subscribe(
+                keys::TRAIN_CURVES_ALL,
+                WireEncoding::Json,
+                move |_key, p: CurvePoint| {
+                    counters.add("curve_points", 1);
+                    tables.lock().expect("tables lock").add_curve(p);
+                },
+            )?
+        };
         let queries = {
             let tables = tables.clone();
             bus.serve_json(keys::METRICS_ALL, move |_asked| {
@@ -184,12 +214,16 @@ impl MetricsService {
                         out.push((Some(keys::metrics(&run, "counters")), json(&c)));
                     }
                 }
+                for (run, points) in t.curves() {
+                    out.push((Some(keys::metrics_curves(run)), json(&points)));
+                }
                 out
             })?
         };
         Ok(Self {
             tables,
             _results: results,
+            _curves: curves,
             _queries: queries,
             _presence: presence,
         })

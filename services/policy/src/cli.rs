@@ -11,7 +11,11 @@ use openvln_learning::policy_spec::{PolicyInputs, PolicySpec, make_factory};
 use openvln_schemas::EpisodeSpec;
 use openvln_world::config::SimConfig;
 
-use crate::{PolicyService, PolicyServiceConfig, Reloader};
+use openvln_learning::samples::action_scale;
+use openvln_nn::default_device;
+use openvln_nn::policy::PolicyModel;
+
+use crate::{PolicyService, PolicyServiceConfig, Reloader, Sampler};
 
 #[derive(Debug, Clone, clap::Parser)]
 #[command(
@@ -129,6 +133,18 @@ impl Args {
         Ok((factory, reload))
     }
 
+    /// A checkpoint policy's network for rollouts (`openvln/policy/sample`); None for built-ins.
+    pub fn sampler(&self) -> Result<Option<Sampler>> {
+        let spec: PolicySpec = self.policy.parse().map_err(anyhow::Error::msg)?;
+        let PolicySpec::Checkpoint(dir) = spec else {
+            return Ok(None);
+        };
+        let sim = SimConfig::load(self.sim_config.as_deref())?;
+        let (model, _) = PolicyModel::load(&dir, &default_device())
+            .with_context(|| format!("loading {}", dir.display()))?;
+        Ok(Some(Sampler::new(model, action_scale(&sim.episode))))
+    }
+
     pub fn id(&self) -> String {
         self.id
             .clone()
@@ -140,8 +156,17 @@ impl Args {
 pub fn run(args: &Args, shutdown: &Shutdown) -> Result<()> {
     let config = args.service_config()?;
     let (factory, reload) = args.factory()?;
+    let sampler = args.sampler()?;
     let bus = Bus::open(&args.bus.config()?)?;
-    let service = PolicyService::start(&bus, &args.id(), &args.policy, factory, reload, config)?;
+    let service = PolicyService::start_sampling(
+        &bus,
+        &args.id(),
+        &args.policy,
+        factory,
+        reload,
+        config,
+        sampler,
+    )?;
     tracing::info!(
         "policy service {} serving {} on openvln/policy/act",
         args.id(),

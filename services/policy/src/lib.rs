@@ -6,6 +6,13 @@
 //! an answer, only when it is given. A put on `openvln/policy/weights` with a newer version loads
 //! that checkpoint; episodes that start afterwards fly the new weights and every reply names the
 //! version that chose it.
+//!
+//! For RL rollouts a checkpoint policy also answers `openvln/policy/sample` with its distribution
+//! and critic at one observation's network inputs (the worker samples with its episode's RNG), for
+//! the weights version the rollout names. A trainer's `WeightsUpdate` on
+//! `openvln/policy/weights/update` replaces those weights unless their architecture or action
+//! bounds differ from this service's: then the old weights keep serving and the status says why
+//! (`detail.weights`).
 
 pub mod cli;
 
@@ -19,7 +26,14 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use openvln_benchmark::policy::{Policy, PolicyFactory};
 use openvln_bus::{Bus, Counters, Pending, Presence, Served, Shutdown};
-use openvln_schemas::{ActReply, ActRequest, WeightsAnnouncement, WireEncoding, keys};
+use openvln_learning::learned::policy_row;
+use openvln_learning::wire::{instruction_from_wire, obs_from_wire, row_to_wire};
+use openvln_nn::action::ActionScale;
+use openvln_nn::policy::PolicyModel;
+use openvln_schemas::{
+    ActReply, ActRequest, SampleReply, SampleRequest, WeightsAnnouncement, WeightsUpdate,
+    WireEncoding, keys,
+};
 use rayon::prelude::*;
 
 pub const SERVICE: &str = "policy";
@@ -83,8 +97,70 @@ struct Slot {
     used: u64,
 }
 
+/// The network a checkpoint policy samples rollouts from, with the action bounds it flies in.
+pub struct Sampler {
+    pub model: PolicyModel,
+    pub scale: ActionScale,
+    /// The (run, version) of the weights, ("", 0) for the checkpoint loaded at start.
+    run: String,
+    version: u64,
+}
+
+impl Sampler {
+    pub fn new(model: PolicyModel, scale: ActionScale) -> Self {
+        Self {
+            model,
+            scale,
+            run: String::new(),
+            version: 0,
+        }
+    }
+
+    fn answer(&self, req: &SampleRequest) -> Result<SampleReply, String> {
+        if req.version != self.version {
+            return Ok(SampleReply::Stale {
+                version: self.version,
+            });
+        }
+        let obs = obs_from_wire(&req.obs)?;
+        let ins = instruction_from_wire(&req.instruction)?;
+        let (row, critic) = policy_row(&self.model, &obs, &ins).map_err(|e| e.to_string())?;
+        Ok(row_to_wire(self.version, &row, critic))
+    }
+
+    /// Loads `w` unless it is of another architecture or other action bounds.
+    fn update(&mut self, w: &WeightsUpdate) -> Result<(), String> {
+        let ours = serde_json::to_value(self.model.config).expect("configs serialise");
+        if w.architecture != ours {
+            return Err(format!(
+                "architecture {} differs from this service's {ours}",
+                w.architecture
+            ));
+        }
+        let scale = serde_json::to_value(self.scale).expect("scales serialise");
+        if w.action_scale.as_ref() != Some(&scale) {
+            return Err(format!(
+                "action bounds {} differ from this service's {scale}",
+                w.action_scale
+                    .as_ref()
+                    .map_or("(none)".to_string(), |s| s.to_string())
+            ));
+        }
+        openvln_nn::checkpoint::load_weights_bytes(
+            &w.safetensors,
+            &self.model.varmap,
+            &format!("policy weights {} of run {}", w.version, w.run),
+        )
+        .map_err(|e| e.to_string())?;
+        self.run = w.run.clone();
+        self.version = w.version;
+        Ok(())
+    }
+}
+
 struct Batcher {
     factory: Box<dyn PolicyFactory>,
+    sampler: Option<Sampler>,
     reload: Option<Reloader>,
     version: u64,
     slots: HashMap<String, Slot>,
@@ -223,15 +299,65 @@ impl Batcher {
     }
 }
 
+impl Batcher {
+    fn sample(&self, req: SampleRequest, pending: Pending) {
+        self.counters.add("samples", 1);
+        let answer = match &self.sampler {
+            Some(s) => s.answer(&req),
+            None => Err("this policy service serves a built-in policy: rollouts need a checkpoint policy (--policy checkpoint:DIR)".into()),
+        };
+        pending.reply(answer);
+    }
+
+    fn update(&mut self, w: WeightsUpdate, presence: &Presence) {
+        let Some(sampler) = &mut self.sampler else {
+            self.counters.add("weights_rejected", 1);
+            presence.set_detail(
+                "weights",
+                format!(
+                    "refused version {} of run {}: a built-in policy has no weights",
+                    w.version, w.run
+                ),
+            );
+            return;
+        };
+        if sampler.run == w.run && sampler.version == w.version {
+            return;
+        }
+        match sampler.update(&w) {
+            Ok(()) => {
+                self.counters.add("updates", 1);
+                presence.set_detail("weights", format!("version {} of run {}", w.version, w.run));
+                tracing::info!("policy weights version {} of run {}", w.version, w.run);
+            }
+            Err(why) => {
+                self.counters.add("weights_rejected", 1);
+                presence.set_detail(
+                    "weights",
+                    format!(
+                        "refused version {} of run {}: {why}; still serving version {} of run {:?}",
+                        w.version, w.run, sampler.version, sampler.run
+                    ),
+                );
+                tracing::error!("policy weights version {} refused: {why}", w.version);
+            }
+        }
+    }
+}
+
 enum Input {
     Act(Box<(ActRequest, Pending)>),
+    Sample(Box<(SampleRequest, Pending)>),
     Weights(WeightsAnnouncement),
+    Update(Box<WeightsUpdate>),
 }
 
 /// A running policy service; dropping it (or [`PolicyService::stop`]) withdraws it.
 pub struct PolicyService {
     _act: Served,
     _weights: Served,
+    _sample: Served,
+    _update: Served,
     stop: Shutdown,
     thread: Option<JoinHandle<()>>,
     pub counters: Arc<Counters>,
@@ -246,6 +372,19 @@ impl PolicyService {
         factory: Box<dyn PolicyFactory>,
         reload: Option<Reloader>,
         config: PolicyServiceConfig,
+    ) -> Result<Self> {
+        Self::start_sampling(bus, id, name, factory, reload, config, None)
+    }
+
+    /// As [`PolicyService::start`], also answering `openvln/policy/sample` from `sampler`.
+    pub fn start_sampling(
+        bus: &Bus,
+        id: &str,
+        name: &str,
+        factory: Box<dyn PolicyFactory>,
+        reload: Option<Reloader>,
+        config: PolicyServiceConfig,
+        sampler: Option<Sampler>,
     ) -> Result<Self> {
         config.validate().map_err(anyhow::Error::msg)?;
         openvln_schemas::check_name("policy service id", id).map_err(anyhow::Error::msg)?;
@@ -266,6 +405,27 @@ impl PolicyService {
                 },
             )?
         };
+        let sample = {
+            let tx = tx.clone();
+            bus.serve_deferred(
+                keys::POLICY_SAMPLE,
+                WireEncoding::Cbor,
+                WireEncoding::Cbor,
+                move |req: SampleRequest, pending| {
+                    let _ = tx.send(Input::Sample(Box::new((req, pending))));
+                },
+            )?
+        };
+        let update = {
+            let tx = tx.clone();
+            bus.subscribe(
+                keys::POLICY_WEIGHTS_UPDATE,
+                WireEncoding::Cbor,
+                move |_key, w: WeightsUpdate| {
+                    let _ = tx.send(Input::Update(Box::new(w)));
+                },
+            )?
+        };
         let weights = bus.subscribe(
             keys::POLICY_WEIGHTS,
             WireEncoding::Json,
@@ -274,8 +434,12 @@ impl PolicyService {
             },
         )?;
         let stop = Shutdown::new();
+        if sampler.is_some() {
+            presence.set_detail("weights", "version 0 (the checkpoint loaded at start)");
+        }
         let batcher = Batcher {
             factory,
+            sampler,
             reload,
             version: 0,
             slots: HashMap::new(),
@@ -292,6 +456,8 @@ impl PolicyService {
         Ok(Self {
             _act: act,
             _weights: weights,
+            _sample: sample,
+            _update: update,
             stop,
             thread: Some(thread),
             counters,
@@ -334,6 +500,15 @@ fn run_batcher(mut b: Batcher, rx: Receiver<Input>, presence: Presence, stop: &S
                 b.reload(w, &presence);
                 continue;
             }
+            Input::Update(w) => {
+                b.update(*w, &presence);
+                continue;
+            }
+            Input::Sample(s) => {
+                let (req, pending) = *s;
+                b.sample(req, pending);
+                continue;
+            }
             Input::Act(b) => *b,
         };
         let mut batch = vec![(req, reply)];
@@ -343,9 +518,10 @@ fn run_batcher(mut b: Batcher, rx: Receiver<Input>, presence: Presence, stop: &S
             let next = rx.recv_timeout(left).map_err(|_| ());
             match next {
                 Ok(Input::Act(b)) => batch.push(*b),
-                // Weights wait until this batch is answered, so a batch is one version.
-                Ok(w @ Input::Weights(_)) => {
-                    pending = Some(w);
+                // Weights (and rollout samples, answered one by one) wait until this batch is
+                // answered, so a batch is one version.
+                Ok(other) => {
+                    pending = Some(other);
                     break;
                 }
                 Err(()) => break,
@@ -354,8 +530,16 @@ fn run_batcher(mut b: Batcher, rx: Receiver<Input>, presence: Presence, stop: &S
         b.answer(batch);
     }
     // Requests still queued get an answer rather than a timeout.
-    while let Ok(Input::Act(b)) = rx.try_recv() {
-        b.1.reply::<ActReply>(Err("the policy service is shutting down".into()));
+    while let Ok(input) = rx.try_recv() {
+        match input {
+            Input::Act(b) => {
+                b.1.reply::<ActReply>(Err("the policy service is shutting down".into()))
+            }
+            Input::Sample(b) => {
+                b.1.reply::<SampleReply>(Err("the policy service is shutting down".into()))
+            }
+            _ => {}
+        }
     }
     drop(presence);
 }

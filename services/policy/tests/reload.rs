@@ -209,3 +209,145 @@ fn newer_weights_are_loaded_and_named_in_replies() {
     server.close();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A trainer's weights (bytes) replace the sampler's unless their architecture or action bounds
+/// differ; a refused update keeps the old weights serving, named in the status.
+#[test]
+fn weight_updates_of_another_architecture_or_bounds_are_refused() {
+    use openvln_learning::wire::{instruction_to_wire, obs_to_wire};
+    use openvln_nn::features::{EpisodeContext, observation_features};
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let server = Bus::open(&BusConfig::peer(vec![endpoint.clone()], vec![])).unwrap();
+    let client = Bus::open(&BusConfig::peer(
+        vec!["tcp/127.0.0.1:0".into()],
+        vec![endpoint],
+    ))
+    .unwrap();
+    let scale = action_scale(&SimConfig::default().episode);
+    let bank = Arc::new(InstructionBank::hashed(&[TEXT]));
+    let device = openvln_nn::default_device();
+    let model = PolicyModel::new(Default::default(), 0, &device).unwrap();
+    let factory = LearnedFactory::from_model("a", model.duplicate().unwrap(), bank.clone(), scale);
+    let service = PolicyService::start_sampling(
+        &server,
+        "p",
+        "checkpoint:a",
+        Box::new(factory),
+        None,
+        PolicyServiceConfig::default(),
+        Some(openvln_policy::Sampler::new(model, scale)),
+    )
+    .unwrap();
+    until("the policy service", || {
+        client
+            .query_all(&keys::status("policy", "p"), Some(Duration::from_secs(1)))
+            .is_ok_and(|r| !r.is_empty())
+    });
+    let obs = observation_features(
+        &observation(),
+        &EpisodeContext {
+            start: Pose::default(),
+            previous: [0.0; 4],
+        },
+    )
+    .unwrap();
+    let sample = |version: u64| -> SampleReply {
+        client
+            .query(
+                keys::POLICY_SAMPLE,
+                &SampleRequest {
+                    version,
+                    obs: obs_to_wire(&obs),
+                    instruction: instruction_to_wire(&bank.get(TEXT).unwrap()),
+                },
+                WireEncoding::Cbor,
+                WireEncoding::Cbor,
+            )
+            .unwrap()
+    };
+    let SampleReply::Row { mean: before, .. } = sample(0) else {
+        panic!("version 0 answers")
+    };
+    assert_eq!(sample(1), SampleReply::Stale { version: 0 });
+    let update =
+        |version: u64, m: &PolicyModel, scale: &openvln_nn::action::ActionScale| WeightsUpdate {
+            run: "r".into(),
+            version,
+            architecture: serde_json::to_value(m.config).unwrap(),
+            action_scale: Some(serde_json::to_value(scale).unwrap()),
+            safetensors: openvln_nn::checkpoint::weights_bytes(&m.varmap).unwrap(),
+        };
+    let weights = |s: &ServiceStatus| s.detail.get("weights").cloned().unwrap_or_default();
+    // Another architecture.
+    let small = PolicyModel::new(
+        openvln_nn::policy::PolicyConfig {
+            backbone: openvln_nn::backbone::BackboneConfig { dim: 32 },
+            ..Default::default()
+        },
+        1,
+        &device,
+    )
+    .unwrap();
+    client
+        .put(
+            keys::POLICY_WEIGHTS_UPDATE,
+            &update(1, &small, &scale),
+            WireEncoding::Cbor,
+        )
+        .unwrap();
+    until("the refusal", || {
+        weights(&status(&client)).starts_with("refused version 1")
+    });
+    assert!(
+        weights(&status(&client)).contains("architecture"),
+        "{}",
+        weights(&status(&client))
+    );
+    // Other action bounds.
+    let other = PolicyModel::new(Default::default(), 2, &device).unwrap();
+    let wide = openvln_nn::action::ActionScale {
+        horizontal_m: scale.horizontal_m * 2.0,
+        ..scale
+    };
+    client
+        .put(
+            keys::POLICY_WEIGHTS_UPDATE,
+            &update(2, &other, &wide),
+            WireEncoding::Cbor,
+        )
+        .unwrap();
+    until("the second refusal", || {
+        weights(&status(&client)).starts_with("refused version 2")
+    });
+    assert!(weights(&status(&client)).contains("action bounds"));
+    assert_eq!(status(&client).counters.get("weights_rejected"), Some(&2));
+    // Still version 0, the same answer.
+    let SampleReply::Row { mean, version, .. } = sample(0) else {
+        panic!("still serving")
+    };
+    assert_eq!((version, &mean), (0, &before));
+    // Good weights load and change the answer.
+    client
+        .put(
+            keys::POLICY_WEIGHTS_UPDATE,
+            &update(3, &other, &scale),
+            WireEncoding::Cbor,
+        )
+        .unwrap();
+    until("version 3", || {
+        weights(&status(&client)) == "version 3 of run r"
+    });
+    let SampleReply::Row { mean, version, .. } = sample(3) else {
+        panic!("version 3 answers")
+    };
+    assert_eq!(version, 3);
+    assert_ne!(mean, before);
+    service.stop();
+    client.close();
+    server.close();
+}

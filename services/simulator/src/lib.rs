@@ -1,7 +1,10 @@
-//! The simulator service: pulls episodes from whichever evaluation runs (leases, see
-//! `openvln_benchmark::leases`), flies each with the benchmark's one episode loop on the world
-//! library, asks the policy service for every action, publishes live poses, and hands in the
-//! result. Everything but the keys lives in the libraries.
+//! The simulator service: pulls episodes from whichever evaluation or training run is going
+//! (leases, see `openvln_coordinator`), flies each with the one episode loop of the world
+//! library, publishes live poses, and hands in the result. An evaluation episode asks the policy
+//! service for every action (`openvln/policy/act`); a training rollout flies the learning
+//! library's rollout pilot with a [`RemoteBrain`]: the policy's distribution from the policy
+//! service (sampled here with the episode's RNG), V of the start from the value service, and each
+//! step's reward from the verifier. Everything but the keys lives in the libraries.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -11,9 +14,22 @@ use anyhow::{Context, Result};
 use openvln_benchmark::eval::run_episode;
 use openvln_benchmark::policy::{Policy, PolicyError};
 use openvln_bus::{Bus, BusError, Counters, Presence, Shutdown};
+use openvln_learning::LearnError;
+use openvln_learning::rollout::{Brain, rollout_episode};
+use openvln_learning::samples::action_scale;
+use openvln_learning::verifier::{Scored, StepInput};
+use openvln_learning::wire::{
+    instruction_from_wire, obs_to_wire, rollout_to_wire, row_from_wire, terms_from_wire,
+};
+use openvln_nn::distribution::DistRow;
+use openvln_nn::features::{InstructionFeatures, ObsFeatures};
 use openvln_schemas::{
     ActReply, Action, Assignment, EpisodeStart, LeaseReply, LeaseRequest, LivePose, Observation,
     Submission, SubmitReply, WireEncoding, keys,
+};
+use openvln_schemas::{
+    FeaturesReply, FeaturesRequest, InstructionInputs, RewardReply, RewardRequest, RolloutJob,
+    SampleReply, SampleRequest,
 };
 use openvln_world::config::SimConfig;
 use openvln_world::env::Env;
@@ -120,6 +136,107 @@ impl Policy for RemotePolicy<'_> {
 
     fn log_prob(&self) -> Option<f64> {
         self.log_prob
+    }
+}
+
+/// How long a rollout waits for the policy service to hold the weights version it flies.
+const STALE_WAIT: Duration = Duration::from_secs(60);
+
+/// A rollout's questions, asked of the policy, value and verifier services.
+pub struct RemoteBrain<'a> {
+    bus: &'a Bus,
+    version: u64,
+    instruction: InstructionInputs,
+    lost: &'a AtomicBool,
+}
+
+impl RemoteBrain<'_> {
+    /// One query of a rollout (refused once the lease is lost: the episode goes elsewhere).
+    fn ask<Req: Serialize, Rep: serde::de::DeserializeOwned>(
+        &self,
+        key: &str,
+        req: &Req,
+    ) -> Result<Rep, String> {
+        if self.lost.load(Ordering::SeqCst) {
+            return Err("the lease was lost".into());
+        }
+        self.bus
+            .query(key, req, WireEncoding::Cbor, WireEncoding::Cbor)
+            .map_err(|e| e.to_string())
+    }
+}
+
+impl Brain for RemoteBrain<'_> {
+    fn policy(
+        &mut self,
+        obs: &ObsFeatures,
+        _ins: &InstructionFeatures,
+    ) -> Result<(DistRow, f32), LearnError> {
+        let req = SampleRequest {
+            version: self.version,
+            obs: obs_to_wire(obs),
+            instruction: self.instruction.clone(),
+        };
+        let since = Instant::now();
+        loop {
+            let reply: SampleReply = self
+                .ask(keys::POLICY_SAMPLE, &req)
+                .map_err(LearnError::Data)?;
+            match row_from_wire(&reply).map_err(LearnError::Data)? {
+                Some((_, row, critic)) => return Ok((row, critic)),
+                // The trainer's new weights are on their way to the policy service.
+                None if since.elapsed() < STALE_WAIT => {
+                    std::thread::sleep(Duration::from_millis(20))
+                }
+                None => {
+                    return Err(LearnError::Data(format!(
+                        "the policy service did not load weights version {} within {} s ({reply:?})",
+                        self.version,
+                        STALE_WAIT.as_secs()
+                    )));
+                }
+            }
+        }
+    }
+
+    fn value(&mut self, obs: &ObsFeatures, _ins: &InstructionFeatures) -> Result<f64, LearnError> {
+        let reply: FeaturesReply = self
+            .ask(
+                keys::VALUE_FEATURES,
+                &FeaturesRequest {
+                    observations: vec![obs_to_wire(obs)],
+                    instruction: self.instruction.clone(),
+                },
+            )
+            .map_err(LearnError::Data)?;
+        reply
+            .values
+            .first()
+            .map(|v| *v as f64)
+            .ok_or_else(|| LearnError::Data("the value service answered no value".into()))
+    }
+
+    fn reward(&mut self, step: &StepInput) -> Result<Scored, LearnError> {
+        let reply: RewardReply = self
+            .ask(
+                keys::VERIFIER_REWARD,
+                &RewardRequest {
+                    episode_id: step.episode.to_string(),
+                    position: step.position,
+                    next: obs_to_wire(step.next),
+                    instruction: self.instruction.clone(),
+                    value_before: step.value_before,
+                    terminal: step.terminal,
+                    success: step.success,
+                    collided: step.collided,
+                },
+            )
+            .map_err(LearnError::Data)?;
+        Ok(Scored {
+            terms: terms_from_wire(&reply.terms),
+            reward: reply.reward,
+            value_next: reply.value_next,
+        })
     }
 }
 
@@ -232,17 +349,21 @@ impl Worker {
         let finished = Arc::new(AtomicBool::new(false));
         let renewer = {
             let (bus, lost, finished) = (self.bus.clone(), lost.clone(), finished.clone());
-            let (run, worker, lease) = (a.run.clone(), self.id.clone(), a.lease);
+            let (key, worker, lease) = (a.lease_key(), self.id.clone(), a.lease);
             let every = Duration::from_millis((a.lease_ms / 3).max(10));
             std::thread::spawn(move || {
-                renew_until(&bus, &run, &worker, lease, every, &finished, &lost)
+                renew_until(&bus, &key, &worker, lease, every, &finished, &lost)
             })
         };
         let (bus, id) = (self.bus.clone(), self.id.clone());
         let every =
             (self.config.pose_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / self.config.pose_hz));
-        let outcome = (|| -> Result<_> {
+        let rollout = a.rollout.clone();
+        let outcome = (|| -> Result<Option<(Vec<u8>, WireEncoding, u64)>> {
             let env = self.env_for(&a.sim_config)?;
+            if let Some(job) = rollout {
+                return fly_rollout(env, &bus, &id, &a, &job, &lost);
+            }
             let mut policy = RemotePolicy {
                 bus: &bus,
                 worker: &id,
@@ -254,29 +375,36 @@ impl Worker {
                 poses: PoseThrottle { every, last: None },
             };
             let result = run_episode(env, &mut policy, &a.episode, a.level, a.seed)?;
-            Ok((result, policy.transport))
+            if let Some(why) = policy.transport {
+                tracing::warn!("episode {} handed back: {why}", a.episode.id);
+                return Ok(None);
+            }
+            let steps = result.steps as u64;
+            let submission = Submission {
+                worker: id.clone(),
+                lease: a.lease,
+                result,
+            };
+            Ok(Some((
+                openvln_schemas::codec::encode(&submission, WireEncoding::Json),
+                WireEncoding::Json,
+                steps,
+            )))
         })();
         finished.store(true, Ordering::SeqCst);
         let _ = renewer.join();
-        let (result, transport) = outcome?;
-        if let Some(why) = transport {
+        let Some((payload, encoding, steps)) = outcome? else {
             self.presence.counters.add("handed_back", 1);
-            tracing::warn!("episode {} handed back: {why}", a.episode.id);
             return Ok(());
-        }
-        let steps = result.steps as u64;
-        let submission = Submission {
-            worker: self.id.clone(),
-            lease: a.lease,
-            result,
         };
+        let submit = a.submit_key();
         // The coordinator may be briefly unreachable: try a few times, then let the lease expire
         // (the episode is flown again elsewhere; nothing is counted twice).
         for attempt in 0..5 {
-            match self.bus.query::<_, SubmitReply>(
-                &keys::submit(&a.run),
-                &submission,
-                WireEncoding::Json,
+            match self.bus.query_encoded::<SubmitReply>(
+                &submit,
+                payload.clone(),
+                encoding,
                 WireEncoding::Json,
             ) {
                 Ok(reply) => {
@@ -302,9 +430,56 @@ impl Worker {
     }
 }
 
+/// Flies a training rollout; the encoded `RolloutSubmission` (None: handed back, the services
+/// could not be reached or the lease was lost).
+fn fly_rollout(
+    env: &mut Env,
+    bus: &Bus,
+    worker: &str,
+    a: &Assignment,
+    job: &RolloutJob,
+    lost: &AtomicBool,
+) -> Result<Option<(Vec<u8>, WireEncoding, u64)>> {
+    let instruction = Arc::new(
+        instruction_from_wire(&job.instruction)
+            .map_err(|e| anyhow::anyhow!("the assignment's instruction: {e}"))?,
+    );
+    let mut brain = RemoteBrain {
+        bus,
+        version: job.version,
+        instruction: job.instruction.clone(),
+        lost,
+    };
+    let scale = action_scale(&env.config().episode);
+    match rollout_episode(
+        env,
+        &mut brain,
+        scale,
+        &a.episode,
+        instruction,
+        a.level,
+        job.max_steps as usize,
+        a.seed,
+    ) {
+        Ok(rollout) => {
+            let steps = rollout.steps.len() as u64;
+            let sub = rollout_to_wire(worker, a.lease, job.version, &rollout);
+            Ok(Some((
+                openvln_schemas::codec::encode(&sub, WireEncoding::Cbor),
+                WireEncoding::Cbor,
+                steps,
+            )))
+        }
+        Err(e) => {
+            tracing::warn!("rollout of {} handed back: {e}", a.episode.id);
+            Ok(None)
+        }
+    }
+}
+
 fn renew_until(
     bus: &Bus,
-    run: &str,
+    key: &str,
     worker: &str,
     lease: u64,
     every: Duration,
@@ -322,12 +497,7 @@ fn renew_until(
             continue;
         }
         last = Instant::now();
-        match bus.query::<_, LeaseReply>(
-            &keys::lease(run),
-            &renew,
-            WireEncoding::Json,
-            WireEncoding::Json,
-        ) {
+        match bus.query::<_, LeaseReply>(key, &renew, WireEncoding::Json, WireEncoding::Json) {
             Ok(LeaseReply::Renewed { .. }) => {}
             Ok(LeaseReply::Lost | LeaseReply::Done) => {
                 lost.store(true, Ordering::SeqCst);

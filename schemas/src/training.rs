@@ -1,0 +1,180 @@
+//! Messages of training through services (see [`crate::keys`]): a rollout lease, the policy's
+//! distribution, frozen features and values, a step's reward terms, a flown rollout, weights and
+//! curves. Network inputs travel as the bytes and floats the networks read (a step's inputs are
+//! 20 KB), never as camera frames; every float is carried bit for bit (CBOR byte strings), so a
+//! rollout through services is the same as one in-process.
+
+use std::collections::BTreeMap;
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use crate::EpisodeResult;
+use crate::codec::f32_bytes;
+
+/// One observation as network inputs: pooled patch bytes and the state vector.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ObsInputs {
+    #[serde(with = "serde_bytes")]
+    #[schemars(with = "Vec<u8>")]
+    pub patches: Vec<u8>,
+    #[serde(with = "f32_bytes")]
+    #[schemars(with = "Vec<u8>")]
+    pub state: Vec<f32>,
+}
+
+/// An instruction's frozen MiniLM features: token vectors (flattened, each as long as
+/// `sentence`) and the sentence vector.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct InstructionInputs {
+    #[serde(with = "f32_bytes")]
+    #[schemars(with = "Vec<u8>")]
+    pub tokens: Vec<f32>,
+    #[serde(with = "f32_bytes")]
+    #[schemars(with = "Vec<u8>")]
+    pub sentence: Vec<f32>,
+}
+
+/// What a training lease adds to an [`crate::Assignment`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RolloutJob {
+    /// The policy weights version to fly (the policy service must answer with it).
+    pub version: u64,
+    /// Decisions after which the rollout is cut (and bootstrapped).
+    pub max_steps: u32,
+    pub instruction: InstructionInputs,
+}
+
+/// A worker asks the policy service for the policy's distribution at one observation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SampleRequest {
+    /// The weights version the rollout flies; another version is refused with `Stale`.
+    pub version: u64,
+    pub obs: ObsInputs,
+    pub instruction: InstructionInputs,
+}
+
+/// The policy's distribution (the worker samples from it with its episode's RNG) and critic.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum SampleReply {
+    Row {
+        version: u64,
+        mean: Vec<f32>,
+        log_std: Vec<f32>,
+        stop_logit: f32,
+        critic: f32,
+    },
+    /// The service holds weights `version`, not the asked one (new weights are on their way):
+    /// ask again shortly.
+    Stale { version: u64 },
+}
+
+/// Frozen-encoder features and values of observations of one instruction (one forward pass).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct FeaturesRequest {
+    pub observations: Vec<ObsInputs>,
+    pub instruction: InstructionInputs,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct FeaturesReply {
+    /// The value head's weights version.
+    pub version: u64,
+    /// Width of one feature row.
+    pub dim: u32,
+    /// Row-major `[observations, dim]`.
+    #[serde(with = "f32_bytes")]
+    #[schemars(with = "Vec<u8>")]
+    pub features: Vec<f32>,
+    #[serde(with = "f32_bytes")]
+    #[schemars(with = "Vec<u8>")]
+    pub values: Vec<f32>,
+}
+
+/// One step for the verifier to score.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RewardRequest {
+    pub episode_id: String,
+    /// Where the UAV was when it chose the step.
+    pub position: [f64; 3],
+    /// Network inputs of the state reached.
+    pub next: ObsInputs,
+    pub instruction: InstructionInputs,
+    /// V of the state the step left.
+    pub value_before: f64,
+    pub terminal: bool,
+    pub success: bool,
+    pub collided: bool,
+}
+
+/// The unweighted reward terms of one step.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct RewardTermsWire {
+    pub verifier: f64,
+    pub value: f64,
+    pub success: f64,
+    pub collision: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RewardReply {
+    pub terms: RewardTermsWire,
+    /// The terms weighted as the verifier's config says.
+    pub reward: f64,
+    /// V of the state reached.
+    pub value_next: f64,
+}
+
+/// One step of a flown rollout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RolloutStepWire {
+    pub obs: ObsInputs,
+    /// The sampled waypoint (normalised).
+    pub u: Vec<f32>,
+    pub stop: bool,
+    pub log_prob: f32,
+    pub critic: f32,
+    pub terms: RewardTermsWire,
+    pub reward: f64,
+    pub terminal: bool,
+}
+
+/// A worker hands in the rollout of its training lease.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RolloutSubmission {
+    pub worker: String,
+    pub lease: u64,
+    /// The weights version that flew it.
+    pub version: u64,
+    pub steps: Vec<RolloutStepWire>,
+    /// The critic's estimate after the last step when the rollout was cut (0 if terminal).
+    pub bootstrap: f32,
+    pub result: EpisodeResult,
+}
+
+/// New weights, carried whole: safetensors bytes of a model of `architecture`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct WeightsUpdate {
+    /// The training run that published them.
+    pub run: String,
+    /// The iteration they fly (a service loads any (run, version) it does not hold).
+    pub version: u64,
+    /// The model's architecture config (the checkpoint sidecar's `config`); a service serving
+    /// another architecture refuses the update and keeps its weights.
+    pub architecture: serde_json::Value,
+    /// The action bounds the policy was trained for (policy weights only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action_scale: Option<serde_json::Value>,
+    #[serde(with = "serde_bytes")]
+    #[schemars(with = "Vec<u8>")]
+    pub safetensors: Vec<u8>,
+}
+
+/// One row of a run's training curves (iteration 0: before training).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct CurvePoint {
+    pub run: String,
+    pub iteration: u64,
+    pub values: BTreeMap<String, f64>,
+}

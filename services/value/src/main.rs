@@ -1,0 +1,9 @@
+//! `openvln-value`: the value service in its own process (the same as `openvln serve value`).
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    openvln_value::cli::main(openvln_value::cli::Args::parse())
+}

@@ -1,0 +1,234 @@
+//! The reward verifier service: answers `openvln/verifier/reward` with the reward terms of one
+//! rollout step, weighted as the training config's `[rl.rewards]` says.
+//!
+//! It holds the expert references (positions and frozen features of every expert step of the
+//! training episodes): it flies the expert trajectories itself on the world library and asks the
+//! value service for their frozen features, so nothing is shared through memory with the trainer
+//! or the value service. For each step it asks the value service for the features and V of the
+//! state reached and scores them with `openvln_learning::verifier::score`, the function the
+//! in-process run uses.
+
+pub mod cli;
+
+use std::sync::mpsc::{Receiver, channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use anyhow::Result;
+use openvln_bus::{Bus, Counters, Pending, Presence, Served, Shutdown};
+use openvln_learning::LearnError;
+use openvln_learning::samples::Trajectory;
+use openvln_learning::verifier::{
+    ExpertReferences, RewardConfig, StepInput, expert_references_with, score,
+};
+use openvln_learning::wire::{
+    instruction_from_wire, instruction_to_wire, obs_from_wire, obs_to_wire, terms_to_wire,
+};
+use openvln_schemas::{
+    FeaturesReply, FeaturesRequest, InstructionInputs, ObsInputs, RewardReply, RewardRequest,
+    WireEncoding, keys,
+};
+
+pub const SERVICE: &str = "verifier";
+
+/// Frozen features (`[n, dim]`) and values of `observations`, from the value service.
+pub fn value_features(
+    bus: &Bus,
+    observations: Vec<ObsInputs>,
+    instruction: InstructionInputs,
+) -> Result<(Vec<Vec<f32>>, Vec<f32>), String> {
+    let n = observations.len();
+    let reply: FeaturesReply = bus
+        .query(
+            keys::VALUE_FEATURES,
+            &FeaturesRequest {
+                observations,
+                instruction,
+            },
+            WireEncoding::Cbor,
+            WireEncoding::Cbor,
+        )
+        .map_err(|e| e.to_string())?;
+    let dim = reply.dim as usize;
+    if dim == 0 || reply.features.len() != n * dim || reply.values.len() != n {
+        return Err(format!(
+            "the value service answered {} feature values of width {dim} and {} values for {n} observations",
+            reply.features.len(),
+            reply.values.len()
+        ));
+    }
+    Ok((
+        reply.features.chunks(dim).map(|c| c.to_vec()).collect(),
+        reply.values,
+    ))
+}
+
+/// The expert references of `trajectories`, their features from the value service (in the
+/// chunks of 64 steps the in-process encoder uses, so the features are the same bits).
+// The learning library's error type, as its `expert_references_with` asks of the closure.
+#[allow(clippy::result_large_err)]
+pub fn expert_references_of(
+    bus: &Bus,
+    trajectories: &[Trajectory],
+) -> Result<ExpertReferences, LearnError> {
+    expert_references_with(trajectories, |t| {
+        let mut rows = Vec::with_capacity(t.steps.len());
+        for chunk in t.steps.chunks(64) {
+            let obs = chunk.iter().map(|s| obs_to_wire(&s.obs)).collect();
+            let (f, _) = value_features(bus, obs, instruction_to_wire(&t.instruction))
+                .map_err(|e| LearnError::Data(format!("expert {}: {e}", t.spec.id)))?;
+            rows.extend(f);
+        }
+        Ok(rows)
+    })
+}
+
+/// What the verifier scores with.
+pub struct Verifier {
+    pub experts: ExpertReferences,
+    pub rewards: RewardConfig,
+    /// The RL discount (of the value-progress term).
+    pub gamma: f64,
+}
+
+impl Verifier {
+    /// Scores one step, asking `bus`'s value service for the state reached.
+    pub fn reward(&self, bus: &Bus, req: RewardRequest) -> Result<RewardReply, String> {
+        let next = obs_from_wire(&req.next)?;
+        let instruction = instruction_from_wire(&req.instruction)?;
+        if !req.position.iter().all(|v| v.is_finite()) || !req.value_before.is_finite() {
+            return Err("a reward request with a non-finite position or value".into());
+        }
+        let (f, v) = value_features(bus, vec![req.next], req.instruction)?;
+        let step = StepInput {
+            episode: &req.episode_id,
+            position: req.position,
+            next: &next,
+            instruction: &instruction,
+            value_before: req.value_before,
+            terminal: req.terminal,
+            success: req.success,
+            collided: req.collided,
+        };
+        let s = score(
+            &self.experts,
+            &self.rewards,
+            self.gamma,
+            &step,
+            &f[0],
+            v[0] as f64,
+        )
+        .map_err(|e| e.to_string())?;
+        Ok(RewardReply {
+            terms: terms_to_wire(&s.terms),
+            reward: s.reward,
+            value_next: s.value_next,
+        })
+    }
+}
+
+/// A running verifier; dropping it withdraws it.
+pub struct VerifierService {
+    _reward: Served,
+    stop: Shutdown,
+    threads: Vec<JoinHandle<()>>,
+    pub counters: Arc<Counters>,
+}
+
+type Job = (RewardRequest, Pending);
+
+impl VerifierService {
+    /// Answers on `bus` with `threads` scorers (each waits on the value service in turn).
+    pub fn start(bus: &Bus, id: &str, verifier: Verifier, threads: usize) -> Result<Self> {
+        openvln_schemas::check_name("verifier id", id).map_err(anyhow::Error::msg)?;
+        let presence = Arc::new(Presence::start(
+            bus,
+            SERVICE,
+            id,
+            env!("CARGO_PKG_VERSION"),
+        )?);
+        presence.set_detail("episodes", verifier.experts.episodes.len().to_string());
+        presence.set_detail("r_level", verifier.rewards.r_level.to_string());
+        let counters = presence.counters.clone();
+        let (tx, rx) = channel::<Job>();
+        // The handler only queues: answering asks the value service, which must not happen on
+        // Zenoh's callback thread.
+        let reward = bus.serve_deferred(
+            keys::VERIFIER_REWARD,
+            WireEncoding::Cbor,
+            WireEncoding::Cbor,
+            move |req: RewardRequest, pending| {
+                let _ = tx.send((req, pending));
+            },
+        )?;
+        let (rx, verifier, stop) = (
+            Arc::new(Mutex::new(rx)),
+            Arc::new(verifier),
+            Shutdown::new(),
+        );
+        let threads = (0..threads.max(1))
+            .map(|k| {
+                let (rx, verifier, stop, bus, counters, presence) = (
+                    rx.clone(),
+                    verifier.clone(),
+                    stop.clone(),
+                    bus.clone(),
+                    counters.clone(),
+                    presence.clone(),
+                );
+                std::thread::Builder::new()
+                    .name(format!("verifier-{k}"))
+                    .spawn(move || {
+                        score_until(&rx, &verifier, &bus, &counters, &stop);
+                        drop(presence);
+                    })
+            })
+            .collect::<std::io::Result<Vec<_>>>()?;
+        Ok(Self {
+            _reward: reward,
+            stop,
+            threads,
+            counters,
+        })
+    }
+
+    pub fn stop(mut self) {
+        self.halt();
+    }
+
+    fn halt(&mut self) {
+        self.stop.request();
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for VerifierService {
+    fn drop(&mut self) {
+        self.halt();
+    }
+}
+
+fn score_until(
+    rx: &Mutex<Receiver<Job>>,
+    verifier: &Verifier,
+    bus: &Bus,
+    counters: &Counters,
+    stop: &Shutdown,
+) {
+    while !stop.requested() {
+        let job = rx
+            .lock()
+            .expect("verifier queue")
+            .recv_timeout(Duration::from_millis(50));
+        let Ok((req, pending)) = job else { continue };
+        let answer = verifier.reward(bus, req);
+        counters.add(if answer.is_ok() { "steps" } else { "refused" }, 1);
+        if let Err(e) = &answer {
+            tracing::warn!("reward request refused: {e}");
+        }
+        pending.reply(answer);
+    }
+}

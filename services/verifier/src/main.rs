@@ -1,0 +1,9 @@
+//! `openvln-verifier`: the verifier service in its own process (the same as `openvln serve verifier`).
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    openvln_verifier::cli::main(openvln_verifier::cli::Args::parse())
+}

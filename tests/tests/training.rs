@@ -1,0 +1,288 @@
+//! RL fine-tuning in-process, through `openvln up train rl`, and through a router with separate
+//! simulator, policy, value, verifier and metrics processes gives the same checkpoint and curves,
+//! bit for bit; so does a distributed run that loses a simulator worker mid-iteration, gains one
+//! mid-run and whose trainer is SIGKILLed between two checkpoints and started again.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use openvln_e2e::*;
+
+/// What must be the same bits in two runs.
+const SAME: [&str; 4] = [
+    "curves.csv",
+    "model.safetensors",
+    "optimizer.safetensors",
+    "model.json",
+];
+
+fn assert_same(expected: &Path, got: &Path, what: &str) {
+    for f in SAME {
+        let (a, b) = (
+            std::fs::read(expected.join(f)).unwrap(),
+            std::fs::read(got.join(f))
+                .unwrap_or_else(|e| panic!("{what}: {}: {e}", got.join(f).display())),
+        );
+        assert!(a == b, "{what}: {f} differs from the in-process run's");
+    }
+}
+
+fn s(p: &Path) -> String {
+    p.to_str().unwrap().to_string()
+}
+
+struct Setup {
+    dir: PathBuf,
+    data: PathBuf,
+    config: PathBuf,
+    sft: PathBuf,
+    value: PathBuf,
+    local: PathBuf,
+}
+
+fn setup(name: &str) -> Setup {
+    let dir = scratch(name);
+    let data = training_dataset(&dir, 16);
+    let (config, sft, value) = sft_and_value(&dir, &data);
+    let local = dir.join("local");
+    run_ok(&[
+        "train",
+        "rl",
+        "--data",
+        &s(&data),
+        "--config",
+        &s(&config),
+        "--policy",
+        &s(&sft),
+        "--value",
+        &s(&value),
+        "--out",
+        &s(&local),
+    ]);
+    // The comparisons below are not vacuous: RL flew rollouts and moved the weights.
+    let curves = std::fs::read_to_string(local.join("curves.csv")).unwrap();
+    assert_eq!(curves.lines().count(), 1 + 1 + 4, "{curves}");
+    assert!(
+        std::fs::read(local.join("model.safetensors")).unwrap()
+            != std::fs::read(sft.join("model.safetensors")).unwrap(),
+        "RL left the SFT weights as they were"
+    );
+    Setup {
+        dir,
+        data,
+        config,
+        sft,
+        value,
+        local,
+    }
+}
+
+impl Setup {
+    fn rl_args(&self, out: &Path) -> Vec<String> {
+        [
+            "--data",
+            &s(&self.data),
+            "--config",
+            &s(&self.config),
+            "--policy",
+            &s(&self.sft),
+            "--value",
+            &s(&self.value),
+            "--out",
+            &s(out),
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect()
+    }
+
+    fn stack(&self, logs: &str, workers: usize) -> Stack {
+        let logs = self.dir.join(logs);
+        std::fs::create_dir_all(&logs).unwrap();
+        let policy = format!("checkpoint:{}", s(&self.sft));
+        let mut stack = Stack::start(
+            &logs,
+            workers,
+            &["--policy", &policy, "--data", &s(&self.data)],
+        );
+        stack.start_training(&self.value, &self.data, &self.config);
+        stack
+    }
+}
+
+#[test]
+fn in_process_embedded_and_distributed_training_agree() {
+    let t = setup("train-equivalence");
+    let up = t.dir.join("up");
+    let mut args = vec!["up".to_string(), "train".into(), "rl".into()];
+    args.extend(t.rl_args(&up));
+    args.extend(["--workers".into(), "2".into()]);
+    run_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_same(&t.local, &up, "openvln up train rl");
+
+    let stack = t.stack("logs", 2);
+    let dist = t.dir.join("dist");
+    let mut args = vec!["train".to_string(), "rl".into()];
+    args.extend(t.rl_args(&dist));
+    args.extend([
+        "--connect".into(),
+        stack.endpoint.clone(),
+        "--run".into(),
+        "dist".into(),
+    ]);
+    let out = openvln().args(&args).output().expect("runs openvln");
+    assert!(
+        out.status.success(),
+        "train rl --connect failed: {}{}",
+        String::from_utf8_lossy(&out.stderr),
+        stack.logs()
+    );
+    assert_same(&t.local, &dist, "train rl --connect");
+
+    // The curves are on the metrics service, one point per row of curves.csv.
+    let url = format!(
+        "http://127.0.0.1:{}/openvln/metrics/curves/dist",
+        stack.rest_port
+    );
+    let rows = std::fs::read_to_string(t.local.join("curves.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    let mut points = serde_json::Value::Null;
+    wait_for("the curves over REST", Duration::from_secs(20), || {
+        let out = std::process::Command::new("curl")
+            .args(["-sf", &url])
+            .output()
+            .expect("curl (installed by scripts/test)");
+        points = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+        points[0]["value"]
+            .as_array()
+            .is_some_and(|p| p.len() == rows)
+    });
+    let last = &points[0]["value"][rows - 1];
+    assert_eq!(last["iteration"], 4, "{last}");
+    for k in [
+        "reward",
+        "kl",
+        "clip_fraction",
+        "entropy",
+        "value_loss",
+        "val_sr",
+        "steps_per_second",
+    ] {
+        assert!(last["values"][k].is_number(), "{k} missing from {last}");
+    }
+    let _ = std::fs::remove_dir_all(&t.dir);
+}
+
+#[test]
+fn training_survives_a_lost_worker_a_new_worker_and_a_killed_trainer() {
+    let t = setup("train-faults");
+    let mut stack = t.stack("logs", 2);
+    let bus = client(&stack.endpoint);
+    let out = t.dir.join("dist");
+    let trainer_args = |resume: bool| {
+        let mut a = vec!["train".to_string(), "rl".into()];
+        a.extend(t.rl_args(&out));
+        a.extend([
+            "--connect".into(),
+            stack.endpoint.clone(),
+            "--run".into(),
+            "faults".into(),
+            "--lease-ms".into(),
+            "3000".into(),
+        ]);
+        if resume {
+            a.push("--resume".into());
+        }
+        a
+    };
+    let logs = t.dir.join("logs");
+    stack.procs.spawn(
+        "trainer",
+        &logs,
+        &trainer_args(false)
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+
+    // Mid-iteration 1 (a rollout is in and others are flying), sim-0 dies.
+    let accepted = |bus: &openvln_bus::Bus| {
+        status_of(bus, "trainer", "faults")
+            .and_then(|s| s.counters.get("episodes").copied())
+            .unwrap_or(0)
+    };
+    wait_for("the first rollout", Duration::from_secs(300), || {
+        accepted(&bus) >= 1
+    });
+    stack.procs.kill("sim-0");
+    // A worker that joins is given work within a lease period.
+    let e = stack.endpoint.clone();
+    stack.procs.spawn(
+        "sim-2",
+        &logs,
+        &["serve", "simulator", "--connect", &e, "--id", "sim-2"],
+    );
+    let joined = std::time::Instant::now();
+    wait_for("sim-2's first rollout", Duration::from_secs(300), || {
+        status_of(&bus, "simulator", "sim-2")
+            .is_some_and(|s| s.counters.get("episodes").copied().unwrap_or(0) >= 1)
+    });
+    eprintln!(
+        "sim-2 handed in its first rollout {:.1} s after it started",
+        joined.elapsed().as_secs_f64()
+    );
+
+    // Between the checkpoints of iterations 2 and 4, the trainer dies.
+    let latest = out.join("checkpoints/LATEST");
+    wait_for(
+        "the checkpoint of iteration 2",
+        Duration::from_secs(300),
+        || std::fs::read_to_string(&latest).is_ok_and(|l| l.trim() == "it-000002"),
+    );
+    let reclaimed = status_of(&bus, "trainer", "faults")
+        .and_then(|s| s.counters.get("reclaimed").copied())
+        .unwrap_or(0);
+    stack.procs.kill("trainer");
+    assert!(
+        !out.join("model.safetensors").exists(),
+        "the run was not finished"
+    );
+    let mut resumed = openvln();
+    resumed.args(trainer_args(true));
+    let done = resumed.output().expect("runs openvln");
+    assert!(
+        done.status.success(),
+        "the resumed trainer failed: {}{}",
+        String::from_utf8_lossy(&done.stderr),
+        stack.logs()
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["resumed_from"], 2, "{summary}");
+    assert_same(
+        &t.local,
+        &out,
+        "a run with a lost worker and a restarted trainer",
+    );
+    let local: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(t.local.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        summary["env_steps"], local["env_steps"],
+        "the run's step count"
+    );
+    eprintln!("leases reclaimed from the killed worker: {reclaimed}");
+    if std::env::var_os("OPENVLN_KEEP").is_some() {
+        eprintln!("{}", stack.logs());
+    }
+    assert!(
+        reclaimed >= 1,
+        "sim-0 died holding no lease?{}",
+        stack.logs()
+    );
+    bus.close();
+    let _ = std::fs::remove_dir_all(&t.dir);
+}
