@@ -20,9 +20,17 @@ pub enum BenchCommand {
         #[arg(long)]
         json: Option<std::path::PathBuf>,
     },
-    /// Decision steps/s in-process vs through Zenoh (1, 2, 4 simulator processes), policy service
-    /// latency and throughput with batching, bytes per observation on the wire.
+    /// Evaluation: decision steps/s in-process vs through Zenoh (1, 2, 4 simulator processes),
+    /// policy service latency and throughput with batching, bytes per observation on the wire.
+    /// Training: RL rollout steps/s in-process vs through the services, weight broadcast times,
+    /// each service's latency per step.
     Bus {
+        /// `eval`, `training` or `all`.
+        #[arg(long, default_value = "all", value_parser = ["eval", "training", "all"])]
+        part: String,
+        /// Rollouts of the training part (scripted episodes on scene 0).
+        #[arg(long, default_value_t = 16)]
+        rollouts: usize,
         /// Episodes of the evaluation (two scenes).
         #[arg(long, default_value_t = 24)]
         episodes: usize,
@@ -58,6 +66,8 @@ pub fn run(command: BenchCommand) -> Result<()> {
             Ok(())
         }
         BenchCommand::Bus {
+            part,
+            rollouts,
             episodes,
             workers,
             requests,
@@ -65,12 +75,22 @@ pub fn run(command: BenchCommand) -> Result<()> {
         } => {
             let bar = indicatif::ProgressBar::new_spinner();
             bar.enable_steady_tick(std::time::Duration::from_millis(200));
-            let options = crate::bus_bench::BusBenchOptions {
-                episodes,
-                workers,
-                requests,
-            };
-            let rows = crate::bus_bench::run(&options, |what| bar.set_message(what.to_string()))?;
+            let mut rows = Vec::new();
+            if part != "training" {
+                let options = crate::bus_bench::BusBenchOptions {
+                    episodes,
+                    workers: workers.clone(),
+                    requests,
+                };
+                rows.extend(crate::bus_bench::run(&options, |what| {
+                    bar.set_message(what.to_string())
+                })?);
+            }
+            if part != "eval" {
+                rows.extend(crate::train_bench::run(rollouts, &workers, |what| {
+                    bar.set_message(what.to_string())
+                })?);
+            }
             bar.finish_and_clear();
             println!("{}", markdown(&rows));
             if let Some(path) = json {

@@ -29,7 +29,44 @@ pub struct BusBenchOptions {
 }
 
 /// Simulator processes, killed on drop.
-struct Workers(Vec<Child>);
+pub struct Workers(Vec<Child>);
+
+/// Starts `k` `openvln serve simulator` processes against `endpoint` and waits until `bus` sees
+/// them alive.
+pub fn spawn_workers(exe: &std::path::Path, endpoint: &str, k: u32, bus: &Bus) -> Result<Workers> {
+    let workers = Workers(
+        (0..k)
+            .map(|i| {
+                Command::new(exe)
+                    .args([
+                        "serve",
+                        "simulator",
+                        "--connect",
+                        endpoint,
+                        "--id",
+                        &format!("bench-sim-{i}"),
+                    ])
+                    .env("RUST_LOG", "warn")
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .context("starting a simulator process")
+            })
+            .collect::<Result<_>>()?,
+    );
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while bus
+        .alive(&keys::alive_all("simulator"), Duration::from_secs(1))?
+        .len()
+        < k as usize
+    {
+        anyhow::ensure!(
+            Instant::now() < deadline,
+            "the simulator processes did not come up"
+        );
+    }
+    Ok(workers)
+}
 
 impl Drop for Workers {
     fn drop(&mut self) {
@@ -114,37 +151,7 @@ pub fn run(o: &BusBenchOptions, progress: impl Fn(&str)) -> Result<Vec<BenchRow>
         progress(&format!(
             "evaluation through Zenoh, {k} simulator process(es)"
         ));
-        let workers = Workers(
-            (0..k)
-                .map(|i| {
-                    Command::new(&exe)
-                        .args([
-                            "serve",
-                            "simulator",
-                            "--connect",
-                            &endpoint,
-                            "--id",
-                            &format!("bench-sim-{i}"),
-                        ])
-                        .env("RUST_LOG", "warn")
-                        .stdout(Stdio::null())
-                        .stderr(Stdio::null())
-                        .spawn()
-                        .context("starting a simulator process")
-                })
-                .collect::<Result<_>>()?,
-        );
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while coordinator
-            .alive(&keys::alive_all("simulator"), Duration::from_secs(1))?
-            .len()
-            < k as usize
-        {
-            anyhow::ensure!(
-                Instant::now() < deadline,
-                "the simulator processes did not come up"
-            );
-        }
+        let workers = spawn_workers(&exe, &endpoint, k, &coordinator)?;
         let c = Coordination {
             run: format!("bench-{k}"),
             method: "bench".into(),

@@ -10,6 +10,7 @@ mod report;
 mod sim;
 mod stack;
 mod train;
+mod train_bench;
 
 use anyhow::Result;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};

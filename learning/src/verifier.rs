@@ -138,6 +138,7 @@ pub struct ExpertReference {
 }
 
 /// The verifier's view of the expert data: a reference per episode, and the mean expert feature.
+#[derive(Debug, Clone)]
 pub struct ExpertReferences {
     pub episodes: HashMap<String, ExpertReference>,
     /// Mean frozen feature over all expert steps. The encoder's features share a large common

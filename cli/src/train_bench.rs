@@ -1,0 +1,374 @@
+//! `openvln bench bus --part training`: what the services cost RL. Rollout steps/s of the same
+//! iteration in-process and through our router with 1, 2 and 4 simulator processes (the
+//! policy, value and verifier services in the bench process), the time to get new weights onto
+//! the policy and value services, and each service's latency per step.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use openvln_benchmark::policy::{Builtin, BuiltinFactory};
+use openvln_bus::{Bus, BusConfig};
+use openvln_learning::instructions::InstructionBank;
+use openvln_learning::pipeline::{Collector, LocalCollector, RolloutBatch, RunData};
+use openvln_learning::ppo::RlConfig;
+use openvln_learning::rollout::Rollout;
+use openvln_learning::samples::{action_scale, collect};
+use openvln_learning::synthetic::scripted_specs;
+use openvln_learning::value::ValueModel;
+use openvln_learning::verifier::{ExpertReferences, expert_references};
+use openvln_learning::wire::{instruction_to_wire, obs_to_wire};
+use openvln_nn::policy::PolicyModel;
+use openvln_schemas::{
+    AssistanceLevel, FeaturesReply, FeaturesRequest, RewardReply, RewardRequest, SampleReply,
+    SampleRequest, ServiceStatus, WeightsUpdate, WireEncoding, codec, keys,
+};
+use openvln_trainer::{RemoteCollector, TrainerOptions};
+use openvln_world::bench::BenchRow;
+use openvln_world::config::SimConfig;
+
+use crate::bus_bench::{Workers, spawn_workers};
+
+fn steps(r: &[Rollout]) -> usize {
+    r.iter().map(|r| r.steps.len()).sum()
+}
+
+fn median_ms(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2] * 1e3
+}
+
+/// The same models as the learn bench's RL part: an untrained (seeded) policy, pi_ref and value
+/// head, and expert references of scripted flights on scene 0.
+struct Setup {
+    data: RunData,
+    policy: PolicyModel,
+    reference: PolicyModel,
+    value: ValueModel,
+    experts: ExpertReferences,
+    config: RlConfig,
+}
+
+fn setup(episodes: usize) -> Result<Setup> {
+    let sim = SimConfig::default();
+    let specs = scripted_specs(&sim, episodes)?;
+    let texts: Vec<&str> = specs.iter().map(|e| e.instruction.as_str()).collect();
+    let bank = Arc::new(InstructionBank::hashed(&texts));
+    let device = openvln_nn::default_device();
+    let policy = PolicyModel::new(Default::default(), 0, &device)?;
+    let reference = policy.duplicate()?;
+    let trajs = collect(&sim, &specs, &bank, AssistanceLevel::L1, None, 0, &|| {})?;
+    let experts = expert_references(&reference, &trajs)?;
+    let value = ValueModel::new(Default::default(), std::path::PathBuf::new(), 0, &device)?;
+    Ok(Setup {
+        data: RunData {
+            sim,
+            train: specs,
+            validation: Vec::new(),
+            bank,
+        },
+        policy,
+        reference,
+        value,
+        experts,
+        config: RlConfig {
+            max_steps: 30,
+            ..RlConfig::default()
+        },
+    })
+}
+
+pub fn run(episodes: usize, workers: &[u32], progress: impl Fn(&str)) -> Result<Vec<BenchRow>> {
+    progress("expert flights for the verifier");
+    let s = setup(episodes)?;
+    let cores = rayon::current_num_threads();
+    let mut rows = Vec::new();
+    let batch = RolloutBatch {
+        iteration: 1,
+        episodes: &s.data.train,
+        level: AssistanceLevel::L1,
+        max_steps: s.config.max_steps,
+        seed: 0,
+    };
+
+    progress("in-process rollouts");
+    let mut local = LocalCollector {
+        data: &s.data,
+        reference: &s.reference,
+        value: &s.value,
+        experts: &s.experts,
+        config: &s.config,
+    };
+    let t = Instant::now();
+    let expected = local.collect(&s.policy, &batch)?;
+    let local_rate = steps(&expected) as f64 / t.elapsed().as_secs_f64();
+    let sim_s: f64 = expected.iter().map(|r| r.timing.simulation).sum();
+    rows.push(BenchRow {
+        what: "RL rollout steps/s, in-process".into(),
+        threads: cores,
+        value: local_rate,
+        unit: "steps/s",
+    });
+    rows.push(BenchRow {
+        what: "simulation per rollout step, in-process (planning, physics, cameras)".into(),
+        threads: 1,
+        value: 1e3 * sim_s / steps(&expected) as f64,
+        unit: "ms",
+    });
+
+    progress("starting the router and the policy, value and verifier services");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let router = openvln_router::start(openvln_router::RouterOptions {
+        listen: vec![endpoint.clone()],
+        rest_port: None,
+    })?;
+    let client = || Bus::open(&BusConfig::default().client_of(&endpoint));
+    let buses: Vec<Bus> = (0..4).map(|_| client()).collect::<Result<_, _>>()?;
+    let scale = action_scale(&s.data.sim.episode);
+    let policy = openvln_policy::PolicyService::start_sampling(
+        &buses[0],
+        "bench-policy",
+        "checkpoint:bench",
+        Box::new(BuiltinFactory::new(
+            Builtin::Random,
+            s.data.sim.episode.clone(),
+            &[],
+        )),
+        None,
+        Default::default(),
+        Some(openvln_policy::Sampler::new(s.policy.duplicate()?, scale)),
+    )?;
+    let value = openvln_value::ValueService::start(
+        &buses[1],
+        "bench-value",
+        s.reference.duplicate()?,
+        ValueModel::new(
+            Default::default(),
+            std::path::PathBuf::new(),
+            0,
+            &openvln_nn::default_device(),
+        )?,
+        Default::default(),
+    )?;
+    let verifier = openvln_verifier::VerifierService::start(
+        &buses[2],
+        "bench-verifier",
+        openvln_verifier::Verifier {
+            experts: s.experts.clone(),
+            rewards: s.config.rewards,
+            gamma: s.config.gamma,
+        },
+        4,
+    )?;
+    let trainer = &buses[3];
+    let exe = std::env::current_exe()?;
+    let mut version = 0;
+    let mut broadcast = Vec::new();
+    for &k in workers {
+        progress(&format!(
+            "rollouts through Zenoh, {k} simulator process(es)"
+        ));
+        let procs: Workers = spawn_workers(&exe, &endpoint, k, trainer)?;
+        let mut remote = RemoteCollector::new(
+            trainer,
+            TrainerOptions {
+                run: format!("bench-{k}"),
+                lease: Duration::from_secs(30),
+                idle_timeout: Duration::from_secs(60),
+                weights_timeout: Duration::from_secs(60),
+            },
+            &s.data,
+        )?;
+        version += 1;
+        remote.publish(version, &s.policy)?;
+        broadcast.extend(remote.broadcast_seconds.iter().copied());
+        let t = Instant::now();
+        let got = remote.collect(
+            &s.policy,
+            &RolloutBatch {
+                iteration: version as usize,
+                ..batch
+            },
+        )?;
+        let rate = steps(&got) as f64 / t.elapsed().as_secs_f64();
+        anyhow::ensure!(
+            got.iter()
+                .zip(&expected)
+                .all(|(a, b)| a.steps.len() == b.steps.len()
+                    && a.steps
+                        .iter()
+                        .zip(&b.steps)
+                        .all(|(x, y)| x.reward == y.reward
+                            && x.sample == y.sample
+                            && x.log_prob == y.log_prob)),
+            "the rollouts through Zenoh differ from the in-process ones"
+        );
+        rows.push(BenchRow {
+            what: format!("RL rollout steps/s, Zenoh, {k} simulator process(es)"),
+            threads: k as usize,
+            value: rate,
+            unit: "steps/s",
+        });
+        rows.push(BenchRow {
+            what: format!("Zenoh / in-process, {k} simulator process(es)"),
+            threads: k as usize,
+            value: rate / local_rate,
+            unit: "ratio",
+        });
+        drop(procs);
+    }
+    rows.push(BenchRow {
+        what: "policy weights broadcast (put until every policy service holds them), mean".into(),
+        threads: 1,
+        value: 1e3 * broadcast.iter().sum::<f64>() / broadcast.len().max(1) as f64,
+        unit: "ms",
+    });
+
+    progress("value weights broadcast");
+    let mut value_times = Vec::new();
+    let head = openvln_nn::checkpoint::weights_bytes(&s.value.varmap)?;
+    for v in 1..=5u64 {
+        let update = WeightsUpdate {
+            run: "bench".into(),
+            version: v,
+            architecture: serde_json::to_value(s.value.config)?,
+            action_scale: None,
+            safetensors: head.clone(),
+        };
+        let t = Instant::now();
+        trainer.put(keys::VALUE_WEIGHTS_UPDATE, &update, WireEncoding::Cbor)?;
+        let want = format!("version {v} of run bench");
+        loop {
+            let held = trainer
+                .query_all(
+                    &keys::status("value", "bench-value"),
+                    Some(Duration::from_secs(2)),
+                )?
+                .into_iter()
+                .filter_map(|r| r.payload.ok())
+                .filter_map(|p| serde_json::from_slice::<ServiceStatus>(&p).ok())
+                .any(|st| st.detail.get("weights") == Some(&want));
+            if held {
+                break;
+            }
+            anyhow::ensure!(
+                t.elapsed() < Duration::from_secs(30),
+                "the value service did not load the weights"
+            );
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        value_times.push(t.elapsed().as_secs_f64());
+    }
+    rows.push(BenchRow {
+        what: format!(
+            "value weights broadcast ({} kB head), median",
+            head.len() / 1000
+        ),
+        threads: 1,
+        value: median_ms(value_times),
+        unit: "ms",
+    });
+
+    progress("per-service latency");
+    let first = &expected[0];
+    let (obs, ins) = (
+        obs_to_wire(&first.steps[0].obs),
+        instruction_to_wire(&first.instruction),
+    );
+    let n = 200;
+    let time = |f: &dyn Fn() -> Result<()>| -> Result<f64> {
+        f()?;
+        let v = (0..n)
+            .map(|_| {
+                let t = Instant::now();
+                f().map(|_| t.elapsed().as_secs_f64())
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(median_ms(v))
+    };
+    let sample = SampleRequest {
+        version,
+        obs: obs.clone(),
+        instruction: ins.clone(),
+    };
+    let sample_ms = time(&|| {
+        let r: SampleReply = trainer.query(
+            keys::POLICY_SAMPLE,
+            &sample,
+            WireEncoding::Cbor,
+            WireEncoding::Cbor,
+        )?;
+        anyhow::ensure!(matches!(r, SampleReply::Row { .. }), "{r:?}");
+        Ok(())
+    })?;
+    let features = FeaturesRequest {
+        observations: vec![obs.clone()],
+        instruction: ins.clone(),
+    };
+    let value_ms = time(&|| {
+        let _: FeaturesReply = trainer.query(
+            keys::VALUE_FEATURES,
+            &features,
+            WireEncoding::Cbor,
+            WireEncoding::Cbor,
+        )?;
+        Ok(())
+    })?;
+    let reward = RewardRequest {
+        episode_id: first.result.episode_id.clone(),
+        position: [10.0, 10.0, 5.0],
+        next: obs.clone(),
+        instruction: ins.clone(),
+        value_before: 0.0,
+        terminal: false,
+        success: false,
+        collided: false,
+    };
+    let reward_ms = time(&|| {
+        let _: RewardReply = trainer.query(
+            keys::VERIFIER_REWARD,
+            &reward,
+            WireEncoding::Cbor,
+            WireEncoding::Cbor,
+        )?;
+        Ok(())
+    })?;
+    for (what, v) in [
+        (
+            "policy service: distribution + critic (openvln/policy/sample), median",
+            sample_ms,
+        ),
+        (
+            "value service: features + V (openvln/value/features), median",
+            value_ms,
+        ),
+        (
+            "verifier: reward terms, incl. its value query (openvln/verifier/reward), median",
+            reward_ms,
+        ),
+    ] {
+        rows.push(BenchRow {
+            what: what.into(),
+            threads: 1,
+            value: v,
+            unit: "ms",
+        });
+    }
+    rows.push(BenchRow {
+        what: "bytes per policy sample request (CBOR: 20 kB inputs + instruction)".into(),
+        threads: 1,
+        value: codec::encode(&sample, WireEncoding::Cbor).len() as f64,
+        unit: "bytes",
+    });
+    verifier.stop();
+    value.stop();
+    policy.stop();
+    for b in buses {
+        b.close();
+    }
+    router.close().context("closing the router")?;
+    Ok(rows)
+}
