@@ -85,6 +85,7 @@ pub fn run(episodes: usize, workers: &[u32], progress: impl Fn(&str)) -> Result<
     let mut rows = Vec::new();
     let batch = RolloutBatch {
         iteration: 1,
+        version: 1,
         episodes: &s.data.train,
         level: AssistanceLevel::L1,
         max_steps: s.config.max_steps,
@@ -190,6 +191,7 @@ pub fn run(episodes: usize, workers: &[u32], progress: impl Fn(&str)) -> Result<
             &s.policy,
             &RolloutBatch {
                 iteration: version as usize,
+                version,
                 ..batch
             },
         )?;

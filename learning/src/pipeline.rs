@@ -343,8 +343,11 @@ pub fn validate(
 
 /// One iteration's episodes, as a [`Collector`] flies them.
 pub struct RolloutBatch<'a> {
-    /// 1-based; also the version of the weights that fly it (see [`Collector::publish`]).
+    /// 1-based.
     pub iteration: usize,
+    /// The weights version that flies it (see [`Collector::publish`]): the iteration, or in
+    /// asynchronous mode the one before.
+    pub version: u64,
     pub episodes: &'a [EpisodeSpec],
     pub level: openvln_schemas::AssistanceLevel,
     pub max_steps: usize,
@@ -357,11 +360,13 @@ pub struct RolloutBatch<'a> {
 /// updates, checkpoints and curves are the same either way.
 pub trait Collector {
     /// The policy to fly from now on, as weights version `version` (called before each
-    /// iteration's collection, `version` = the iteration).
+    /// collection with a new version: the iteration, or in asynchronous mode the iteration before
+    /// the one collected).
     fn publish(&mut self, _version: u64, _policy: &PolicyModel) -> Result<(), LearnError> {
         Ok(())
     }
-    /// Flies `batch` with the published policy; the rollouts in input order.
+    /// Flies `batch` with the published policy (in-process: `policy`, a copy of it); the
+    /// rollouts in input order.
     fn collect(
         &mut self,
         policy: &PolicyModel,
@@ -484,6 +489,23 @@ pub fn run_rl(
     )
 }
 
+/// Iteration `it`'s batch of `episodes`, flown with weights `version`.
+fn rl_batch<'e>(
+    config: &RlConfig,
+    it: usize,
+    episodes: &'e [EpisodeSpec],
+    version: u64,
+) -> RolloutBatch<'e> {
+    RolloutBatch {
+        iteration: it,
+        version,
+        episodes,
+        level: config.level,
+        max_steps: config.max_steps,
+        seed: config.seed.wrapping_mul(1000).wrapping_add(it as u64),
+    }
+}
+
 /// The RL loop (CleanRL's shape: sample episodes, collect, update, log), shared by the in-process
 /// run and the trainer service; `collector` decides where the episodes fly.
 #[allow(clippy::too_many_arguments)]
@@ -494,18 +516,41 @@ pub fn train_rl(
     out: &Path,
     resume: bool,
     info: serde_json::Value,
-    collector: &mut dyn Collector,
+    collector: &mut (dyn Collector + Send),
     progress: Progress,
 ) -> Result<RlSummary, LearnError> {
     check_section("rl", |c| config.check(c))?;
     let t0 = Instant::now();
     let (start, reference) = rl_start(sft_dir, config)?;
+    let checkpoints = out.join(crate::resume::CHECKPOINTS);
+    if resume && config.asynchronous {
+        return Err(LearnError::Data(
+            "rl.asynchronous runs write no intermediate checkpoints (the batch in flight at a checkpoint was flown with the weights before its update), so they cannot --resume; run synchronously to resume".into(),
+        ));
+    }
     let resumed = if resume {
-        crate::resume::load_latest(out, &start, config)?
+        let r = crate::resume::load_latest(out, &start, config)?;
+        if r.is_none() {
+            tracing::info!(
+                "{}: no checkpoint to resume from; starting from the SFT policy",
+                out.display()
+            );
+        }
+        r
     } else {
-        let old = out.join(crate::resume::CHECKPOINTS);
-        if old.exists() {
-            std::fs::remove_dir_all(&old).map_err(LearnError::io(&old))?;
+        // An interrupted run's checkpoints are never thrown away by accident.
+        let latest = checkpoints.join(crate::resume::LATEST);
+        if latest.exists() {
+            return Err(LearnError::Data(format!(
+                "{} holds the checkpoints of an unfinished run ({} names {}): pass --resume to continue it, or remove {} to start over",
+                out.display(),
+                latest.display(),
+                std::fs::read_to_string(&latest).unwrap_or_default().trim(),
+                checkpoints.display()
+            )));
+        }
+        if checkpoints.exists() {
+            std::fs::remove_dir_all(&checkpoints).map_err(LearnError::io(&checkpoints))?;
         }
         None
     };
@@ -567,24 +612,25 @@ pub fn train_rl(
         i["iteration"] = it.into();
         i
     };
-    for it in first..=config.iterations {
-        let episodes: Vec<EpisodeSpec> = data
-            .train
-            .choose_multiple(&mut rng, config.episodes_per_iteration)
+    let choose = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec<EpisodeSpec> {
+        data.train
+            .choose_multiple(rng, config.episodes_per_iteration)
             .cloned()
-            .collect();
+            .collect()
+    };
+    // Asynchronous: the next iteration's rollouts, flown while this one's update ran.
+    let mut ahead: Option<Vec<crate::rollout::Rollout>> = None;
+    for it in first..=config.iterations {
         let tr = Instant::now();
-        collector.publish(it as u64, &policy)?;
-        let rollouts = collector.collect(
-            &policy,
-            &RolloutBatch {
-                iteration: it,
-                episodes: &episodes,
-                level: config.level,
-                max_steps: config.max_steps,
-                seed: config.seed.wrapping_mul(1000).wrapping_add(it as u64),
-            },
-        )?;
+        let flown_ahead = ahead.is_some();
+        let rollouts = match ahead.take() {
+            Some(r) => r,
+            None => {
+                let episodes = choose(&mut rng);
+                collector.publish(it as u64, &policy)?;
+                collector.collect(&policy, &rl_batch(config, it, &episodes, it as u64))?
+            }
+        };
         let rollout_it = tr.elapsed().as_secs_f64();
         rollout_s += rollout_it;
         for r in &rollouts {
@@ -593,18 +639,40 @@ pub fn train_rl(
             timing.inference += r.timing.inference;
             timing.total += r.timing.total;
         }
+        // The episodes are drawn in the same order in both modes.
+        let next = (config.asynchronous && it < config.iterations).then(|| choose(&mut rng));
+        if next.is_some() && flown_ahead {
+            collector.publish(it as u64, &policy)?;
+        }
         let tu = Instant::now();
         let critic_only = it <= config.critic_warmup_iterations;
-        let stats = update(
-            &policy,
-            &reference,
-            &mut adam,
-            &rollouts,
-            config,
-            critic_only,
-            config.seed + it as u64,
-        )
-        .map_err(|e| e.within("iteration", it))?;
+        let (stats, flown) = std::thread::scope(|scope| -> Result<_, LearnError> {
+            // The next batch flies on a copy of this iteration's weights (one version behind the
+            // update it will feed) while the update runs.
+            let background = match &next {
+                Some(episodes) => {
+                    let (snapshot, c) = (policy.duplicate()?, &mut *collector);
+                    let b = rl_batch(config, it + 1, episodes, it as u64);
+                    Some(scope.spawn(move || c.collect(&snapshot, &b)))
+                }
+                None => None,
+            };
+            let stats = update(
+                &policy,
+                &reference,
+                &mut adam,
+                &rollouts,
+                config,
+                critic_only,
+                config.seed + it as u64,
+            )
+            .map_err(|e| e.within("iteration", it));
+            let flown = background
+                .map(|h| h.join().expect("the collection thread does not panic"))
+                .transpose()?;
+            Ok((stats?, flown))
+        })?;
+        ahead = flown;
         update_s += tu.elapsed().as_secs_f64();
         let steps: usize = rollouts.iter().map(|r| r.steps.len()).sum();
         env_steps += steps;
@@ -641,7 +709,7 @@ pub fn train_rl(
         curves.row(it as u64, &row)?;
         row.push(("steps_per_second", steps as f64 / rollout_it.max(1e-9)));
         collector.curves(it, &row);
-        if it % config.checkpoint_every == 0 && it < config.iterations {
+        if !config.asynchronous && it % config.checkpoint_every == 0 && it < config.iterations {
             let (rng_seed, rng_stream, rng_word_pos) =
                 crate::resume::TrainerState::rng_fields(&rng);
             let state = crate::resume::TrainerState {
@@ -660,6 +728,10 @@ pub fn train_rl(
         progress("rl iterations", it as u64, config.iterations as u64);
     }
     policy.save(out, adam.steps(), ckpt_info(config.iterations), Some(&adam))?;
+    // The finished run's checkpoint is OUT itself; the intermediate ones have served.
+    if checkpoints.exists() {
+        std::fs::remove_dir_all(&checkpoints).map_err(LearnError::io(&checkpoints))?;
+    }
     let summary = RlSummary {
         iterations: config.iterations,
         resumed_from,

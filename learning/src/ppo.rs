@@ -88,6 +88,12 @@ pub struct RlConfig {
     /// Write a resumable checkpoint (`OUT/checkpoints/`) every this many iterations (default 5).
     /// Range [1, 100000].
     pub checkpoint_every: usize,
+    /// Asynchronous collection (default false): iteration k+1's rollouts are flown, with the
+    /// weights that flew iteration k, while iteration k's update runs, so workers do not wait
+    /// for updates. Every rollout is then exactly one weights version old when it is learned
+    /// from (PPO's ratio uses the log-probs recorded when it was flown). No intermediate
+    /// checkpoints; not resumable.
+    pub asynchronous: bool,
 }
 
 impl Default for RlConfig {
@@ -115,6 +121,7 @@ impl Default for RlConfig {
             validation_episodes: 24,
             seed: 0,
             checkpoint_every: 5,
+            asynchronous: false,
         }
     }
 }

@@ -228,8 +228,15 @@ fn an_interrupted_rl_run_resumes_bit_identically_and_refuses_bad_checkpoints() {
             .trim(),
         "it-000002"
     );
+    // Without --resume the interrupted run's checkpoints are not thrown away.
+    let e = run(&cut, false, 0).unwrap_err();
+    assert!(e.contains("--resume") && e.contains("it-000002"), "{e}");
     let s = run(&cut, true, 0).unwrap();
     assert_eq!(s.resumed_from, Some(2));
+    assert!(
+        !cut.join("checkpoints").exists(),
+        "a finished run keeps no intermediate checkpoints"
+    );
     for f in ["curves.csv", "model.safetensors", "optimizer.safetensors"] {
         assert!(
             std::fs::read(whole.join(f)).unwrap() == std::fs::read(cut.join(f)).unwrap(),

@@ -263,7 +263,7 @@ impl Collector for RemoteCollector<'_> {
             level: batch.level,
             seed: batch.seed,
             max_steps: batch.max_steps,
-            version: batch.iteration as u64,
+            version: batch.version,
             sim_config: self.sim_config.clone(),
         });
         self.presence
