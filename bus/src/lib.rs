@@ -18,7 +18,7 @@ mod status;
 pub use args::BusArgs;
 pub use config::{BusConfig, ENV_PREFIX, Mode};
 pub use rejects::Rejects;
-pub use session::{Bus, BusError, Pending, Reply, Served};
+pub use session::{Bus, BusError, InFlight, Pending, Reply, Served};
 pub use shutdown::Shutdown;
 pub use status::{Counters, Presence};
 

@@ -113,6 +113,45 @@ fn collect_replies(
     out
 }
 
+/// A query on its way (see [`Bus::query_start`]).
+pub struct InFlight {
+    replies: zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>,
+    key: String,
+    timeout_ms: u128,
+}
+
+impl InFlight {
+    /// The first good reply decoded as `rep`, or the answerer's error, or no reply in time.
+    pub fn wait<Rep: DeserializeOwned>(self, rep: WireEncoding) -> Result<Rep, BusError> {
+        let mut remote = None;
+        while let Ok(reply) = self.replies.recv() {
+            match reply.result() {
+                Ok(sample) => {
+                    let got = sample.encoding().to_string();
+                    let from = sample.key_expr().to_string();
+                    return codec::decode(&sample.payload().to_bytes(), &got, rep)
+                        .map_err(|source| BusError::Decode { key: from, source });
+                }
+                Err(e) => {
+                    remote.get_or_insert(
+                        String::from_utf8_lossy(&e.payload().to_bytes()).into_owned(),
+                    );
+                }
+            }
+        }
+        Err(match remote {
+            Some(message) => BusError::Remote {
+                key: self.key,
+                message,
+            },
+            None => BusError::NoReply {
+                key: self.key,
+                timeout_ms: self.timeout_ms,
+            },
+        })
+    }
+}
+
 /// A session over the wire contract. Cheap to clone (one session underneath).
 #[derive(Clone)]
 pub struct Bus {
@@ -348,6 +387,17 @@ impl Bus {
         req: WireEncoding,
         rep: WireEncoding,
     ) -> Result<Rep, BusError> {
+        self.query_start(key, payload, req)?.wait(rep)
+    }
+
+    /// Sends an encoded request without waiting: the reply is taken later with
+    /// [`InFlight::wait`], so a client can have several queries on the way at once.
+    pub fn query_start(
+        &self,
+        key: &str,
+        payload: Vec<u8>,
+        req: WireEncoding,
+    ) -> Result<InFlight, BusError> {
         let replies = self
             .session
             .get(key)
@@ -358,31 +408,10 @@ impl Bus {
             .timeout(self.timeout)
             .wait()
             .map_err(|e| zenoh_error(key, e))?;
-        let mut remote = None;
-        while let Ok(reply) = replies.recv() {
-            match reply.result() {
-                Ok(sample) => {
-                    let got = sample.encoding().to_string();
-                    let from = sample.key_expr().to_string();
-                    return codec::decode(&sample.payload().to_bytes(), &got, rep)
-                        .map_err(|source| BusError::Decode { key: from, source });
-                }
-                Err(e) => {
-                    remote.get_or_insert(
-                        String::from_utf8_lossy(&e.payload().to_bytes()).into_owned(),
-                    );
-                }
-            }
-        }
-        Err(match remote {
-            Some(message) => BusError::Remote {
-                key: key.to_string(),
-                message,
-            },
-            None => BusError::NoReply {
-                key: key.to_string(),
-                timeout_ms: self.timeout.as_millis(),
-            },
+        Ok(InFlight {
+            replies,
+            key: key.to_string(),
+            timeout_ms: self.timeout.as_millis(),
         })
     }
 

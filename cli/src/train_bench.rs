@@ -9,11 +9,13 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use openvln_benchmark::policy::{Builtin, BuiltinFactory};
 use openvln_bus::{Bus, BusConfig};
+use openvln_learning::curves::CurveWriter;
 use openvln_learning::instructions::InstructionBank;
 use openvln_learning::pipeline::{Collector, LocalCollector, RolloutBatch, RunData};
 use openvln_learning::ppo::RlConfig;
 use openvln_learning::rollout::Rollout;
 use openvln_learning::samples::{action_scale, collect};
+use openvln_learning::sft::{SFT_COLUMNS, SftConfig, fit};
 use openvln_learning::synthetic::scripted_specs;
 use openvln_learning::value::ValueModel;
 use openvln_learning::verifier::{ExpertReferences, expert_references};
@@ -38,8 +40,9 @@ fn median_ms(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2] * 1e3
 }
 
-/// The same models as the learn bench's RL part: an untrained (seeded) policy, pi_ref and value
-/// head, and expert references of scripted flights on scene 0.
+/// A policy briefly imitating scripted expert flights on scene 0 (an untrained one stops after
+/// a step or two, and the bench would measure episode set-up, not steps), pi_ref, an untrained
+/// value head, and the experts' references.
 struct Setup {
     data: RunData,
     policy: PolicyModel,
@@ -55,9 +58,27 @@ fn setup(episodes: usize) -> Result<Setup> {
     let texts: Vec<&str> = specs.iter().map(|e| e.instruction.as_str()).collect();
     let bank = Arc::new(InstructionBank::hashed(&texts));
     let device = openvln_nn::default_device();
-    let policy = PolicyModel::new(Default::default(), 0, &device)?;
-    let reference = policy.duplicate()?;
     let trajs = collect(&sim, &specs, &bank, AssistanceLevel::L1, None, 0, &|| {})?;
+    let sft = SftConfig::default();
+    let policy = PolicyModel::new(sft.model, 0, &device)?;
+    let mut adam = openvln_nn::optim::Adam::new(&policy.varmap, sft.adam)?;
+    let dir = std::env::temp_dir().join(format!("openvln-train-bench-{}", std::process::id()));
+    let mut curves = CurveWriter::create(&dir.join("curves.csv"), &SFT_COLUMNS)?;
+    let scale = action_scale(&sim.episode);
+    fit(
+        &policy,
+        &mut adam,
+        &trajs,
+        &[],
+        &scale,
+        &sft,
+        8,
+        &mut curves,
+        0,
+        &mut |_, _| {},
+    )?;
+    let _ = std::fs::remove_dir_all(&dir);
+    let reference = policy.duplicate()?;
     let experts = expert_references(&reference, &trajs)?;
     let value = ValueModel::new(Default::default(), std::path::PathBuf::new(), 0, &device)?;
     Ok(Setup {
@@ -79,7 +100,7 @@ fn setup(episodes: usize) -> Result<Setup> {
 }
 
 pub fn run(episodes: usize, workers: &[u32], progress: impl Fn(&str)) -> Result<Vec<BenchRow>> {
-    progress("expert flights for the verifier");
+    progress("expert flights and a short imitation");
     let s = setup(episodes)?;
     let cores = rayon::current_num_threads();
     let mut rows = Vec::new();
@@ -196,18 +217,49 @@ pub fn run(episodes: usize, workers: &[u32], progress: impl Fn(&str)) -> Result<
             },
         )?;
         let rate = steps(&got) as f64 / t.elapsed().as_secs_f64();
-        anyhow::ensure!(
-            got.iter()
-                .zip(&expected)
-                .all(|(a, b)| a.steps.len() == b.steps.len()
-                    && a.steps
-                        .iter()
-                        .zip(&b.steps)
-                        .all(|(x, y)| x.reward == y.reward
-                            && x.sample == y.sample
-                            && x.log_prob == y.log_prob)),
-            "the rollouts through Zenoh differ from the in-process ones"
-        );
+        for (k, (a, b)) in got.iter().zip(&expected).enumerate() {
+            for (t, (x, y)) in a.steps.iter().zip(&b.steps).enumerate() {
+                anyhow::ensure!(
+                    x.reward == y.reward
+                        && x.sample == y.sample
+                        && x.log_prob == y.log_prob
+                        && x.critic == y.critic,
+                    "rollout {k} step {t} differs: Zenoh {:?} {:?} {} {} vs in-process {:?} {:?} {} {}",
+                    x.terms,
+                    x.sample,
+                    x.log_prob,
+                    x.critic,
+                    y.terms,
+                    y.sample,
+                    y.log_prob,
+                    y.critic
+                );
+            }
+            anyhow::ensure!(
+                a.steps.len() == b.steps.len(),
+                "rollout {k}: {} steps through Zenoh, {} in-process",
+                a.steps.len(),
+                b.steps.len()
+            );
+        }
+        let n = steps(&got) as f64;
+        let per = |f: &dyn Fn(&Rollout) -> f64| 1e3 * got.iter().map(f).sum::<f64>() / n;
+        for (what, v) in [
+            ("simulation", per(&|r| r.timing.simulation)),
+            ("network inputs", per(&|r| r.timing.features)),
+            (
+                "waiting for the policy, value and verifier services",
+                per(&|r| r.timing.inference),
+            ),
+            ("total", per(&|r| r.timing.total)),
+        ] {
+            rows.push(BenchRow {
+                what: format!("a worker's rollout step, {k} simulator process(es): {what}"),
+                threads: k as usize,
+                value: v,
+                unit: "ms",
+            });
+        }
         rows.push(BenchRow {
             what: format!("RL rollout steps/s, Zenoh, {k} simulator process(es)"),
             threads: k as usize,

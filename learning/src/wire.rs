@@ -10,10 +10,11 @@ use openvln_nn::features::{
     InstructionFeatures, ObsFeatures, PATCH_DIM, PATCHES, STATE_DIM, TEXT_DIM,
 };
 use openvln_schemas::{
-    InstructionInputs, ObsInputs, RewardTermsWire, RolloutStepWire, RolloutSubmission, SampleReply,
+    InstructionInputs, ObsInputs, RewardTermsWire, RolloutStepWire, RolloutSubmission, RolloutTimes,
+    SampleReply,
 };
 
-use crate::rollout::{Rollout, RolloutStep};
+use crate::rollout::{Rollout, RolloutStep, RolloutTiming};
 use crate::verifier::RewardTerms;
 
 pub fn obs_to_wire(o: &ObsFeatures) -> ObsInputs {
@@ -148,11 +149,17 @@ pub fn rollout_to_wire(worker: &str, lease: u64, version: u64, r: &Rollout) -> R
             .collect(),
         bootstrap: r.bootstrap,
         result: r.result.clone(),
+        timing: RolloutTimes {
+            simulation: r.timing.simulation,
+            features: r.timing.features,
+            services: r.timing.inference,
+            total: r.timing.total,
+        },
     }
 }
 
 /// A handed-in rollout as the update reads it (`instruction`: the episode's, from the trainer's
-/// own bank). Timings stay zero: they were measured on the worker.
+/// own bank); its timing is the worker's (`inference` = waiting for the services).
 pub fn rollout_from_wire(
     s: &RolloutSubmission,
     instruction: Arc<InstructionFeatures>,
@@ -184,7 +191,12 @@ pub fn rollout_from_wire(
         steps,
         bootstrap: s.bootstrap,
         result: s.result.clone(),
-        timing: Default::default(),
+        timing: RolloutTiming {
+            simulation: s.timing.simulation,
+            features: s.timing.features,
+            inference: s.timing.services,
+            total: s.timing.total,
+        },
     })
 }
 

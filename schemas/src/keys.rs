@@ -7,7 +7,7 @@
 //! |---|---|---|---|---|
 //! | `openvln/alive/{service}/{id}` | liveliness token | - | every service instance (and the coordinator) | coordinator (a vanished simulator's leases reopen), `zenoh liveliness get` |
 //! | `openvln/{service}/{id}/status` | `ServiceStatus` (version, uptime, counters, rejects, detail) | JSON | every service (queryable) | `openvln metrics get`, curl, tests |
-//! | `openvln/eval/{job}/lease` | `LeaseRequest` -> `LeaseReply` (`Granted(Assignment)`, `Renewed`, `Wait`, `Lost`, `Done`) | JSON | coordinator (queryable; `{job}` = run, split, level) | simulator workers ask `openvln/eval/*/lease`, renew on `{job}` |
+//! | `openvln/eval/{job}/lease` | `LeaseRequest` -> `LeaseReply` (`Granted(Assignment)`, `Renewed`, `Wait`, `Lost`, `Done`) | JSON | coordinator (queryable; `{job}` = run, split, level) | simulator workers ask `openvln/*/*/lease` (evaluations and training runs), renew on `{job}` |
 //! | `openvln/eval/{job}/submit` | `Submission` -> `SubmitReply` (`Accepted`, `Duplicate`, `Unknown`) | JSON | coordinator (queryable) | simulator workers |
 //! | `openvln/policy/act` | `ActRequest` (worker, episode, `EpisodeStart` on the first step, `Observation`) -> `ActReply` (action, log-prob, weights version, or error) | CBOR, camera buffers as byte strings | policy service (queryable; Rust or `examples/python_policy`) | simulator workers |
 //! | `openvln/policy/weights` | `WeightsAnnouncement` (version, checkpoint path on a shared file system) | JSON | by hand, tests | policy services |
@@ -20,7 +20,7 @@
 //! | `openvln/train/{run}/curves` | `CurvePoint` (one row per iteration) | JSON | trainer | metrics service, recorder |
 //! | `openvln/metrics/curves/{run}` | `[CurvePoint]` (the run's curves so far) | JSON | metrics service | curl via REST, `openvln metrics get`, dashboards |
 //! | `openvln/poses/{worker}` | `LivePose` (about 10 Hz, dropped under congestion) | JSON | simulator workers | dashboards |
-//! | `openvln/privileged/{worker}` | `Privileged` (instance ids per view) | CBOR | reserved: training supervision, recorder, dashboard (issues 10, 11) | - |
+//! | `openvln/privileged/{worker}` | `Privileged` (instance ids per view) | CBOR | reserved: recorder, dashboard (issue 11); SFT reads its target masks in-process, RL needs none | - |
 //! | `openvln/results/{run}/{worker}` | `AcceptedResult` (each episode exactly once) | JSON | coordinator | metrics service, recorder |
 //! | `openvln/metrics/{run}/table` | `[TableRow]` (Full / Easy / Hard x SR / OSR / SPL / NE per method, split, level) | JSON | metrics service (queryable on `openvln/metrics/**`) | curl via REST, zenoh CLI, `openvln metrics get` |
 //! | `openvln/metrics/{run}/counters` | `RunCounters` (episodes done/total, episodes/s, steps/s, per worker) | JSON | metrics service | same |

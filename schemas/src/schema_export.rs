@@ -42,6 +42,7 @@ pub fn json_schemas() -> Vec<(&'static str, Schema)> {
         ("reward_request", schema_for!(RewardRequest)),
         ("reward_reply", schema_for!(RewardReply)),
         ("rollout_submission", schema_for!(RolloutSubmission)),
+        ("rollout_times", schema_for!(RolloutTimes)),
         ("weights_update", schema_for!(WeightsUpdate)),
         ("curve_point", schema_for!(CurvePoint)),
     ]

@@ -151,6 +151,21 @@ pub struct RolloutSubmission {
     /// The critic's estimate after the last step when the rollout was cut (0 if terminal).
     pub bootstrap: f32,
     pub result: EpisodeResult,
+    /// Where the worker's time went, seconds.
+    #[serde(default)]
+    pub timing: RolloutTimes,
+}
+
+/// A rollout's time on its worker, seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct RolloutTimes {
+    /// Planning, physics, cameras, assistance.
+    pub simulation: f64,
+    /// Pooling frames into network inputs.
+    pub features: f64,
+    /// Waiting for the policy, value and verifier services.
+    pub services: f64,
+    pub total: f64,
 }
 
 /// New weights, carried whole: safetensors bytes of a model of `architecture`.

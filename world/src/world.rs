@@ -152,6 +152,11 @@ impl World {
         self.pad
     }
 
+    /// The scene this world was built from (to build a fresh world of it).
+    pub fn into_scene(self) -> Scene {
+        self.scene
+    }
+
     pub fn scene(&self) -> &Scene {
         &self.scene
     }

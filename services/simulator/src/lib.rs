@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use openvln_benchmark::eval::run_episode;
 use openvln_benchmark::policy::{Policy, PolicyError};
-use openvln_bus::{Bus, BusError, Counters, Presence, Shutdown};
+use openvln_bus::{Bus, BusError, Counters, InFlight, Presence, Shutdown};
 use openvln_learning::LearnError;
 use openvln_learning::rollout::{Brain, rollout_episode};
 use openvln_learning::samples::action_scale;
@@ -29,7 +29,7 @@ use openvln_schemas::{
 };
 use openvln_schemas::{
     FeaturesReply, FeaturesRequest, InstructionInputs, RewardReply, RewardRequest, RolloutJob,
-    SampleReply, SampleRequest,
+    SampleReply, SampleRequest, codec,
 };
 use openvln_world::config::SimConfig;
 use openvln_world::env::Env;
@@ -148,6 +148,9 @@ pub struct RemoteBrain<'a> {
     version: u64,
     instruction: InstructionInputs,
     lost: &'a AtomicBool,
+    /// The policy's answer for the state a step reached, asked together with that step's reward
+    /// (the two are independent), so a step waits for one round trip, not two.
+    ahead: Option<(ObsFeatures, InFlight)>,
 }
 
 impl RemoteBrain<'_> {
@@ -166,22 +169,31 @@ impl RemoteBrain<'_> {
     }
 }
 
+impl RemoteBrain<'_> {
+    fn sample_request(&self, obs: &ObsFeatures) -> SampleRequest {
+        SampleRequest {
+            version: self.version,
+            obs: obs_to_wire(obs),
+            instruction: self.instruction.clone(),
+        }
+    }
+}
+
 impl Brain for RemoteBrain<'_> {
     fn policy(
         &mut self,
         obs: &ObsFeatures,
         _ins: &InstructionFeatures,
     ) -> Result<(DistRow, f32), LearnError> {
-        let req = SampleRequest {
-            version: self.version,
-            obs: obs_to_wire(obs),
-            instruction: self.instruction.clone(),
-        };
+        let req = self.sample_request(obs);
         let since = Instant::now();
+        let mut ahead = self.ahead.take().filter(|(o, _)| o == obs).map(|(_, q)| q);
         loop {
-            let reply: SampleReply = self
-                .ask(keys::POLICY_SAMPLE, &req)
-                .map_err(LearnError::Data)?;
+            let reply: SampleReply = match ahead.take() {
+                Some(q) => q.wait(WireEncoding::Cbor).map_err(|e| e.to_string()),
+                None => self.ask(keys::POLICY_SAMPLE, &req),
+            }
+            .map_err(LearnError::Data)?;
             match row_from_wire(&reply).map_err(LearnError::Data)? {
                 Some((_, row, critic)) => return Ok((row, critic)),
                 // The trainer's new weights are on their way to the policy service.
@@ -217,6 +229,17 @@ impl Brain for RemoteBrain<'_> {
     }
 
     fn reward(&mut self, step: &StepInput) -> Result<Scored, LearnError> {
+        // Nothing follows a terminal step; otherwise the next decision (or the bootstrap) asks
+        // the policy about `step.next`.
+        self.ahead = None;
+        if !step.terminal && !self.lost.load(Ordering::SeqCst) {
+            let payload = codec::encode(&self.sample_request(step.next), WireEncoding::Cbor);
+            self.ahead = self
+                .bus
+                .query_start(keys::POLICY_SAMPLE, payload, WireEncoding::Cbor)
+                .ok()
+                .map(|q| (step.next.clone(), q));
+        }
         let reply: RewardReply = self
             .ask(
                 keys::VERIFIER_REWARD,
@@ -449,6 +472,7 @@ fn fly_rollout(
         version: job.version,
         instruction: job.instruction.clone(),
         lost,
+        ahead: None,
     };
     let scale = action_scale(&env.config().episode);
     match rollout_episode(

@@ -1,0 +1,39 @@
+//! An episode's observations do not depend on what the same `Env` flew before: flying 32
+//! scripted episodes one after another on one `Env` gives, for each, exactly what a fresh `Env`
+//! gives. (Rapier's incrementally optimised query BVH used to decide between two surfaces at the
+//! same distance by history; two of these episodes then saw a few pixels in another colour, and
+//! runs split differently over threads or workers diverged.)
+
+use openvln_learning::synthetic::scripted_specs;
+use openvln_schemas::{AssistanceLevel, EpisodeSpec, Observation};
+use openvln_world::config::SimConfig;
+use openvln_world::env::{Env, SimError};
+use openvln_world::scripted::fly_scripted;
+
+fn observations(env: &mut Env, spec: &EpisodeSpec) -> Vec<Observation> {
+    let mut obs = Vec::new();
+    fly_scripted::<SimError>(env, spec.clone(), AssistanceLevel::L1, |o, _| {
+        obs.push(o.clone());
+        Ok(())
+    })
+    .unwrap();
+    obs
+}
+
+#[test]
+fn episodes_see_the_same_whatever_the_env_flew_before() {
+    let sim = SimConfig::default();
+    let specs = scripted_specs(&sim, 32).unwrap();
+    let mut used = Env::new(sim.clone()).unwrap();
+    for (k, spec) in specs.iter().enumerate() {
+        let after_others = observations(&mut used, spec);
+        let fresh = observations(&mut Env::new(sim.clone()).unwrap(), spec);
+        if let Some(t) = after_others.iter().zip(&fresh).position(|(a, b)| a != b) {
+            panic!(
+                "episode {k} ({}): step {t} differs after {k} other episodes",
+                spec.id
+            );
+        }
+        assert_eq!(after_others.len(), fresh.len(), "episode {k}");
+    }
+}
