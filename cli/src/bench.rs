@@ -29,8 +29,12 @@ pub enum BenchCommand {
         #[arg(long, default_value = "all", value_parser = ["eval", "training", "all"])]
         part: String,
         /// Rollouts of the training part (scripted episodes on scene 0).
-        #[arg(long, default_value_t = 16)]
+        #[arg(long, default_value_t = 32)]
         rollouts: usize,
+        /// Training part: fly with `episode.fresh_world` (rollouts independent of each Env's
+        /// history, so all bit-identical to in-process).
+        #[arg(long)]
+        fresh_world: bool,
         /// Episodes of the evaluation (two scenes).
         #[arg(long, default_value_t = 24)]
         episodes: usize,
@@ -68,6 +72,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Bus {
             part,
             rollouts,
+            fresh_world,
             episodes,
             workers,
             requests,
@@ -87,9 +92,12 @@ pub fn run(command: BenchCommand) -> Result<()> {
                 })?);
             }
             if part != "eval" {
-                rows.extend(crate::train_bench::run(rollouts, &workers, |what| {
-                    bar.set_message(what.to_string())
-                })?);
+                rows.extend(crate::train_bench::run(
+                    rollouts,
+                    &workers,
+                    fresh_world,
+                    |what| bar.set_message(what.to_string()),
+                )?);
             }
             bar.finish_and_clear();
             println!("{}", markdown(&rows));

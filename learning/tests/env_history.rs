@@ -1,8 +1,8 @@
-//! An episode's observations do not depend on what the same `Env` flew before: flying 32
-//! scripted episodes one after another on one `Env` gives, for each, exactly what a fresh `Env`
-//! gives. (Rapier's incrementally optimised query BVH used to decide between two surfaces at the
-//! same distance by history; two of these episodes then saw a few pixels in another colour, and
-//! runs split differently over threads or workers diverged.)
+//! With `episode.fresh_world`, an episode's observations do not depend on what the same `Env`
+//! flew before: flying 32 scripted episodes one after another on one `Env` gives, for each,
+//! exactly what a fresh `Env` gives. (Without it, rapier's incrementally optimised query BVH
+//! decides between two surfaces at the same distance by history: two of these episodes see a few
+//! pixels in another colour, and runs split differently over threads or workers can diverge.)
 
 use openvln_learning::synthetic::scripted_specs;
 use openvln_schemas::{AssistanceLevel, EpisodeSpec, Observation};
@@ -21,8 +21,9 @@ fn observations(env: &mut Env, spec: &EpisodeSpec) -> Vec<Observation> {
 }
 
 #[test]
-fn episodes_see_the_same_whatever_the_env_flew_before() {
-    let sim = SimConfig::default();
+fn with_fresh_worlds_episodes_see_the_same_whatever_the_env_flew_before() {
+    let mut sim = SimConfig::default();
+    sim.episode.fresh_world = true;
     let specs = scripted_specs(&sim, 32).unwrap();
     let mut used = Env::new(sim.clone()).unwrap();
     for (k, spec) in specs.iter().enumerate() {

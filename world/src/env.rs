@@ -175,16 +175,17 @@ impl Env {
         self.world.as_ref()
     }
 
-    /// A fresh physics world of scene `id` for every episode. Rapier's query BVH is optimised
-    /// incrementally and changes with every collider inserted or removed (the take-off pad, the
-    /// UAV), and it decides which of two surfaces at exactly the same distance a camera ray
-    /// reports: an episode flown after others could see a few pixels in another colour. Rebuilding
-    /// from the generated scene (kept) makes every episode's observations independent of what the
-    /// same `Env` flew before, so runs split differently over workers or threads agree bit for bit.
+    /// The physics world of scene `id`: kept from the last episode, or with
+    /// `episode.fresh_world` built afresh from the (kept) scene, so that nothing the `Env` flew
+    /// before can change what this episode sees (see the setting's docs).
     fn load_scene(&mut self, id: u32) -> Result<(), SimError> {
+        let same = self.world.as_ref().is_some_and(|w| w.scene().id == id);
+        if same && !self.config.episode.fresh_world {
+            return Ok(());
+        }
         self.uav = None;
         let scene = match self.world.take() {
-            Some(w) if w.scene().id == id => w.into_scene(),
+            Some(w) if same => w.into_scene(),
             _ => generate_scene(id, &self.config.city)?,
         };
         self.world = Some(World::new(scene));

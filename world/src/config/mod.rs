@@ -71,6 +71,15 @@ pub struct EpisodeConfig {
     /// A start this close above the surface (metres, below the UAV's centre) gets a take-off pad
     /// and starts resting on it. Default 1.5; range [0, 100].
     pub ground_start_m: f64,
+    /// Build the scene's physics world afresh for every episode. Default false. Rapier's query
+    /// BVH is optimised incrementally as the take-off pad and the UAV come and go, and it decides
+    /// which of two surfaces at exactly the same distance a camera ray reports: an episode flown
+    /// after others can see a few pixels in another colour (2 of 32 scripted episodes on scene
+    /// 0). On, every episode's observations are independent of what the `Env` flew before, so
+    /// runs split differently over threads or simulator workers agree bit for bit at any size,
+    /// at up to 30% fewer decision steps/s on short episodes (`openvln bench sim`: 115 -> 82 per
+    /// core; no measurable cost on the small benchmark's RL, about 40 steps per episode).
+    pub fresh_world: bool,
 }
 
 impl Default for EpisodeConfig {
@@ -87,6 +96,7 @@ impl Default for EpisodeConfig {
             settle_time_s: 1.0,
             settle_tolerance_m: 0.3,
             ground_start_m: 1.5,
+            fresh_world: false,
         }
     }
 }
