@@ -28,6 +28,19 @@ pub struct BusBenchOptions {
     pub requests: usize,
 }
 
+/// Our router on a free loopback port (closed when dropped, on every path), and its endpoint.
+pub fn loopback_router() -> Result<(openvln_router::Router, String)> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let router = openvln_router::start(openvln_router::RouterOptions {
+        listen: vec![endpoint.clone()],
+        rest_port: None,
+    })?;
+    Ok((router, endpoint))
+}
+
 /// Simulator processes, killed on drop.
 pub struct Workers(Vec<Child>);
 
@@ -119,14 +132,7 @@ pub fn run(o: &BusBenchOptions, progress: impl Fn(&str)) -> Result<Vec<BenchRow>
     });
 
     progress("starting the router and the policy service");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let router = openvln_router::start(openvln_router::RouterOptions {
-        listen: vec![endpoint.clone()],
-        rest_port: None,
-    })?;
+    let (router, endpoint) = loopback_router()?;
     let client = || Bus::open(&BusConfig::default().client_of(&endpoint));
     let policy_bus = client()?;
     let policy_config = |w: f64| openvln_policy::PolicyServiceConfig {

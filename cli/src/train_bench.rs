@@ -29,7 +29,7 @@ use openvln_trainer::{RemoteCollector, TrainerOptions};
 use openvln_world::bench::BenchRow;
 use openvln_world::config::SimConfig;
 
-use crate::bus_bench::{Workers, spawn_workers};
+use crate::bus_bench::{Workers, loopback_router, spawn_workers};
 
 fn steps(r: &[Rollout]) -> usize {
     r.iter().map(|r| r.steps.len()).sum()
@@ -145,14 +145,7 @@ pub fn run(
     });
 
     progress("starting the router and the policy, value and verifier services");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let router = openvln_router::start(openvln_router::RouterOptions {
-        listen: vec![endpoint.clone()],
-        rest_port: None,
-    })?;
+    let (router, endpoint) = loopback_router()?;
     let client = || Bus::open(&BusConfig::default().client_of(&endpoint));
     let buses: Vec<Bus> = (0..4).map(|_| client()).collect::<Result<_, _>>()?;
     let scale = action_scale(&s.data.sim.episode);

@@ -31,7 +31,9 @@ use crate::LearnError;
 use crate::instructions::InstructionBank;
 use crate::learned::policy_row;
 use crate::value::ValueModel;
-use crate::verifier::{ExpertReferences, RewardConfig, RewardTerms, Scored, StepInput, score};
+use crate::verifier::{
+    ExpertReferences, RewardConfig, RewardTerms, Scored, StepEnd, StepInput, score,
+};
 
 #[derive(Debug, Clone)]
 pub struct RolloutStep {
@@ -144,7 +146,14 @@ impl Brain for LocalBrain<'_> {
     fn reward(&mut self, step: &StepInput) -> Result<Scored, LearnError> {
         let m = self.models;
         let (f, v) = frozen_batch(m.reference, m.value, &[(step.next, step.instruction)])?;
-        score(m.experts, &m.rewards, m.gamma, step, &f[0], v[0] as f64)
+        score(
+            m.experts,
+            &m.rewards,
+            m.gamma,
+            &step.end,
+            &f[0],
+            v[0] as f64,
+        )
     }
 }
 
@@ -268,14 +277,16 @@ impl Pilot for Roller<'_> {
         let success = out.done && env.result()?.metrics.success;
         let clock = Instant::now();
         let scored = self.brain.reward(&StepInput {
-            episode: self.episode,
-            position,
+            end: StepEnd {
+                episode: self.episode,
+                position,
+                value_before: v_now,
+                terminal,
+                success,
+                collided: out.collided,
+            },
             next: &next,
             instruction: self.instruction,
-            value_before: v_now,
-            terminal,
-            success,
-            collided: out.collided,
         })?;
         self.timing.inference += clock.elapsed().as_secs_f64();
         self.steps.push(RolloutStep {

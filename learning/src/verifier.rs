@@ -209,21 +209,28 @@ pub fn expert_references_with(
     Ok(ExpertReferences { episodes, mean })
 }
 
-/// One step as the verifier scores it.
+/// How a step ended, as the verifier scores it.
 #[derive(Debug, Clone, Copy)]
-pub struct StepInput<'a> {
+pub struct StepEnd<'a> {
     pub episode: &'a str,
     /// Where the UAV was when it chose the step (the reference waypoint is picked from there).
     pub position: [f64; 3],
-    /// Network inputs of the state reached.
-    pub next: &'a ObsFeatures,
-    pub instruction: &'a InstructionFeatures,
     /// V of the state the step left.
     pub value_before: f64,
     /// The episode ended in a terminal state (nothing follows: V after is 0).
     pub terminal: bool,
     pub success: bool,
     pub collided: bool,
+}
+
+/// One step as a rollout asks for its reward: how it ended and the state it reached (whose
+/// frozen features and value the verifier needs).
+#[derive(Debug, Clone, Copy)]
+pub struct StepInput<'a> {
+    pub end: StepEnd<'a>,
+    /// Network inputs of the state reached.
+    pub next: &'a ObsFeatures,
+    pub instruction: &'a InstructionFeatures,
 }
 
 /// A scored step: the unweighted terms, their weighted sum and V of the state reached.
@@ -239,7 +246,7 @@ pub fn score(
     experts: &ExpertReferences,
     rewards: &RewardConfig,
     gamma: f64,
-    step: &StepInput,
+    step: &StepEnd,
     f_next: &[f32],
     value_next: f64,
 ) -> Result<Scored, LearnError> {

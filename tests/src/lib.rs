@@ -98,30 +98,39 @@ pub fn scratch(name: &str) -> PathBuf {
     d
 }
 
-/// A small benchmark: `n` Test-Seen episodes over scenes 2 and 3, written as a dataset.
-pub fn small_dataset(dir: &Path, n: usize) -> PathBuf {
+/// `n` generated episodes of `split` over scenes 2 and 3.
+fn episodes_of(split: Split, n: usize) -> Vec<openvln_schemas::EpisodeSpec> {
     let plans = [SplitPlan {
-        split: Split::TestSeen,
+        split,
         episodes: n,
         scenes: vec![2, 3],
         held_out_targets: false,
     }];
-    let mut data = generate_plans(
+    generate_plans(
         &DatasetConfig::default(),
         &SimConfig::default(),
         &plans,
         &|| (),
     )
-    .unwrap();
-    let episodes = data.splits.remove(0).1;
+    .unwrap()
+    .splits
+    .remove(0)
+    .1
+}
+
+/// Writes `files` (stem, episodes) as the dataset `dir/data`.
+fn dataset_of(dir: &Path, files: &[(String, Vec<openvln_schemas::EpisodeSpec>)]) -> PathBuf {
     let out = dir.join("data");
-    write_dataset(
-        &out,
-        &[("test_seen".into(), episodes)],
-        DatasetSummary::default(),
-    )
-    .unwrap();
+    write_dataset(&out, files, DatasetSummary::default()).unwrap();
     out
+}
+
+/// A small benchmark: `n` Test-Seen episodes over scenes 2 and 3, written as a dataset.
+pub fn small_dataset(dir: &Path, n: usize) -> PathBuf {
+    dataset_of(
+        dir,
+        &[("test_seen".into(), episodes_of(Split::TestSeen, n))],
+    )
 }
 
 /// An untrained policy checkpoint (seeded): a real network that acts deterministically.
@@ -281,29 +290,12 @@ pub fn venv() -> PathBuf {
 /// A small training benchmark: `n` training episodes over scenes 2 and 3 (`train.jsonl`) and a
 /// half of them as the partition RL trains on (`train_25pct.jsonl`), the rest for validation.
 pub fn training_dataset(dir: &Path, n: usize) -> PathBuf {
-    let plans = [SplitPlan {
-        split: Split::Train,
-        episodes: n,
-        scenes: vec![2, 3],
-        held_out_targets: false,
-    }];
-    let mut data = generate_plans(
-        &DatasetConfig::default(),
-        &SimConfig::default(),
-        &plans,
-        &|| (),
-    )
-    .unwrap();
-    let train = data.splits.remove(0).1;
+    let train = episodes_of(Split::Train, n);
     let part = openvln_benchmark::partition::partition(&train, 0.5, 0).unwrap();
-    let out = dir.join("data");
-    write_dataset(
-        &out,
+    dataset_of(
+        dir,
         &[("train".into(), train), ("train_25pct".into(), part)],
-        DatasetSummary::default(),
     )
-    .unwrap();
-    out
 }
 
 /// A training config small enough for a test: a few RL iterations of a few short rollouts.

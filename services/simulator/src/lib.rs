@@ -232,7 +232,8 @@ impl Brain for RemoteBrain<'_> {
         // Nothing follows a terminal step; otherwise the next decision (or the bootstrap) asks
         // the policy about `step.next`.
         self.ahead = None;
-        if !step.terminal && !self.lost.load(Ordering::SeqCst) {
+        let end = &step.end;
+        if !end.terminal && !self.lost.load(Ordering::SeqCst) {
             let payload = codec::encode(&self.sample_request(step.next), WireEncoding::Cbor);
             self.ahead = self
                 .bus
@@ -244,14 +245,14 @@ impl Brain for RemoteBrain<'_> {
             .ask(
                 keys::VERIFIER_REWARD,
                 &RewardRequest {
-                    episode_id: step.episode.to_string(),
-                    position: step.position,
+                    episode_id: end.episode.to_string(),
+                    position: end.position,
                     next: obs_to_wire(step.next),
                     instruction: self.instruction.clone(),
-                    value_before: step.value_before,
-                    terminal: step.terminal,
-                    success: step.success,
-                    collided: step.collided,
+                    value_before: end.value_before,
+                    terminal: end.terminal,
+                    success: end.success,
+                    collided: end.collided,
                 },
             )
             .map_err(LearnError::Data)?;

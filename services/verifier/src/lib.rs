@@ -20,11 +20,9 @@ use openvln_bus::{Bus, Counters, Pending, Presence, Served, Shutdown};
 use openvln_learning::LearnError;
 use openvln_learning::samples::Trajectory;
 use openvln_learning::verifier::{
-    ExpertReferences, RewardConfig, StepInput, expert_references_with, score,
+    ExpertReferences, RewardConfig, StepEnd, expert_references_with, score,
 };
-use openvln_learning::wire::{
-    instruction_from_wire, instruction_to_wire, obs_from_wire, obs_to_wire, terms_to_wire,
-};
+use openvln_learning::wire::{instruction_to_wire, obs_to_wire, terms_to_wire};
 use openvln_schemas::{
     FeaturesReply, FeaturesRequest, InstructionInputs, ObsInputs, RewardReply, RewardRequest,
     WireEncoding, keys,
@@ -93,19 +91,16 @@ pub struct Verifier {
 }
 
 impl Verifier {
-    /// Scores one step, asking `bus`'s value service for the state reached.
+    /// Scores one step, asking `bus`'s value service for the state reached (which checks and
+    /// decodes its inputs; the verifier itself only reads how the step ended).
     pub fn reward(&self, bus: &Bus, req: RewardRequest) -> Result<RewardReply, String> {
-        let next = obs_from_wire(&req.next)?;
-        let instruction = instruction_from_wire(&req.instruction)?;
         if !req.position.iter().all(|v| v.is_finite()) || !req.value_before.is_finite() {
             return Err("a reward request with a non-finite position or value".into());
         }
         let (f, v) = value_features(bus, vec![req.next], req.instruction)?;
-        let step = StepInput {
+        let step = StepEnd {
             episode: &req.episode_id,
             position: req.position,
-            next: &next,
-            instruction: &instruction,
             value_before: req.value_before,
             terminal: req.terminal,
             success: req.success,
