@@ -379,6 +379,54 @@ impl Bus {
         self.query_encoded(key, codec::encode(request, req), req, rep)
     }
 
+    /// [`Bus::query`] again every `every` until an answer decodes: for a service that starts
+    /// before what it serves exists (logging why it waits, every ten tries). None once
+    /// `shutdown` is requested.
+    pub fn query_until<Req, Rep>(
+        &self,
+        key: &str,
+        request: &Req,
+        (req, rep): (WireEncoding, WireEncoding),
+        every: Duration,
+        shutdown: &crate::Shutdown,
+    ) -> Option<Rep>
+    where
+        Req: Serialize,
+        Rep: DeserializeOwned,
+    {
+        let payload = codec::encode(request, req);
+        for attempt in 0u64.. {
+            match self.query_encoded(key, payload.clone(), req, rep) {
+                Ok(r) => return Some(r),
+                Err(e) if attempt % 10 == 0 => tracing::info!("waiting for {key}: {e}"),
+                Err(_) => {}
+            }
+            if shutdown.sleep(every) {
+                break;
+            }
+        }
+        None
+    }
+
+    /// Training run `run`'s checkpoint of `stage` (`sft`, `value`), asked of its trainer until it
+    /// hands it out; None once `shutdown` is requested.
+    pub fn checkpoint_of(
+        &self,
+        run: &str,
+        stage: &str,
+        shutdown: &crate::Shutdown,
+    ) -> Option<openvln_schemas::CheckpointFiles> {
+        let key = openvln_schemas::keys::train_checkpoint(run, stage);
+        tracing::info!("waiting for the {stage} checkpoint of run {run} on {key}");
+        self.query_until(
+            &key,
+            &openvln_schemas::CheckpointRequest {},
+            (WireEncoding::Cbor, WireEncoding::Cbor),
+            Duration::from_millis(500),
+            shutdown,
+        )
+    }
+
     /// [`Bus::query`] with a request already encoded as `req` (to send one payload again).
     pub fn query_encoded<Rep: DeserializeOwned>(
         &self,

@@ -181,7 +181,9 @@ pub fn up(c: UpCommand) -> Result<()> {
     let metrics = openvln_metrics::MetricsService::start(&metrics_bus, "metrics-0")?;
     let policy_args = openvln_policy::cli::Args {
         bus: BusArgs::default(),
-        policy: a.eval.policy.clone(),
+        policy: Some(a.eval.policy.clone()),
+        from_run: None,
+        fetch_dir: Default::default(),
         data: a.eval.data.clone(),
         value: a.eval.value.clone(),
         candidates: a.eval.candidates,
@@ -249,7 +251,9 @@ fn up_train(c: UpTrainCommand) -> Result<()> {
     let metrics = openvln_metrics::MetricsService::start(&member()?, "metrics-0")?;
     let policy_args = openvln_policy::cli::Args {
         bus: BusArgs::default(),
-        policy: format!("checkpoint:{}", rl.policy.display()),
+        policy: Some(format!("checkpoint:{}", rl.policy.display())),
+        from_run: None,
+        fetch_dir: Default::default(),
         data: rl.common.data.clone(),
         value: None,
         candidates: 8,
@@ -263,13 +267,13 @@ fn up_train(c: UpTrainCommand) -> Result<()> {
     let policy = openvln_policy::PolicyService::start_sampling(
         &member()?,
         "policy-0",
-        &policy_args.policy,
+        policy_args.policy()?,
         factory,
         reload,
         policy_args.service_config()?,
         policy_args.sampler()?,
     )?;
-    let (encoder, value_model) = openvln_value::cli::load_models(&value_dir)?;
+    let (encoder, value_model) = openvln_value::cli::load_models(&value_dir, None)?;
     let value = openvln_value::ValueService::start(
         &member()?,
         "value-0",

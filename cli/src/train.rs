@@ -88,14 +88,17 @@ pub struct AllArgs {
 }
 
 impl AllArgs {
-    /// The RL stage of `train all`: RUN/sft and RUN/value into RUN/rl.
+    /// The RL stage of `train all`: OUT/sft and OUT/value into OUT/rl; through services the
+    /// run is named after OUT unless --run names it.
     pub fn rl(&self) -> RlArgs {
+        let mut services = self.services.clone();
+        services.run = services.run.or_else(|| file_name(&self.out));
         RlArgs {
             common: self.common.clone(),
             policy: self.out.join("sft"),
             value: Some(self.out.join("value")),
             out: self.out.join("rl"),
-            services: self.services.clone(),
+            services,
         }
     }
 }
@@ -129,7 +132,9 @@ pub enum TrainCommand {
         #[arg(long, default_value = "out/train/cma")]
         out: PathBuf,
     },
-    /// SFT, value model and RL in sequence into RUN/sft, RUN/value, RUN/rl.
+    /// SFT, value model and RL in sequence into OUT/sft, OUT/value, OUT/rl; with --connect the RL
+    /// stage runs through the services of a network, whose policy and value services were started
+    /// with --from-run RUN (default RUN: the last component of OUT) and wait for these checkpoints.
     All(AllArgs),
 }
 
@@ -176,6 +181,10 @@ pub fn bar() -> (indicatif::ProgressBar, impl Fn(&str, u64, u64) + Sync) {
         b.set_length(total);
         b.set_position(done);
     })
+}
+
+fn file_name(p: &Path) -> Option<String> {
+    p.file_name().map(|n| n.to_string_lossy().into_owned())
 }
 
 fn report(out: &Path) {
@@ -232,14 +241,16 @@ pub fn rl(a: &RlArgs, hub: Option<&Bus>, progress: Progress) -> Result<RlSummary
             &opened
         }
     };
-    let run = match &a.services.run {
-        Some(r) => r.clone(),
-        None => a
-            .out
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "rl".into()),
-    };
+    let run = a
+        .services
+        .run
+        .clone()
+        .or_else(|| file_name(&a.out))
+        .unwrap_or_else(|| "rl".into());
+    // Services started with --from-run RUN load the checkpoints this run starts from.
+    let mut stages = vec![("sft", a.policy.as_path())];
+    stages.extend(a.value.as_deref().map(|v| ("value", v)));
+    let _handed_out = openvln_trainer::serve_checkpoints(bus, &run, &stages)?;
     let options = TrainerOptions {
         run: run.clone(),
         lease: Duration::from_millis(a.services.lease_ms.max(1)),
@@ -248,7 +259,7 @@ pub fn rl(a: &RlArgs, hub: Option<&Bus>, progress: Progress) -> Result<RlSummary
     };
     let mut collector = RemoteCollector::new(bus, options, &data)?;
     println!(
-        "run {run}: its curves: openvln metrics get 'openvln/metrics/curves/{run}' (plus --connect)"
+        "run {run}: policy and value services started with --from-run {run} load its checkpoints; its curves: openvln metrics get 'openvln/metrics/curves/{run}' (plus --connect)"
     );
     // The same sidecar info as in-process, so the checkpoints compare byte for byte.
     let info = match &a.value {
@@ -322,11 +333,6 @@ pub fn run(command: TrainCommand) -> Result<()> {
             report(&out);
         }
         TrainCommand::All(a) => {
-            if a.services.bus.connect.is_some() {
-                anyhow::bail!(
-                    "`train all --connect`: the policy, value and verifier services start from the SFT and value checkpoints, which this command has yet to train; run `openvln train sft` and `openvln train value`, start the services on them, then `openvln train rl --connect ...` (or run everything in one process: `openvln up train all ...`)"
-                );
-            }
             sft_and_value(&a, progress)?;
             let r = rl(&a.rl(), None, progress)?;
             bar.finish_and_clear();

@@ -2,6 +2,7 @@
 //! kind, format version, training step, architecture config, free-form training info) and, when
 //! training can resume, `optimizer.safetensors`.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use candle_nn::VarMap;
@@ -176,6 +177,64 @@ pub fn load_weights(dir: &Path, varmap: &mut VarMap) -> Result<(), NnError> {
     Ok(())
 }
 
+/// The files a model is loaded from (weights and sidecar, not the optimizer state), by name: a
+/// checkpoint as it travels to a service on another host.
+pub fn files(dir: &Path) -> Result<BTreeMap<String, Vec<u8>>, NnError> {
+    [WEIGHTS, SIDECAR]
+        .into_iter()
+        .map(|name| {
+            let path = dir.join(name);
+            Ok((
+                name.to_string(),
+                std::fs::read(&path).map_err(NnError::io(&path))?,
+            ))
+        })
+        .collect()
+}
+
+/// Writes checkpoint `files` (as [`files`] gives them; `what` names their source in errors) into
+/// `dir`, replacing what it held. Only the weights and the sidecar are admitted, so a name from
+/// the network never reaches outside `dir`, and the sidecar must parse; the files go into
+/// `dir.tmp` first and are renamed into place, so `dir` never holds half a checkpoint.
+pub fn write_files<B: AsRef<[u8]>>(
+    dir: &Path,
+    files: &BTreeMap<String, B>,
+    what: &str,
+) -> Result<(), NnError> {
+    let bad = |message: String| NnError::Weights {
+        what: what.to_string(),
+        message,
+    };
+    if let Some(other) = files
+        .keys()
+        .find(|n| ![WEIGHTS, SIDECAR].contains(&n.as_str()))
+    {
+        return Err(bad(format!(
+            "a file named {other:?} (a checkpoint holds {WEIGHTS} and {SIDECAR})"
+        )));
+    }
+    for name in [WEIGHTS, SIDECAR] {
+        if !files.contains_key(name) {
+            return Err(bad(format!("no {name}")));
+        }
+    }
+    serde_json::from_slice::<Sidecar>(files[SIDECAR].as_ref())
+        .map_err(|e| bad(format!("{SIDECAR} does not parse: {e}")))?;
+    let mut tmp = dir.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(NnError::io(&tmp))?;
+    for (name, bytes) in files {
+        let path = tmp.join(name);
+        std::fs::write(&path, bytes).map_err(NnError::io(&path))?;
+    }
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).map_err(NnError::io(dir))?;
+    }
+    std::fs::rename(&tmp, dir).map_err(NnError::io(dir))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -264,6 +323,49 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(missing.contains("model.json"), "{missing}");
+    }
+
+    #[test]
+    fn checkpoint_files_travel_whole_and_bad_ones_are_refused() {
+        let root = std::env::temp_dir().join(format!("openvln-ckpt-files-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let (src, dst) = (root.join("src"), root.join("dst"));
+        let (vm, net) = policy();
+        let side = Sidecar::new("policy", 3, &PolicyConfig::default(), serde_json::json!({}));
+        save(&src, &vm, &side, None).unwrap();
+        let files = files(&src).unwrap();
+        assert_eq!(files.keys().collect::<Vec<_>>(), [SIDECAR, WEIGHTS]);
+        std::fs::create_dir_all(&dst).unwrap();
+        std::fs::write(dst.join("stale"), b"x").unwrap();
+        write_files(&dst, &files, "run r").unwrap();
+        assert!(!dst.join("stale").exists(), "the old directory is replaced");
+        assert_eq!(read_sidecar(&dst, "policy").unwrap(), side);
+        let (mut vm2, net2) = policy();
+        load_weights(&dst, &mut vm2).unwrap();
+        let b = batch(2, 5);
+        assert_eq!(out(&net, &b), out(&net2, &b));
+
+        let mut escape = files.clone();
+        escape.insert("../evil".into(), b"x".to_vec());
+        let mut no_weights = files.clone();
+        no_weights.remove(WEIGHTS);
+        let mut garbled = files.clone();
+        garbled.insert(SIDECAR.into(), b"{not json".to_vec());
+        for (bad, says) in [
+            (escape, "\"../evil\""),
+            (no_weights, "no model.safetensors"),
+            (garbled, "does not parse"),
+        ] {
+            let e = write_files(&dst, &bad, "run r").unwrap_err().to_string();
+            assert!(e.contains("run r") && e.contains(says), "{e}");
+        }
+        assert!(!root.join("evil").exists());
+        assert_eq!(
+            read_sidecar(&dst, "policy").unwrap(),
+            side,
+            "still the good one"
+        );
+        let _ = std::fs::remove_dir_all(&root);
     }
 
     #[test]

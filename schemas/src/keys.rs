@@ -17,6 +17,7 @@
 //! | `openvln/value/weights/update` | `WeightsUpdate` (the value head) | CBOR | trainer, tests | value services |
 //! | `openvln/verifier/reward` | `RewardRequest` (episode, position, state reached, V before, outcome) -> `RewardReply` (terms, weighted reward, V after) | CBOR | verifier (holds the expert references) | simulator workers flying rollouts |
 //! | `openvln/train/{job}/lease`, `openvln/train/{job}/submit` | as the eval lease and submit; the `Assignment` carries a `RolloutJob`, the hand-in is a `RolloutSubmission` (CBOR) | JSON / CBOR | trainer (one `{job}` per run and iteration) | simulator workers ask `openvln/*/*/lease` |
+//! | `openvln/train/{run}/checkpoint/{stage}` | `CheckpointRequest` -> `CheckpointFiles` (a checkpoint directory's weights and sidecar; `{stage}` = `sft` or `value`) | CBOR | `openvln train all --connect`, once its SFT and value stages are done | policy and value services started with `--from-run` |
 //! | `openvln/train/{run}/curves` | `CurvePoint` (one row per iteration) | JSON | trainer | metrics service, recorder |
 //! | `openvln/metrics/curves/{run}` | `[CurvePoint]` (the run's curves so far) | JSON | metrics service | curl via REST, `openvln metrics get`, dashboards |
 //! | `openvln/poses/{worker}` | `LivePose` (about 10 Hz, dropped under congestion) | JSON | simulator workers | dashboards |
@@ -86,6 +87,11 @@ pub fn train_submit(job: &str) -> String {
 /// A training run's curves, one put per iteration.
 pub fn train_curves(run: &str) -> String {
     format!("{ROOT}/train/{run}/curves")
+}
+
+/// One stage's checkpoint of a training run (`sft`, `value`), as files.
+pub fn train_checkpoint(run: &str, stage: &str) -> String {
+    format!("{ROOT}/train/{run}/checkpoint/{stage}")
 }
 
 pub const TRAIN_CURVES_ALL: &str = "openvln/train/*/curves";

@@ -186,6 +186,23 @@ pub struct WeightsUpdate {
     pub safetensors: Vec<u8>,
 }
 
+/// A request for one stage's checkpoint of a training run (no fields: the key names it).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct CheckpointRequest {}
+
+/// A checkpoint directory carried whole, for services that start before their models exist
+/// (`openvln train all --connect`): the files of the directory (weights and sidecar; never the
+/// optimizer state), each by its file name.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct CheckpointFiles {
+    pub run: String,
+    /// "sft" (the start and reference policy, also the value model's frozen encoder) or
+    /// "value".
+    pub stage: String,
+    #[schemars(with = "BTreeMap<String, Vec<u8>>")]
+    pub files: BTreeMap<String, serde_bytes::ByteBuf>,
+}
+
 /// One row of a run's training curves (iteration 0: before training).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct CurvePoint {

@@ -353,26 +353,16 @@ pub fn sft_and_value(dir: &Path, data: &Path) -> (PathBuf, PathBuf, PathBuf) {
 }
 
 impl Stack {
-    /// Starts the training services against this stack's router: a value service on `value`
-    /// and a verifier reading `data` and `config` (the policy service comes with [`Stack::start`]).
-    pub fn start_training(&mut self, value: &Path, data: &Path, config: &Path) {
+    /// Starts the training services against this stack's router: a value service with `value`
+    /// (`--value DIR` or `--from-run RUN`) and a verifier reading `data` and `config` (the policy
+    /// service comes with [`Stack::start`]).
+    pub fn start_training(&mut self, value: &[&str], data: &Path, config: &Path) {
         let logs = self.logs.clone();
         let e = self.endpoint.clone();
         let s = |p: &Path| p.to_str().unwrap().to_string();
-        self.procs.spawn(
-            "value",
-            &logs,
-            &[
-                "serve",
-                "value",
-                "--connect",
-                &e,
-                "--id",
-                "value-0",
-                "--value",
-                &s(value),
-            ],
-        );
+        let mut args = vec!["serve", "value", "--connect", &e, "--id", "value-0"];
+        args.extend_from_slice(value);
+        self.procs.spawn("value", &logs, &args);
         self.procs.spawn(
             "verifier",
             &logs,

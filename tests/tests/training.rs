@@ -1,7 +1,9 @@
 //! RL fine-tuning in-process, through `openvln up train rl`, and through a router with separate
 //! simulator, policy, value, verifier and metrics processes gives the same checkpoint and curves,
 //! bit for bit; so does a distributed run that loses a simulator worker mid-iteration, gains one
-//! mid-run and whose trainer is SIGKILLed between two checkpoints and started again.
+//! mid-run and whose trainer is SIGKILLed between two checkpoints and started again; and
+//! `openvln train all --connect`, whose policy and value services start before their models
+//! exist, gives what `openvln train all` gives in one process.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -105,7 +107,7 @@ impl Setup {
             workers,
             &["--policy", &policy, "--data", &s(&self.data)],
         );
-        stack.start_training(&self.value, &self.data, &self.config);
+        stack.start_training(&["--value", &s(&self.value)], &self.data, &self.config);
         stack
     }
 }
@@ -285,4 +287,91 @@ fn training_survives_a_lost_worker_a_new_worker_and_a_killed_trainer() {
     );
     bus.close();
     let _ = std::fs::remove_dir_all(&t.dir);
+}
+
+#[test]
+fn train_all_through_services_that_start_empty_agrees_with_in_process() {
+    let dir = scratch("train-all");
+    let data = training_dataset(&dir, 16);
+    let config = dir.join("train.toml");
+    std::fs::write(&config, TRAIN_CONFIG).unwrap();
+    // The same command line in two directories: sidecars name their inputs by relative path.
+    let train_all = |cwd: &Path, more: &[&str]| {
+        std::fs::create_dir_all(cwd).unwrap();
+        let mut cmd = openvln();
+        cmd.current_dir(cwd).args([
+            "train",
+            "all",
+            "--data",
+            &s(&data),
+            "--config",
+            &s(&config),
+            "--out",
+            "all",
+        ]);
+        cmd.args(more);
+        cmd.output().expect("runs openvln")
+    };
+    let local = dir.join("local");
+    let out = train_all(&local, &[]);
+    assert!(
+        out.status.success(),
+        "train all: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let logs = dir.join("logs");
+    std::fs::create_dir_all(&logs).unwrap();
+    let fetched = s(&dir.join("fetched"));
+    let from_run = ["--from-run", "all", "--fetch-dir", &fetched];
+    let mut policy = from_run.to_vec();
+    policy.extend(["--data", &s(&data)]);
+    let mut stack = Stack::start(&logs, 2, &policy);
+    stack.start_training(&from_run, &data, &config);
+    // With nothing to load yet, the policy and value services wait (and do not give up).
+    std::thread::sleep(Duration::from_secs(2));
+    for name in ["policy", "value"] {
+        let child = &mut stack.procs.0.iter_mut().find(|(n, _)| n == name).unwrap().1;
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "{name} exited while waiting for its checkpoint{}",
+            stack.logs()
+        );
+    }
+    let dist = dir.join("dist");
+    let out = train_all(&dist, &["--connect", &stack.endpoint]);
+    assert!(
+        out.status.success(),
+        "train all --connect failed: {}{}",
+        String::from_utf8_lossy(&out.stderr),
+        stack.logs()
+    );
+    for stage in ["sft", "value"] {
+        let (a, b) = (local.join("all").join(stage), dist.join("all").join(stage));
+        for f in ["model.safetensors", "model.json"] {
+            assert!(
+                std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),
+                "train all --connect: {stage}/{f} differs"
+            );
+        }
+    }
+    assert_same(
+        &local.join("all/rl"),
+        &dist.join("all/rl"),
+        "train all --connect",
+    );
+    // The services served what the trainer handed out.
+    for (id, stage) in [
+        ("policy-0", "sft"),
+        ("value-0", "sft"),
+        ("value-0", "value"),
+    ] {
+        let got = dir.join("fetched").join(id).join("all").join(stage);
+        assert!(
+            std::fs::read(got.join("model.safetensors")).unwrap()
+                == std::fs::read(local.join("all").join(stage).join("model.safetensors")).unwrap(),
+            "{id} fetched another {stage} checkpoint"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -8,6 +8,7 @@ use openvln_benchmark::policy::{Builtin, PolicyFactory};
 use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
 use openvln_bus::{Bus, BusArgs, Shutdown};
 use openvln_learning::policy_spec::{PolicyInputs, PolicySpec, make_factory};
+use openvln_nn::checkpoint::write_files;
 use openvln_schemas::EpisodeSpec;
 use openvln_world::config::SimConfig;
 
@@ -27,8 +28,19 @@ pub struct Args {
     #[command(flatten)]
     pub bus: BusArgs,
     /// random, fixed, or checkpoint:PATH (the oracle reads privileged data and runs in-process only).
+    #[arg(
+        long,
+        required_unless_present = "from_run",
+        conflicts_with = "from_run"
+    )]
+    pub policy: Option<String>,
+    /// Serve the SFT checkpoint of training run RUN: wait until its trainer hands it out over the
+    /// bus (`openvln train all --connect`), unpack it under --fetch-dir, serve it.
     #[arg(long)]
-    pub policy: String,
+    pub from_run: Option<String>,
+    /// Where --from-run unpacks checkpoints: DIR/ID/RUN/STAGE.
+    #[arg(long, default_value = "out/fetched")]
+    pub fetch_dir: PathBuf,
     /// Dataset whose instructions a checkpoint policy encodes up front (every split it has).
     #[arg(long, default_value = "data/openvln-city")]
     pub data: PathBuf,
@@ -74,6 +86,35 @@ pub fn dataset_episodes(data: &std::path::Path, sim: &SimConfig) -> Result<Vec<E
 }
 
 impl Args {
+    /// `--policy`, or what `--from-run` resolved to.
+    pub fn policy(&self) -> Result<&str> {
+        self.policy
+            .as_deref()
+            .ok_or_else(|| anyhow::anyhow!("no policy: give --policy or --from-run"))
+    }
+
+    /// These arguments with `--from-run` resolved: waits for the run's SFT checkpoint on `bus`
+    /// and unpacks it. None if `shutdown` came first.
+    pub fn fetched(&self, bus: &Bus, shutdown: &Shutdown) -> Result<Option<Args>> {
+        let Some(run) = &self.from_run else {
+            return Ok(Some(self.clone()));
+        };
+        let Some(files) = bus.checkpoint_of(run, "sft", shutdown) else {
+            return Ok(None);
+        };
+        let dir = self.fetch_dir.join(self.id()).join(run).join("sft");
+        write_files(
+            &dir,
+            &files.files,
+            &format!("the sft checkpoint of run {run}"),
+        )?;
+        Ok(Some(Args {
+            policy: Some(format!("checkpoint:{}", dir.display())),
+            from_run: None,
+            ..self.clone()
+        }))
+    }
+
     pub fn service_config(&self) -> Result<PolicyServiceConfig> {
         let (mut c, origin) = openvln_settings::load_over_defaults(
             &PolicyServiceConfig::default(),
@@ -91,7 +132,7 @@ impl Args {
 
     /// The factory `--policy` names, and a loader for checkpoints published later.
     pub fn factory(&self) -> Result<(Box<dyn PolicyFactory>, Option<Reloader>)> {
-        let spec: PolicySpec = self.policy.parse().map_err(anyhow::Error::msg)?;
+        let spec: PolicySpec = self.policy()?.parse().map_err(anyhow::Error::msg)?;
         if spec == PolicySpec::Builtin(Builtin::Oracle) {
             bail!(
                 "the oracle reads the reference paths (privileged data), so it runs in-process only: use `openvln eval --policy oracle` without --connect"
@@ -135,7 +176,7 @@ impl Args {
 
     /// A checkpoint policy's network for rollouts (`openvln/policy/sample`); None for built-ins.
     pub fn sampler(&self) -> Result<Option<Sampler>> {
-        let spec: PolicySpec = self.policy.parse().map_err(anyhow::Error::msg)?;
+        let spec: PolicySpec = self.policy()?.parse().map_err(anyhow::Error::msg)?;
         let PolicySpec::Checkpoint(dir) = spec else {
             return Ok(None);
         };
@@ -155,13 +196,17 @@ impl Args {
 /// Serves until `shutdown`.
 pub fn run(args: &Args, shutdown: &Shutdown) -> Result<()> {
     let config = args.service_config()?;
+    let bus = Bus::open(&args.bus.config()?)?;
+    let Some(args) = &args.fetched(&bus, shutdown)? else {
+        bus.close();
+        return Ok(());
+    };
     let (factory, reload) = args.factory()?;
     let sampler = args.sampler()?;
-    let bus = Bus::open(&args.bus.config()?)?;
     let service = PolicyService::start_sampling(
         &bus,
         &args.id(),
-        &args.policy,
+        args.policy()?,
         factory,
         reload,
         config,
@@ -170,7 +215,7 @@ pub fn run(args: &Args, shutdown: &Shutdown) -> Result<()> {
     tracing::info!(
         "policy service {} serving {} on openvln/policy/act",
         args.id(),
-        args.policy
+        args.policy()?
     );
     while !shutdown.sleep(std::time::Duration::from_millis(200)) {}
     service.stop();

@@ -9,7 +9,10 @@
 //! limit, weights version and instruction features, and accepts each episode's rollout once,
 //! from whichever worker delivers it first. Curves go to `openvln/train/{run}/curves` for the
 //! metrics service. The updates, checkpoints and curves files are the library's, so a run
-//! through services is the in-process run.
+//! through services is the in-process run. The checkpoints it starts from are handed out to
+//! services that start without them ([`serve_checkpoints`]).
+
+mod checkpoints;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -29,6 +32,8 @@ use openvln_schemas::{
     Assignment, AssistanceLevel, CurvePoint, EpisodeSpec, RolloutJob, RolloutSubmission,
     ServiceStatus, WeightsUpdate, WireEncoding, keys,
 };
+
+pub use checkpoints::serve_checkpoints;
 
 pub const SERVICE: &str = "trainer";
 
