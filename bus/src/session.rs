@@ -268,6 +268,30 @@ impl Bus {
         Ok(Served(Box::new(sub)))
     }
 
+    /// Calls `handler` with every sample put on `key` as it came: its key, Zenoh encoding and
+    /// payload (recorders).
+    pub fn subscribe_raw<F>(&self, key: &str, handler: F) -> Result<Served, BusError>
+    where
+        F: Fn(&str, &str, &[u8]) + Send + Sync + 'static,
+    {
+        let sub = self
+            .session
+            .declare_subscriber(key)
+            .callback(move |sample| {
+                if sample.kind() == SampleKind::Put {
+                    let encoding = sample.encoding().to_string();
+                    handler(
+                        sample.key_expr().as_str(),
+                        &encoding,
+                        &sample.payload().to_bytes(),
+                    );
+                }
+            })
+            .wait()
+            .map_err(|e| zenoh_error(key, e))?;
+        Ok(Served(Box::new(sub)))
+    }
+
     /// A queryable answering each well-formed `Req` with `handler`'s `Rep` (or its error as a
     /// reply error). A malformed query is counted and answered with an error naming the problem.
     pub fn serve<Req, Rep, F>(

@@ -6,6 +6,7 @@ mod dataset;
 mod eval;
 mod paths;
 mod remote;
+mod replay;
 mod report;
 mod sim;
 mod stack;
@@ -50,6 +51,8 @@ enum Command {
     Up(stack::UpCommand),
     /// A Zenoh router with the REST plugin (curl http://HOST:PORT/openvln/metrics/**).
     Router(stack::RouterArgs),
+    /// Publish a recording (`openvln serve recorder`) back onto the bus, at its own pace or faster.
+    Replay(replay::ReplayArgs),
     /// Draw training curves (curves.csv of one or more runs) as PNG plots and an index.md.
     Report(report::ReportArgs),
     /// Train the learned policies: sft, value, rl, cma, or all (sft + value + rl).
@@ -105,5 +108,6 @@ fn run(cli: Cli) -> Result<()> {
         Command::Router(a) => stack::router(a),
         Command::Train(c) => train::run(c),
         Command::Report(a) => report::run(a),
+        Command::Replay(a) => replay::run(a),
     }
 }

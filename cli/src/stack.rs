@@ -24,6 +24,8 @@ pub enum ServeCommand {
     Verifier(openvln_verifier::cli::Args),
     /// The trainer: RL fine-tuning through the services (`openvln train rl --connect`).
     Trainer(crate::train::RlArgs),
+    /// The recorder: what is put on the bus, into an MCAP file (Foxglove opens it).
+    Recorder(openvln_recorder::cli::Args),
 }
 
 pub fn serve(c: ServeCommand) -> Result<()> {
@@ -34,6 +36,7 @@ pub fn serve(c: ServeCommand) -> Result<()> {
         ServeCommand::Metrics(a) => openvln_metrics::cli::run(&a, &shutdown),
         ServeCommand::Value(a) => openvln_value::cli::run(&a, &shutdown),
         ServeCommand::Verifier(a) => openvln_verifier::cli::run(&a, &shutdown),
+        ServeCommand::Recorder(a) => openvln_recorder::cli::run(&a, &shutdown),
         ServeCommand::Trainer(a) => {
             if a.services.bus.connect.is_none() && a.services.bus.bus_config.is_none() {
                 anyhow::bail!(
@@ -86,6 +89,9 @@ pub struct TrainStackArgs {
     /// Loopback port the stack's hub session listens on (0: a free one).
     #[arg(long, default_value_t = 0)]
     pub port: u16,
+    /// Record everything the stack puts into this MCAP file (as `openvln serve recorder`).
+    #[arg(long)]
+    pub record: Option<std::path::PathBuf>,
 }
 
 #[derive(Args)]
@@ -102,6 +108,46 @@ pub struct UpEvalArgs {
     /// zenoh CLI, `openvln metrics get`) connect there.
     #[arg(long, default_value_t = 0)]
     pub port: u16,
+    /// Record everything the stack puts into this MCAP file (as `openvln serve recorder`).
+    #[arg(long)]
+    pub record: Option<std::path::PathBuf>,
+}
+
+/// The embedded recorder of `--record FILE`, on its own session.
+fn recorder(
+    stack: &Embedded,
+    file: Option<&std::path::Path>,
+) -> Result<Option<(Bus, openvln_recorder::RecorderService)>> {
+    let Some(file) = file else { return Ok(None) };
+    if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    let bus = stack.member()?;
+    let service = openvln_recorder::RecorderService::start(
+        &bus,
+        "recorder-0",
+        openvln_recorder::RecorderConfig {
+            keys: "openvln/**".into(),
+            out: file.to_path_buf(),
+            flush_ms: 1000,
+            metrics_every_ms: 1000,
+        },
+    )?;
+    println!("recording into {}", file.display());
+    Ok(Some((bus, service)))
+}
+
+/// Stops the embedded recorder and says what it wrote.
+fn stop_recorder(r: Option<(Bus, openvln_recorder::RecorderService)>) -> Result<()> {
+    if let Some((bus, service)) = r {
+        let stats = service.stop()?;
+        bus.close();
+        println!(
+            "recorded {} samples ({} bytes) as {} MCAP messages",
+            stats.samples, stats.sample_bytes, stats.messages
+        );
+    }
+    Ok(())
 }
 
 fn free_port() -> Result<u16> {
@@ -179,6 +225,7 @@ pub fn up(c: UpCommand) -> Result<()> {
     let stop = Shutdown::new();
     let metrics_bus = member()?;
     let metrics = openvln_metrics::MetricsService::start(&metrics_bus, "metrics-0")?;
+    let recording = recorder(&stack, a.record.as_deref())?;
     let policy_args = openvln_policy::cli::Args {
         bus: BusArgs::default(),
         policy: Some(a.eval.policy.clone()),
@@ -214,9 +261,11 @@ pub fn up(c: UpCommand) -> Result<()> {
     join_workers(workers);
     policy.stop();
     policy_bus.close();
+    let recorded = stop_recorder(recording);
     drop(metrics);
     metrics_bus.close();
     hub.close();
+    recorded?;
     result
 }
 
@@ -249,6 +298,7 @@ fn up_train(c: UpTrainCommand) -> Result<()> {
         Ok(b)
     };
     let metrics = openvln_metrics::MetricsService::start(&member()?, "metrics-0")?;
+    let recording = recorder(&embedded, stack.record.as_deref())?;
     let policy_args = openvln_policy::cli::Args {
         bus: BusArgs::default(),
         policy: Some(format!("checkpoint:{}", rl.policy.display())),
@@ -314,11 +364,13 @@ fn up_train(c: UpTrainCommand) -> Result<()> {
     verifier.stop();
     value.stop();
     policy.stop();
+    let recorded = stop_recorder(recording);
     drop(metrics);
     for s in sessions {
         s.close();
     }
     embedded.hub.close();
+    recorded?;
     let s = result?;
     println!("{}", serde_json::to_string_pretty(&s)?);
     Ok(())

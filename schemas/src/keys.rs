@@ -20,6 +20,7 @@
 //! | `openvln/train/{run}/checkpoint/{stage}` | `CheckpointRequest` -> `CheckpointFiles` (a checkpoint directory's weights and sidecar; `{stage}` = `sft` or `value`) | CBOR | `openvln train all --connect`, once its SFT and value stages are done | policy and value services started with `--from-run` |
 //! | `openvln/train/{run}/curves` | `CurvePoint` (one row per iteration) | JSON | trainer | metrics service, recorder |
 //! | `openvln/metrics/curves/{run}` | `[CurvePoint]` (the run's curves so far) | JSON | metrics service | curl via REST, `openvln metrics get`, dashboards |
+//! | `openvln/scene/{scene}` | `SceneRequest` -> `SceneGeometry` (every primitive: shape, pose, colour, kind) | JSON | simulator workers (queryable) | dashboards, recorder |
 //! | `openvln/poses/{worker}` | `LivePose` (about 10 Hz, dropped under congestion) | JSON | simulator workers | dashboards |
 //! | `openvln/privileged/{worker}` | `Privileged` (instance ids per view) | CBOR | reserved: recorder, dashboard (issue 11); SFT reads its target masks in-process, RL needs none | - |
 //! | `openvln/results/{run}/{worker}` | `AcceptedResult` (each episode exactly once) | JSON | coordinator | metrics service, recorder |
@@ -38,7 +39,7 @@
 pub const ROOT: &str = "openvln";
 
 /// The services of the platform, as they appear in keys.
-pub const SERVICES: [&str; 7] = [
+pub const SERVICES: [&str; 8] = [
     "simulator",
     "policy",
     "value",
@@ -46,6 +47,7 @@ pub const SERVICES: [&str; 7] = [
     "trainer",
     "metrics",
     "coordinator",
+    "recorder",
 ];
 
 /// Liveliness token of one service instance: `openvln/alive/{service}/{id}`.
@@ -142,6 +144,13 @@ pub fn pose(worker: &str) -> String {
 }
 
 pub const POSES_ALL: &str = "openvln/poses/*";
+
+/// The geometry of scene `scene`, answered by simulator workers.
+pub fn scene(scene: u32) -> String {
+    format!("{ROOT}/scene/{scene}")
+}
+
+pub const SCENES_ALL: &str = "openvln/scene/*";
 
 /// Privileged ground truth of a worker's steps (instance ids): only training supervision, the
 /// recorder and the dashboard subscribe. `openvln/privileged/{worker}`.

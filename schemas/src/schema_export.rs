@@ -47,6 +47,8 @@ pub fn json_schemas() -> Vec<(&'static str, Schema)> {
         ("curve_point", schema_for!(CurvePoint)),
         ("checkpoint_request", schema_for!(CheckpointRequest)),
         ("checkpoint_files", schema_for!(CheckpointFiles)),
+        ("scene_request", schema_for!(SceneRequest)),
+        ("scene_geometry", schema_for!(SceneGeometry)),
     ]
 }
 

@@ -148,6 +148,9 @@ pub struct WeightsAnnouncement {
 pub struct LivePose {
     pub worker: String,
     pub episode_id: String,
+    /// The scene the episode flies in (its geometry: `openvln/scene/{scene}`).
+    #[serde(default)]
+    pub scene: u32,
     pub step: u32,
     pub pose: Pose,
 }
@@ -167,4 +170,47 @@ pub struct ServiceStatus {
     /// Service-specific facts (the policy's name, the run being served, ...).
     #[serde(default)]
     pub detail: BTreeMap<String, String>,
+}
+
+/// The shape of a [`ScenePrimitive`]: cylinders and cones stand on their local `z` axis (a cone's
+/// apex at `+half_extents[2]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PrimitiveShape {
+    Cuboid,
+    Cylinder,
+    Cone,
+    Ball,
+}
+
+/// One solid piece of a scene as the cameras see it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ScenePrimitive {
+    pub shape: PrimitiveShape,
+    /// Centre, world frame, metres.
+    pub center: [f32; 3],
+    /// Half extents of the shape's local bounding box (cylinders, cones: radius, radius, half
+    /// height; balls: the radius thrice).
+    pub half_extents: [f32; 3],
+    /// Orientation, `Rz(yaw) * Ry(pitch) * Rx(roll)`, radians.
+    pub roll: f32,
+    pub pitch: f32,
+    pub yaw: f32,
+    /// Albedo, sRGB.
+    pub color: [u8; 3],
+    /// What the primitive belongs to: ground, road, building, park, square, water, object.
+    pub kind: String,
+}
+
+/// A request for a scene's geometry (no fields: the key names the scene).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct SceneRequest {}
+
+/// The static geometry of one scene, for dashboards and recordings (`openvln/scene/{scene}`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SceneGeometry {
+    pub scene: u32,
+    /// Extent along x and y; the scene spans `[0, size[0]] x [0, size[1]]`.
+    pub size: [f32; 2],
+    pub primitives: Vec<ScenePrimitive>,
 }

@@ -82,6 +82,31 @@ impl Procs {
     }
 }
 
+impl Procs {
+    /// SIGTERM to `name`, then waits (30 s at most) for it to exit; its exit status.
+    pub fn terminate(&mut self, name: &str) -> std::process::ExitStatus {
+        let child = &mut self.0.iter_mut().find(|(n, _)| n == name).expect(name).1;
+        let pid = child.id().to_string();
+        assert!(
+            Command::new("kill")
+                .args(["-TERM", &pid])
+                .status()
+                .unwrap()
+                .success()
+        );
+        let mut status = None;
+        wait_for(
+            &format!("{name} to stop on SIGTERM"),
+            Duration::from_secs(30),
+            || {
+                status = child.try_wait().unwrap();
+                status.is_some()
+            },
+        );
+        status.unwrap()
+    }
+}
+
 impl Drop for Procs {
     fn drop(&mut self) {
         for (_, c) in &mut self.0 {

@@ -324,8 +324,9 @@ fn train_all_through_services_that_start_empty_agrees_with_in_process() {
     std::fs::create_dir_all(&logs).unwrap();
     let fetched = s(&dir.join("fetched"));
     let from_run = ["--from-run", "all", "--fetch-dir", &fetched];
+    let data_arg = s(&data);
     let mut policy = from_run.to_vec();
-    policy.extend(["--data", &s(&data)]);
+    policy.extend(["--data", &data_arg]);
     let mut stack = Stack::start(&logs, 2, &policy);
     stack.start_training(&from_run, &data, &config);
     // With nothing to load yet, the policy and value services wait (and do not give up).
@@ -346,14 +347,28 @@ fn train_all_through_services_that_start_empty_agrees_with_in_process() {
         String::from_utf8_lossy(&out.stderr),
         stack.logs()
     );
+    // The value sidecar names its encoder by absolute path, its own run's sft/; all else is equal.
+    let sidecar = |dir: &Path| {
+        let mut v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join("model.json")).unwrap()).unwrap();
+        if let Some(e) = v["info"].as_object_mut().and_then(|i| i.remove("encoder")) {
+            let sft = dir.parent().unwrap().join("sft");
+            assert_eq!(Path::new(e.as_str().unwrap()), sft.canonicalize().unwrap());
+        }
+        v
+    };
     for stage in ["sft", "value"] {
         let (a, b) = (local.join("all").join(stage), dist.join("all").join(stage));
-        for f in ["model.safetensors", "model.json"] {
-            assert!(
-                std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),
-                "train all --connect: {stage}/{f} differs"
-            );
-        }
+        assert!(
+            std::fs::read(a.join("model.safetensors")).unwrap()
+                == std::fs::read(b.join("model.safetensors")).unwrap(),
+            "train all --connect: {stage}/model.safetensors differs"
+        );
+        assert_eq!(
+            sidecar(&a),
+            sidecar(&b),
+            "train all --connect: {stage}/model.json"
+        );
     }
     assert_same(
         &local.join("all/rl"),

@@ -69,6 +69,21 @@ pub enum InstanceKind {
     Object,
 }
 
+impl InstanceKind {
+    /// The kind as its serde name ("building").
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ground => "ground",
+            Self::Road => "road",
+            Self::Building => "building",
+            Self::Park => "park",
+            Self::Square => "square",
+            Self::Water => "water",
+            Self::Object => "object",
+        }
+    }
+}
+
 /// Where an object of a category belongs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -163,6 +178,34 @@ impl Scene {
         self.instances.binary_search_by_key(&id, |i| i.id).ok().map(|k| &self.instances[k])
     }
 
+    /// The scene as the wire contract carries it (dashboards and recordings draw it).
+    pub fn geometry(&self) -> openvln_schemas::SceneGeometry {
+        use openvln_schemas::{PrimitiveShape, ScenePrimitive};
+        let primitives = self
+            .primitives
+            .iter()
+            .map(|p| {
+                let shape = match p.shape {
+                    Shape::Cuboid { .. } => PrimitiveShape::Cuboid,
+                    Shape::Cylinder { .. } => PrimitiveShape::Cylinder,
+                    Shape::Cone { .. } => PrimitiveShape::Cone,
+                    Shape::Ball { .. } => PrimitiveShape::Ball,
+                };
+                ScenePrimitive {
+                    shape,
+                    center: p.center,
+                    half_extents: p.shape.local_half_extents(),
+                    roll: p.roll,
+                    pitch: p.pitch,
+                    yaw: p.yaw,
+                    color: p.color,
+                    kind: self.instance(p.instance).map_or("other", |i| i.kind.name()).into(),
+                }
+            })
+            .collect();
+        openvln_schemas::SceneGeometry { scene: self.id, size: self.size, primitives }
+    }
+
     pub fn objects(&self) -> impl Iterator<Item = &Instance> {
         self.instances.iter().filter(|i| i.kind == InstanceKind::Object)
     }
@@ -203,5 +246,32 @@ impl Scene {
             h.update(serde_json::to_vec(i).expect("instance serialises"));
         }
         h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn geometry_carries_every_primitive_with_its_kind() {
+        let scene = Scene::open_ground(&[([10.0, 20.0, 5.0], [2.0, 3.0, 5.0])]);
+        let g = scene.geometry();
+        assert_eq!(g.primitives.len(), scene.primitives.len());
+        let kinds: Vec<&str> = g.primitives.iter().map(|p| p.kind.as_str()).collect();
+        assert_eq!(kinds, ["ground", "building"]);
+        assert_eq!(g.primitives[1].center, [10.0, 20.0, 5.0]);
+        assert_eq!(g.primitives[1].half_extents, [2.0, 3.0, 5.0]);
+        for k in [
+            InstanceKind::Ground,
+            InstanceKind::Road,
+            InstanceKind::Building,
+            InstanceKind::Park,
+            InstanceKind::Square,
+            InstanceKind::Water,
+            InstanceKind::Object,
+        ] {
+            assert_eq!(serde_json::to_value(k).unwrap(), k.name(), "{k:?}");
+        }
     }
 }

@@ -6,14 +6,14 @@
 //! service (sampled here with the episode's RNG), V of the start from the value service, and each
 //! step's reward from the verifier. Everything but the keys lives in the libraries.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use openvln_benchmark::eval::run_episode;
 use openvln_benchmark::policy::{Policy, PolicyError};
-use openvln_bus::{Bus, BusError, Counters, InFlight, Presence, Shutdown};
+use openvln_bus::{Bus, BusError, Counters, InFlight, Presence, Served, Shutdown};
 use openvln_learning::LearnError;
 use openvln_learning::rollout::{Brain, rollout_episode};
 use openvln_learning::samples::action_scale;
@@ -25,12 +25,13 @@ use openvln_nn::distribution::DistRow;
 use openvln_nn::features::{InstructionFeatures, ObsFeatures};
 use openvln_schemas::{
     ActReply, Action, Assignment, EpisodeStart, LeaseReply, LeaseRequest, LivePose, Observation,
-    Submission, SubmitReply, WireEncoding, keys,
+    SceneGeometry, SceneRequest, Submission, SubmitReply, WireEncoding, keys,
 };
 use openvln_schemas::{
     FeaturesReply, FeaturesRequest, InstructionInputs, RewardReply, RewardRequest, RolloutJob,
     SampleReply, SampleRequest, codec,
 };
+use openvln_world::city::{CityConfig, generate_scene};
 use openvln_world::config::SimConfig;
 use openvln_world::env::Env;
 use serde::Serialize;
@@ -100,7 +101,7 @@ impl Policy for RemotePolicy<'_> {
             return Err(PolicyError::new("the lease was lost"));
         }
         self.poses
-            .maybe_put(self.bus, self.worker, &start.episode_id, observation);
+            .maybe_put(self.bus, self.worker, start, observation);
         let request = ActRequestRef {
             worker: self.worker,
             episode_id: &start.episode_id,
@@ -270,7 +271,7 @@ struct PoseThrottle {
 }
 
 impl PoseThrottle {
-    fn maybe_put(&mut self, bus: &Bus, worker: &str, episode: &str, obs: &Observation) {
+    fn maybe_put(&mut self, bus: &Bus, worker: &str, episode: &EpisodeStart, obs: &Observation) {
         let Some(every) = self.every else { return };
         if self.last.is_some_and(|t| t.elapsed() < every) {
             return;
@@ -278,7 +279,8 @@ impl PoseThrottle {
         self.last = Some(Instant::now());
         let pose = LivePose {
             worker: worker.into(),
-            episode_id: episode.into(),
+            episode_id: episode.episode_id.clone(),
+            scene: episode.scene,
             step: obs.step,
             pose: obs.state.pose,
         };
@@ -296,6 +298,44 @@ pub struct Worker {
     presence: Presence,
     /// The world of the last assignment's config (rebuilt when a run brings another config).
     env: Option<(String, Env)>,
+    /// The city config scene-geometry queries are answered with (the last assignment's).
+    city: Arc<Mutex<CityConfig>>,
+    _scenes: Served,
+}
+
+/// Answers `openvln/scene/{scene}` from the city config of the worker's last assignment (the
+/// default before any), generating the scene afresh (the last one answered is kept).
+fn serve_scenes(bus: &Bus, city: Arc<Mutex<CityConfig>>) -> Result<Served> {
+    let last: Mutex<Option<(u32, CityConfig, SceneGeometry)>> = Mutex::new(None);
+    Ok(bus.serve_deferred(
+        keys::SCENES_ALL,
+        WireEncoding::Json,
+        WireEncoding::Json,
+        move |_: SceneRequest, pending| {
+            let answer = (|| {
+                let id: u32 = pending
+                    .key()
+                    .rsplit('/')
+                    .next()
+                    .and_then(|k| k.parse().ok())
+                    .ok_or_else(|| format!("{}: not a scene id", pending.key()))?;
+                let city = city.lock().expect("city config lock").clone();
+                let mut last = last.lock().expect("scene cache lock");
+                if let Some((i, c, g)) = last.as_ref()
+                    && *i == id
+                    && *c == city
+                {
+                    return Ok(g.clone());
+                }
+                let g = generate_scene(id, &city)
+                    .map_err(|e| format!("scene {id}: {e}"))?
+                    .geometry();
+                *last = Some((id, city, g.clone()));
+                Ok(g)
+            })();
+            pending.reply(answer);
+        },
+    )?)
 }
 
 impl Worker {
@@ -305,12 +345,16 @@ impl Worker {
             anyhow::bail!("worker.pose_hz = {} must be in [0, 100]", config.pose_hz);
         }
         let presence = Presence::start(&bus, SERVICE, id, env!("CARGO_PKG_VERSION"))?;
+        let city = Arc::new(Mutex::new(SimConfig::default().city));
+        let scenes = serve_scenes(&bus, city.clone())?;
         Ok(Self {
             bus,
             id: id.to_string(),
             config,
             presence,
             env: None,
+            city,
+            _scenes: scenes,
         })
     }
 
@@ -363,6 +407,7 @@ impl Worker {
         if self.env.as_ref().is_none_or(|(text, _)| text != sim_config) {
             let config = SimConfig::from_toml_str(sim_config)
                 .context("the assignment's simulator config")?;
+            *self.city.lock().expect("city config lock") = config.city.clone();
             self.env = Some((sim_config.to_string(), Env::new(config)?));
         }
         Ok(&mut self.env.as_mut().expect("just set").1)
