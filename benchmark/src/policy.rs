@@ -8,7 +8,7 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
-use openvln_schemas::{Action, EpisodeSpec, EpisodeStart, Observation, Vec3};
+use openvln_schemas::{Action, EpisodeSpec, EpisodeStart, Observation, ScoredWaypoint, Vec3};
 use openvln_world::config::EpisodeConfig;
 use openvln_world::scripted::follow_reference;
 use rand::{Rng, SeedableRng};
@@ -37,6 +37,11 @@ pub trait Policy: Send {
     /// deterministic one (or one acting with its distribution's mode).
     fn log_prob(&self) -> Option<f64> {
         None
+    }
+    /// The waypoints the last [`Policy::act`] weighed, with the value each was given (a
+    /// value-guided policy's candidates, for dashboards); empty for every other policy.
+    fn candidates(&self) -> Vec<ScoredWaypoint> {
+        Vec::new()
     }
 }
 

@@ -12,6 +12,7 @@ mod sim;
 mod stack;
 mod train;
 mod train_bench;
+mod view;
 
 use anyhow::Result;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};

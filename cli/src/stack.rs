@@ -9,6 +9,7 @@ use clap::{Args, Subcommand};
 use openvln_bus::{Bus, BusArgs, BusConfig, Shutdown};
 
 use crate::eval::EvalArgs;
+use crate::view::{Dashboard, ViewArgs, linger};
 
 #[derive(Subcommand)]
 pub enum ServeCommand {
@@ -89,9 +90,8 @@ pub struct TrainStackArgs {
     /// Loopback port the stack's hub session listens on (0: a free one).
     #[arg(long, default_value_t = 0)]
     pub port: u16,
-    /// Record everything the stack puts into this MCAP file (as `openvln serve recorder`).
-    #[arg(long)]
-    pub record: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub view: ViewArgs,
 }
 
 #[derive(Args)]
@@ -105,12 +105,11 @@ pub struct UpEvalArgs {
     #[arg(long, default_value_t = 2.0)]
     pub batch_window_ms: f64,
     /// Loopback port the stack's hub session listens on (0: a free one). Other processes (the
-    /// zenoh CLI, `openvln metrics get`) connect there.
+    /// zenoh CLI, `openvln metrics get`, the dashboard) connect there.
     #[arg(long, default_value_t = 0)]
     pub port: u16,
-    /// Record everything the stack puts into this MCAP file (as `openvln serve recorder`).
-    #[arg(long)]
-    pub record: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub view: ViewArgs,
 }
 
 /// The embedded recorder of `--record FILE`, on its own session.
@@ -162,15 +161,40 @@ fn free_port() -> Result<u16> {
 struct Embedded {
     hub: Bus,
     endpoint: String,
+    /// With `--rest-port`: a router (REST API on) in place of the hub's listening session.
+    _router: Option<openvln_router::Router>,
 }
 
 impl Embedded {
-    fn open(port: u16) -> Result<Self> {
+    fn open(port: u16, view: &ViewArgs) -> Result<Self> {
         let port = if port == 0 { free_port()? } else { port };
         let endpoint = format!("tcp/127.0.0.1:{port}");
-        let hub = Bus::open(&BusConfig::peer(vec![endpoint.clone()], vec![]))
-            .with_context(|| format!("listening on {endpoint} (is the port taken? pass --port)"))?;
-        Ok(Self { hub, endpoint })
+        let Some(rest) = view.rest_port else {
+            let hub =
+                Bus::open(&BusConfig::peer(vec![endpoint.clone()], vec![])).with_context(|| {
+                    format!("listening on {endpoint} (is the port taken? pass --port)")
+                })?;
+            return Ok(Self {
+                hub,
+                endpoint,
+                _router: None,
+            });
+        };
+        let router = openvln_router::start(openvln_router::RouterOptions {
+            listen: vec![endpoint.clone()],
+            rest_port: Some(rest),
+        })
+        .with_context(|| format!("a router on {endpoint} with REST on port {rest}"))?;
+        println!("REST API: curl http://127.0.0.1:{rest}/openvln/metrics/**");
+        let hub = Bus::open(&BusConfig::peer(
+            vec!["tcp/127.0.0.1:0".into()],
+            vec![endpoint.clone()],
+        ))?;
+        Ok(Self {
+            hub,
+            endpoint,
+            _router: Some(router),
+        })
     }
 
     fn member(&self) -> Result<Bus> {
@@ -191,11 +215,12 @@ impl Embedded {
             let bus = self.member()?;
             let stop = stop.clone();
             let id = format!("sim-{k}");
+            let config = openvln_simulator::WorkerConfig::load(None)?;
             workers.push((
                 bus.clone(),
                 std::thread::Builder::new()
                     .name(id.clone())
-                    .spawn(move || openvln_simulator::serve(bus, &id, Default::default(), &stop))?,
+                    .spawn(move || openvln_simulator::serve(bus, &id, config, &stop))?,
             ));
         }
         Ok(workers)
@@ -219,13 +244,13 @@ pub fn up(c: UpCommand) -> Result<()> {
             "`openvln up` runs its own stack; to use the services of a network, run `openvln eval --connect ...`"
         );
     }
-    let stack = Embedded::open(a.port)?;
+    let stack = Embedded::open(a.port, &a.view)?;
     let (hub, hub_endpoint) = (&stack.hub, stack.endpoint.clone());
     let member = || stack.member();
     let stop = Shutdown::new();
     let metrics_bus = member()?;
     let metrics = openvln_metrics::MetricsService::start(&metrics_bus, "metrics-0")?;
-    let recording = recorder(&stack, a.record.as_deref())?;
+    let recording = recorder(&stack, a.view.record.as_deref())?;
     let policy_args = openvln_policy::cli::Args {
         bus: BusArgs::default(),
         policy: Some(a.eval.policy.clone()),
@@ -256,7 +281,12 @@ pub fn up(c: UpCommand) -> Result<()> {
         a.workers, a.eval.policy
     );
     println!("metrics while it runs: openvln metrics get --connect {hub_endpoint}");
+    let dashboard = Dashboard::start(&a.view, &hub_endpoint)?;
     let result = crate::eval::run_eval_on(a.eval, Some(hub));
+    if result.is_ok() {
+        linger(&a.view)?;
+    }
+    drop(dashboard);
     stop.request();
     join_workers(workers);
     policy.stop();
@@ -289,7 +319,7 @@ fn up_train(c: UpTrainCommand) -> Result<()> {
     let value_dir = rl.value.clone().ok_or_else(|| {
         anyhow::anyhow!("--value is required: the embedded value service serves it")
     })?;
-    let embedded = Embedded::open(stack.port)?;
+    let embedded = Embedded::open(stack.port, &stack.view)?;
     let stop = Shutdown::new();
     let mut sessions = Vec::new();
     let mut member = || -> Result<Bus> {
@@ -298,7 +328,7 @@ fn up_train(c: UpTrainCommand) -> Result<()> {
         Ok(b)
     };
     let metrics = openvln_metrics::MetricsService::start(&member()?, "metrics-0")?;
-    let recording = recorder(&embedded, stack.record.as_deref())?;
+    let recording = recorder(&embedded, stack.view.record.as_deref())?;
     let policy_args = openvln_policy::cli::Args {
         bus: BusArgs::default(),
         policy: Some(format!("checkpoint:{}", rl.policy.display())),
@@ -357,8 +387,13 @@ fn up_train(c: UpTrainCommand) -> Result<()> {
         "openvln up train: {} simulator worker(s), policy, value, verifier, metrics; hub at {}",
         stack.workers, embedded.endpoint
     );
+    let dashboard = Dashboard::start(&stack.view, &embedded.endpoint)?;
     let result = crate::train::rl(&rl, Some(&embedded.hub), &progress);
     bar.finish_and_clear();
+    if result.is_ok() {
+        linger(&stack.view)?;
+    }
+    drop(dashboard);
     stop.request();
     join_workers(workers);
     verifier.stop();

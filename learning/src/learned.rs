@@ -17,7 +17,9 @@ use openvln_nn::features::{
     Batch, EpisodeContext, InstructionFeatures, ObsFeatures, observation_features,
 };
 use openvln_nn::policy::{POLICY_KIND, PolicyModel};
-use openvln_schemas::{Action, CameraFrame, CameraView, EpisodeStart, Observation, Pose};
+use openvln_schemas::{
+    Action, CameraFrame, CameraView, EpisodeStart, Observation, Pose, ScoredWaypoint,
+};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
@@ -164,6 +166,7 @@ impl PolicyFactory for LearnedFactory {
             instruction: None,
             context: None,
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(0),
+            weighed: Vec::new(),
         })
     }
 }
@@ -185,6 +188,8 @@ pub struct LearnedPolicy {
     instruction: Option<Arc<InstructionFeatures>>,
     context: Option<EpisodeContext>,
     rng: rand_chacha::ChaCha8Rng,
+    /// The last guided decision's candidates and their values.
+    weighed: Vec<ScoredWaypoint>,
 }
 
 impl LearnedPolicy {
@@ -202,6 +207,7 @@ impl LearnedPolicy {
             previous: [0.0; ACTION_DIM],
         });
         let features = observation_features(obs, &context)?;
+        self.weighed.clear();
         let (row, _) = policy_row(&self.model, &features, &ins)?;
         let mode = row.mode();
         let chosen = match (&self.guide, mode.stop) {
@@ -247,11 +253,13 @@ impl LearnedPolicy {
         }
         // Score each candidate by the value of the state it leads to: the current images with the
         // state vector moved to the candidate pose.
+        let mut targets = Vec::with_capacity(candidates.len());
         let moved: Vec<ObsFeatures> = candidates
             .iter()
             .map(|c| {
                 let a = clamp_action(self.scale.action(&c.u, false), &action_bounds(&self.scale))?;
                 let pose = a.target_from(&obs.state.pose);
+                targets.push(pose);
                 let next = Pose::level(pose.position, pose.yaw);
                 let ctx = EpisodeContext {
                     previous: self.scale.normalise(&a),
@@ -272,6 +280,11 @@ impl LearnedPolicy {
             .forward(&Batch::new(&items, &g.encoder.device())?)?
             .features;
         let v = g.value.values(&f)?;
+        self.weighed = targets
+            .into_iter()
+            .zip(&v)
+            .map(|(waypoint, &value)| ScoredWaypoint { waypoint, value })
+            .collect();
         let best = (0..v.len())
             .max_by(|&a, &b| v[a].total_cmp(&v[b]))
             .expect("non-empty");
@@ -329,6 +342,10 @@ impl Policy for LearnedPolicy {
     fn act(&mut self, obs: &Observation) -> Result<Action, PolicyError> {
         self.try_act(obs)
             .map_err(|e| PolicyError(format!("learned policy at step {}: {e}", obs.step)))
+    }
+
+    fn candidates(&self) -> Vec<ScoredWaypoint> {
+        self.weighed.clone()
     }
 }
 

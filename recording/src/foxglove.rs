@@ -58,6 +58,7 @@ pub const POSE_IN_FRAME: &str = "foxglove.PoseInFrame";
 pub const POSES_IN_FRAME: &str = "foxglove.PosesInFrame";
 pub const FRAME_TRANSFORM: &str = "foxglove.FrameTransform";
 pub const SCENE_UPDATE: &str = "foxglove.SceneUpdate";
+pub const RAW_IMAGE: &str = "foxglove.RawImage";
 
 /// The JSON Schema of Foxglove type `name` (one of the constants above).
 pub fn schema(name: &str) -> Option<Value> {
@@ -74,6 +75,15 @@ pub fn schema(name: &str) -> Option<Value> {
             "child_frame_id": {"type": "string"},
             "translation": vector3(),
             "rotation": quaternion()
+        })),
+        RAW_IMAGE => object(json!({
+            "timestamp": time(),
+            "frame_id": {"type": "string"},
+            "width": {"type": "integer", "minimum": 0},
+            "height": {"type": "integer", "minimum": 0},
+            "encoding": {"type": "string"},
+            "step": {"type": "integer", "minimum": 0},
+            "data": {"type": "string", "contentEncoding": "base64"}
         })),
         SCENE_UPDATE => {
             let sized = |extra: Value| {
@@ -150,6 +160,24 @@ pub fn frame_transform(ns: u64, child: &str, pose: &Pose) -> Value {
         "translation": p["position"],
         "rotation": p["orientation"]
     })
+}
+
+/// A camera frame's colour image (`rgb8`) and depth image (`32FC1`, metres along the ray, as
+/// little-endian floats), each framed `frame` (`{worker}/{view}`).
+pub fn raw_images(ns: u64, frame: &str, f: &openvln_schemas::CameraFrame) -> [Value; 2] {
+    use base64::Engine;
+    let b64 = |bytes: &[u8]| base64::engine::general_purpose::STANDARD.encode(bytes);
+    let depth: Vec<u8> = f.depth.iter().flat_map(|d| d.to_le_bytes()).collect();
+    let image = |encoding: &str, step: u32, data: String| {
+        json!({
+            "timestamp": time_of(ns), "frame_id": frame, "width": f.width, "height": f.height,
+            "encoding": encoding, "step": step, "data": data
+        })
+    };
+    [
+        image("rgb8", 3 * f.width, b64(&f.rgb)),
+        image("32FC1", 4 * f.width, b64(&depth)),
+    ]
 }
 
 /// A scene as one entity (`scene-{id}`, forever): cuboids as cubes, cylinders and cones as
@@ -229,11 +257,32 @@ mod tests {
             size: [10.0, 10.0],
             primitives: vec![],
         };
+        let frame = openvln_schemas::CameraFrame {
+            view: openvln_schemas::CameraView::Front,
+            width: 2,
+            height: 1,
+            rgb: vec![1, 2, 3, 4, 5, 6],
+            depth: vec![1.5, 100.0],
+        };
+        use base64::Engine;
+        let [rgb, depth] = raw_images(1, "sim-0/front", &frame);
+        let bytes = |v: &Value| {
+            base64::engine::general_purpose::STANDARD
+                .decode(v["data"].as_str().unwrap())
+                .unwrap()
+        };
+        assert_eq!(bytes(&rgb), frame.rgb);
+        assert_eq!(
+            (rgb["step"].as_u64(), depth["step"].as_u64()),
+            (Some(6), Some(8))
+        );
+        assert_eq!(bytes(&depth)[..4], 1.5f32.to_le_bytes());
         for (name, msg) in [
             (POSE_IN_FRAME, pose_in_frame(5, &pose)),
             (POSES_IN_FRAME, poses_in_frame(5, &[pose])),
             (FRAME_TRANSFORM, frame_transform(5, "sim-0", &pose)),
             (SCENE_UPDATE, scene_update(5, &g)),
+            (RAW_IMAGE, raw_images(5, "sim-0/front", &frame)[1].clone()),
         ] {
             let s = schema(name).unwrap();
             assert_eq!(s["title"], name);

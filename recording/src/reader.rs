@@ -77,6 +77,10 @@ mod tests {
             scene: 3,
             step,
             pose: Pose::level([step as f64, 2.0, 30.0], 0.1),
+            waypoint: None,
+            candidates: Vec::new(),
+            hint: None,
+            distance_to_target: 10.0,
         };
         Sample {
             key: format!("openvln/poses/{worker}"),

@@ -7,7 +7,8 @@ use std::path::Path;
 
 use mcap::records::MessageHeader;
 use openvln_schemas::{
-    AcceptedResult, CurvePoint, LivePose, Pose, SceneGeometry, WeightsAnnouncement,
+    AcceptedResult, CurvePoint, LiveEpisode, LiveFrames, LivePose, Pose, SceneGeometry,
+    WeightsAnnouncement,
 };
 use serde_json::Value;
 
@@ -38,8 +39,9 @@ pub struct RecorderStats {
     pub messages: u64,
     /// Messages per topic.
     pub by_topic: BTreeMap<String, u64>,
-    /// Poses whose payload did not decode (recorded as they came, without views).
-    pub undecodable_poses: u64,
+    /// Poses and camera frames whose payload did not decode (recorded as they came, without
+    /// views).
+    pub undecodable: u64,
 }
 
 /// The episode path a worker is flying.
@@ -79,6 +81,7 @@ fn contract_schema(key: &str) -> Option<(&'static str, Value)> {
     let segments: Vec<&str> = key.split('/').collect();
     Some(match segments.as_slice() {
         ["openvln", "poses", _] => ("openvln.LivePose", inline::<LivePose>()),
+        ["openvln", "episodes", _] => ("openvln.LiveEpisode", inline::<LiveEpisode>()),
         ["openvln", "results", _, _] => ("openvln.AcceptedResult", inline::<AcceptedResult>()),
         ["openvln", "train", _, "curves"] => ("openvln.CurvePoint", inline::<CurvePoint>()),
         ["openvln", "metrics", "curves", _] => ("openvln.CurvePoints", inline::<Vec<CurvePoint>>()),
@@ -230,11 +233,40 @@ impl Recorder {
         self.write(id, &key, sample.time_ns, &sample.payload)?;
         self.stats.samples += 1;
         self.stats.sample_bytes += sample.payload.len() as u64;
+        if sample.put && key.starts_with("openvln/cameras/") {
+            match openvln_schemas::codec::decode::<LiveFrames>(
+                &sample.payload,
+                &sample.encoding,
+                openvln_schemas::WireEncoding::Cbor,
+            ) {
+                Ok(live) => self.camera_views(sample.time_ns, &live)?,
+                Err(_) => self.stats.undecodable += 1,
+            }
+            return Ok(None);
+        }
+        if sample.put && key.starts_with("openvln/episodes/") {
+            match serde_json::from_slice::<LiveEpisode>(&sample.payload) {
+                // The reference path, once per episode (at its start).
+                Ok(e) if e.end.is_none() => {
+                    let poses: Vec<Pose> = e
+                        .reference_path
+                        .iter()
+                        .map(|p| Pose::level(*p, 0.0))
+                        .collect();
+                    let msg = foxglove::poses_in_frame(sample.time_ns, &poses);
+                    let topic = format!("/uav/{}/reference", e.worker);
+                    self.write_view(&topic, foxglove::POSES_IN_FRAME, sample.time_ns, &msg)?;
+                }
+                Ok(_) => {}
+                Err(_) => self.stats.undecodable += 1,
+            }
+            return Ok(None);
+        }
         if !sample.put || !key.starts_with("openvln/poses/") {
             return Ok(None);
         }
         let Ok(live) = serde_json::from_slice::<LivePose>(&sample.payload) else {
-            self.stats.undecodable_poses += 1;
+            self.stats.undecodable += 1;
             return Ok(None);
         };
         self.pose_views(sample.time_ns, &live)?;
@@ -284,6 +316,17 @@ impl Recorder {
         flight.unwritten = false;
         let msg = foxglove::poses_in_frame(ns, &flight.poses);
         self.write_view(&topic, foxglove::POSES_IN_FRAME, ns, &msg)
+    }
+
+    fn camera_views(&mut self, ns: u64, live: &LiveFrames) -> Result<(), RecordingError> {
+        for f in &live.frames {
+            let frame = format!("{}/{}", live.worker, f.view.name());
+            let [rgb, depth] = foxglove::raw_images(ns, &frame, f);
+            let topic = format!("/uav/{frame}/");
+            self.write_view(&(topic.clone() + "rgb"), foxglove::RAW_IMAGE, ns, &rgb)?;
+            self.write_view(&(topic + "depth"), foxglove::RAW_IMAGE, ns, &depth)?;
+        }
+        Ok(())
     }
 
     /// Writes a scene's geometry as a Foxglove scene update on `/scene`.

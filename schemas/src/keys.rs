@@ -21,7 +21,9 @@
 //! | `openvln/train/{run}/curves` | `CurvePoint` (one row per iteration) | JSON | trainer | metrics service, recorder |
 //! | `openvln/metrics/curves/{run}` | `[CurvePoint]` (the run's curves so far) | JSON | metrics service | curl via REST, `openvln metrics get`, dashboards |
 //! | `openvln/scene/{scene}` | `SceneRequest` -> `SceneGeometry` (every primitive: shape, pose, colour, kind) | JSON | simulator workers (queryable) | dashboards, recorder |
-//! | `openvln/poses/{worker}` | `LivePose` (about 10 Hz, dropped under congestion) | JSON | simulator workers | dashboards |
+//! | `openvln/cameras/{worker}` | `LiveFrames` (the five views' RGB and depth, about 2 Hz, dropped under congestion) | CBOR, frames as byte strings | simulator workers | recorder, dashboards |
+//! | `openvln/poses/{worker}` | `LivePose` (pose, commanded waypoint, value-guidance candidates, hint, distance to the target; about 10 Hz, dropped under congestion) | JSON | simulator workers | dashboards, recorder |
+//! | `openvln/episodes/{worker}` | `LiveEpisode` (instruction, split, level, target, reference path; put at the start and the end with its end reason; also a queryable answering any JSON request with the last one) | JSON | simulator workers | dashboards, recorder |
 //! | `openvln/privileged/{worker}` | `Privileged` (instance ids per view) | CBOR | reserved: recorder, dashboard (issue 11); SFT reads its target masks in-process, RL needs none | - |
 //! | `openvln/results/{run}/{worker}` | `AcceptedResult` (each episode exactly once) | JSON | coordinator | metrics service, recorder |
 //! | `openvln/metrics/{run}/table` | `[TableRow]` (Full / Easy / Hard x SR / OSR / SPL / NE per method, split, level) | JSON | metrics service (queryable on `openvln/metrics/**`) | curl via REST, zenoh CLI, `openvln metrics get` |
@@ -144,6 +146,16 @@ pub fn pose(worker: &str) -> String {
 }
 
 pub const POSES_ALL: &str = "openvln/poses/*";
+
+/// The episode worker `worker` flies (at its start and its end): `openvln/episodes/{worker}`.
+pub fn episode(worker: &str) -> String {
+    format!("{ROOT}/episodes/{worker}")
+}
+
+/// What worker `worker`'s cameras see, about 2 Hz: `openvln/cameras/{worker}`.
+pub fn cameras(worker: &str) -> String {
+    format!("{ROOT}/cameras/{worker}")
+}
 
 /// The geometry of scene `scene`, answered by simulator workers.
 pub fn scene(scene: u32) -> String {

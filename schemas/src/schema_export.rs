@@ -33,6 +33,7 @@ pub fn json_schemas() -> Vec<(&'static str, Schema)> {
         ("act_reply", schema_for!(ActReply)),
         ("weights_announcement", schema_for!(WeightsAnnouncement)),
         ("live_pose", schema_for!(LivePose)),
+        ("live_episode", schema_for!(LiveEpisode)),
         ("service_status", schema_for!(ServiceStatus)),
         ("rollout_job", schema_for!(RolloutJob)),
         ("sample_request", schema_for!(SampleRequest)),
@@ -47,6 +48,7 @@ pub fn json_schemas() -> Vec<(&'static str, Schema)> {
         ("curve_point", schema_for!(CurvePoint)),
         ("checkpoint_request", schema_for!(CheckpointRequest)),
         ("checkpoint_files", schema_for!(CheckpointFiles)),
+        ("live_frames", schema_for!(LiveFrames)),
         ("scene_request", schema_for!(SceneRequest)),
         ("scene_geometry", schema_for!(SceneGeometry)),
     ]

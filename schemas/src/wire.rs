@@ -7,7 +7,8 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::{
-    Action, AssistanceLevel, EpisodeResult, EpisodeSpec, EpisodeStart, Observation, Pose, Split,
+    Action, AssistanceLevel, EndReason, EpisodeResult, EpisodeSpec, EpisodeStart, Hint,
+    Observation, Pose, Split, Vec3, Waypoint,
 };
 
 /// A simulator worker asks a coordinator for an episode, or renews the lease it holds.
@@ -133,6 +134,9 @@ pub struct ActReply {
     pub version: u64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// Under value guidance: the waypoints the policy weighed, with V at each (for dashboards).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub candidates: Vec<ScoredWaypoint>,
 }
 
 /// New weights for the policy services: a checkpoint directory every policy host can read.
@@ -153,6 +157,50 @@ pub struct LivePose {
     pub scene: u32,
     pub step: u32,
     pub pose: Pose,
+    /// The waypoint the policy commanded from this pose (none on STOP or when it failed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub waypoint: Option<Waypoint>,
+    /// Under value guidance: the waypoints the policy weighed, with V at each.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub candidates: Vec<ScoredWaypoint>,
+    /// The assistance level's hint at this step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hint: Option<Hint>,
+    /// Straight-line distance from the UAV to the target object's centre, metres.
+    #[serde(default)]
+    pub distance_to_target: f64,
+}
+
+/// A waypoint a policy weighed, with the value model's V of the state it leads to.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ScoredWaypoint {
+    pub waypoint: Waypoint,
+    pub value: f32,
+}
+
+/// What a worker flies, for dashboards: put when an episode starts (`end` none) and again when
+/// it ends. It carries privileged data (the reference path and the target) that policies never
+/// see; only observers subscribe.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LiveEpisode {
+    pub worker: String,
+    pub episode_id: String,
+    pub scene: u32,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split: Option<Split>,
+    pub level: AssistanceLevel,
+    pub instruction: String,
+    /// The target object: its category and centre, world frame.
+    pub target_category: String,
+    pub target: Vec3,
+    pub reference_path: Vec<Vec3>,
+    /// Why it ended, once it has.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub end: Option<EndReason>,
+    /// Decision steps flown (0 at the start).
+    pub steps: u32,
+    /// Whether it succeeded (false until it ended).
+    pub success: bool,
 }
 
 /// What a service's status queryable answers.
@@ -170,6 +218,17 @@ pub struct ServiceStatus {
     /// Service-specific facts (the policy's name, the run being served, ...).
     #[serde(default)]
     pub detail: BTreeMap<String, String>,
+}
+
+/// What a worker's cameras see, for dashboards and recordings (about 2 Hz).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LiveFrames {
+    pub worker: String,
+    pub episode_id: String,
+    pub scene: u32,
+    pub step: u32,
+    /// One frame per camera, in [`crate::CameraView::ALL`] order.
+    pub frames: Vec<crate::CameraFrame>,
 }
 
 /// The shape of a [`ScenePrimitive`]: cylinders and cones stand on their local `z` axis (a cone's

@@ -125,10 +125,14 @@ pub fn scratch(name: &str) -> PathBuf {
 
 /// `n` generated episodes of `split` over scenes 2 and 3.
 fn episodes_of(split: Split, n: usize) -> Vec<openvln_schemas::EpisodeSpec> {
+    episodes_in(split, n, &[2, 3])
+}
+
+fn episodes_in(split: Split, n: usize, scenes: &[u32]) -> Vec<openvln_schemas::EpisodeSpec> {
     let plans = [SplitPlan {
         split,
         episodes: n,
-        scenes: vec![2, 3],
+        scenes: scenes.to_vec(),
         held_out_targets: false,
     }];
     generate_plans(
@@ -152,9 +156,14 @@ fn dataset_of(dir: &Path, files: &[(String, Vec<openvln_schemas::EpisodeSpec>)])
 
 /// A small benchmark: `n` Test-Seen episodes over scenes 2 and 3, written as a dataset.
 pub fn small_dataset(dir: &Path, n: usize) -> PathBuf {
+    small_dataset_in(dir, n, &[2, 3])
+}
+
+/// As [`small_dataset`], over `scenes`.
+pub fn small_dataset_in(dir: &Path, n: usize, scenes: &[u32]) -> PathBuf {
     dataset_of(
         dir,
-        &[("test_seen".into(), episodes_of(Split::TestSeen, n))],
+        &[("test_seen".into(), episodes_in(Split::TestSeen, n, scenes))],
     )
 }
 
@@ -435,4 +444,24 @@ pub fn status_of(
         .into_iter()
         .find_map(|r| r.payload.ok())
         .and_then(|p| serde_json::from_slice(&p).ok())
+}
+
+/// `tests/python/validate_mcap.py` on a recording: its report (messages per topic, schemas);
+/// panics when a message does not fit its schema or the file does not read.
+pub fn validate_mcap(file: &Path, truncated_ok: bool) -> serde_json::Value {
+    let mut cmd = std::process::Command::new(venv().join("bin/python"));
+    cmd.arg(repo().join("tests/python/validate_mcap.py"))
+        .arg(file);
+    if truncated_ok {
+        cmd.arg("--truncated-ok");
+    }
+    let out = cmd.output().expect("runs python");
+    assert!(
+        out.status.success(),
+        "validate_mcap.py {}: {}{}",
+        file.display(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
 }

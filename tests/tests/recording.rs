@@ -1,5 +1,5 @@
 //! The recorder writes what an evaluation published into MCAP: every result exactly once, the
-//! poses with their Foxglove views, the scene; the Python `mcap` reader validates every JSON
+//! poses and camera frames with their Foxglove views, the scene; the Python `mcap` reader validates every JSON
 //! message against its schema; a SIGKILLed recorder's file reads up to its last chunk; and
 //! `openvln replay` puts the recorded bytes back on the bus.
 
@@ -13,25 +13,6 @@ use openvln_recording::read_recording;
 
 fn s(p: &Path) -> String {
     p.to_str().unwrap().to_string()
-}
-
-/// `tests/python/validate_mcap.py` on `file`: its JSON report.
-fn validate(file: &Path, truncated_ok: bool) -> serde_json::Value {
-    let mut cmd = std::process::Command::new(venv().join("bin/python"));
-    cmd.arg(repo().join("tests/python/validate_mcap.py"))
-        .arg(file);
-    if truncated_ok {
-        cmd.arg("--truncated-ok");
-    }
-    let out = cmd.output().expect("runs python");
-    assert!(
-        out.status.success(),
-        "validate_mcap.py {}: {}{}",
-        file.display(),
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 #[test]
@@ -116,6 +97,33 @@ fn a_recorded_evaluation_validates_survives_a_kill_and_replays() {
         .filter(|p| p.key.starts_with("openvln/poses/"))
         .count() as u64;
     assert!(poses > 0, "no live poses recorded");
+    let announced: Vec<serde_json::Value> = rec
+        .puts
+        .iter()
+        .filter(|p| p.key.starts_with("openvln/episodes/"))
+        .map(|p| serde_json::from_slice(&p.payload).unwrap())
+        .collect();
+    assert_eq!(
+        announced.len(),
+        2 * expected.len(),
+        "each episode announced at its start and its end"
+    );
+    assert_eq!(
+        announced.iter().filter(|e| e["end"].is_string()).count(),
+        expected.len(),
+        "an end reason per episode"
+    );
+    let references: u64 = rec
+        .by_topic
+        .iter()
+        .filter(|(t, _)| t.starts_with("/uav/") && t.ends_with("/reference"))
+        .map(|(_, n)| n)
+        .sum();
+    assert_eq!(
+        references,
+        expected.len() as u64,
+        "a reference path per episode"
+    );
     let views: u64 = rec
         .by_topic
         .iter()
@@ -124,6 +132,25 @@ fn a_recorded_evaluation_validates_survives_a_kill_and_replays() {
         .sum();
     assert_eq!(views, poses, "a Foxglove pose per live pose");
     assert_eq!(rec.by_topic.get("/tf"), Some(&poses));
+    let frames = rec
+        .puts
+        .iter()
+        .filter(|p| p.key.starts_with("openvln/cameras/"))
+        .count() as u64;
+    assert!(frames > 0, "no camera frames recorded");
+    for kind in ["/rgb", "/depth"] {
+        let images: u64 = rec
+            .by_topic
+            .iter()
+            .filter(|(t, _)| t.starts_with("/uav/") && t.ends_with(kind))
+            .map(|(_, n)| n)
+            .sum();
+        assert_eq!(
+            images,
+            5 * frames,
+            "an image of each view per frame put ({kind})"
+        );
+    }
     assert!(
         rec.by_topic.get("/scene").is_some_and(|n| *n >= 1),
         "{:?}",
@@ -138,7 +165,7 @@ fn a_recorded_evaluation_validates_survives_a_kill_and_replays() {
     );
 
     // Python reads the same messages and every JSON one fits its schema.
-    let report = validate(&kept, false);
+    let report = validate_mcap(&kept, false);
     let by_topic: BTreeMap<String, u64> =
         serde_json::from_value(report["by_topic"].clone()).unwrap();
     assert_eq!(by_topic, rec.by_topic, "{report}");
@@ -147,7 +174,9 @@ fn a_recorded_evaluation_validates_survives_a_kill_and_replays() {
         "foxglove.FrameTransform",
         "foxglove.PosesInFrame",
         "foxglove.SceneUpdate",
+        "foxglove.RawImage",
         "openvln.AcceptedResult",
+        "openvln.LiveEpisode",
         "openvln.LivePose",
     ] {
         assert!(
@@ -169,7 +198,7 @@ fn a_recorded_evaluation_validates_survives_a_kill_and_replays() {
         .filter(|p| p.key.starts_with("openvln/results/rec/"))
         .count();
     assert_eq!(cut_results, 8, "{:?}", cut.by_topic);
-    let report = validate(&killed, true);
+    let report = validate_mcap(&killed, true);
     assert_eq!(
         report["messages"].as_u64().unwrap(),
         cut.by_topic.values().sum::<u64>(),

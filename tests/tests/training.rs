@@ -118,7 +118,7 @@ fn in_process_embedded_and_distributed_training_agree() {
     let up = t.dir.join("up");
     let mut args = vec!["up".to_string(), "train".into(), "rl".into()];
     args.extend(t.rl_args(&up));
-    args.extend(["--workers".into(), "2".into()]);
+    args.extend(["--workers".into(), "2".into(), "--no-dashboard".into()]);
     run_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert_same(&t.local, &up, "openvln up train rl");
 

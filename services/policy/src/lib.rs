@@ -219,12 +219,14 @@ impl Batcher {
                             log_prob: slot.policy.log_prob(),
                             version: slot.version,
                             error: None,
+                            candidates: slot.policy.candidates(),
                         },
                         Err(e) => ActReply {
                             action: None,
                             log_prob: None,
                             version: slot.version,
                             error: Some(e.0),
+                            candidates: Vec::new(),
                         },
                     };
                     (Ok(reply), Some(slot))

@@ -220,6 +220,7 @@ fn a_rust_act_request_through_the_router_gets_the_fixed_action_from_python() {
         log_prob: None,
         version: 0,
         error: None,
+        candidates: Vec::new(),
     };
     assert_eq!(ask(&request), fixed);
     request.start = None;

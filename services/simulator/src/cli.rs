@@ -18,10 +18,11 @@ pub struct Args {
     #[command(flatten)]
     pub bus: BusArgs,
     /// This worker's id (its keys are openvln/alive/simulator/ID, openvln/simulator/ID/status).
-    /// Default: sim-<pid>.
+    /// Default: sim-<pid>, or sim-<hostname> in a container (pid 1), so that the workers of a
+    /// scaled compose service differ.
     #[arg(long)]
     pub id: Option<String>,
-    /// Worker config (TOML: pose_hz, idle_ms); OPENVLN_WORKER__* variables override it.
+    /// Worker config (TOML: pose_hz, frames_hz, idle_ms, pace_hz); OPENVLN_WORKER__* variables override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
 }
@@ -30,19 +31,22 @@ pub const ENV_PREFIX: &str = "OPENVLN_WORKER__";
 
 impl Args {
     pub fn id(&self) -> String {
-        self.id
-            .clone()
-            .unwrap_or_else(|| format!("sim-{}", std::process::id()))
+        self.id.clone().unwrap_or_else(|| {
+            let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+            let host: String = host
+                .trim()
+                .chars()
+                .filter(|c| c.is_ascii_alphanumeric() || *c == '-')
+                .collect();
+            match std::process::id() {
+                1 if !host.is_empty() => format!("sim-{host}"),
+                pid => format!("sim-{pid}"),
+            }
+        })
     }
 
     pub fn worker_config(&self) -> Result<WorkerConfig> {
-        let (c, _) = openvln_settings::load_over_defaults(
-            &WorkerConfig::default(),
-            self.config.as_deref(),
-            ENV_PREFIX,
-            std::env::vars(),
-        )?;
-        Ok(c)
+        WorkerConfig::load(self.config.as_deref())
     }
 }
 

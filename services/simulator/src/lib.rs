@@ -24,8 +24,9 @@ use openvln_learning::wire::{
 use openvln_nn::distribution::DistRow;
 use openvln_nn::features::{InstructionFeatures, ObsFeatures};
 use openvln_schemas::{
-    ActReply, Action, Assignment, EpisodeStart, LeaseReply, LeaseRequest, LivePose, Observation,
-    SceneGeometry, SceneRequest, Submission, SubmitReply, WireEncoding, keys,
+    ActReply, Action, Assignment, EpisodeResult, EpisodeStart, LeaseReply, LeaseRequest,
+    LiveEpisode, LiveFrames, LivePose, Observation, Pose, SceneGeometry, SceneRequest,
+    ScoredWaypoint, Submission, SubmitReply, Vec3, Waypoint, WireEncoding, keys,
 };
 use openvln_schemas::{
     FeaturesReply, FeaturesRequest, InstructionInputs, RewardReply, RewardRequest, RolloutJob,
@@ -46,15 +47,36 @@ pub const SERVICE: &str = "simulator";
 pub struct WorkerConfig {
     /// Live poses per second on `openvln/poses/{id}` (0 to 100; 0 = none). Default: 10.
     pub pose_hz: f64,
+    /// Camera frames (all five views) per second on `openvln/cameras/{id}` (0 to 30; 0 =
+    /// none). Default: 2.
+    pub frames_hz: f64,
     /// Pause before asking again when there is no work or no coordinator, ms. Default: 200.
     pub idle_ms: u64,
+    /// At most this many decision steps per second in evaluations, so people can watch a
+    /// flight on the dashboard at a human pace (0 to 1000; 0 = as fast as it can). Default: 0.
+    pub pace_hz: f64,
+}
+
+impl WorkerConfig {
+    /// The defaults, overridden by the TOML file `path` and then by `OPENVLN_WORKER__*`.
+    pub fn load(path: Option<&std::path::Path>) -> Result<Self> {
+        let (c, _) = openvln_settings::load_over_defaults(
+            &Self::default(),
+            path,
+            cli::ENV_PREFIX,
+            std::env::vars(),
+        )?;
+        Ok(c)
+    }
 }
 
 impl Default for WorkerConfig {
     fn default() -> Self {
         Self {
             pose_hz: 10.0,
+            frames_hz: 2.0,
             idle_ms: 200,
+            pace_hz: 0.0,
         }
     }
 }
@@ -81,7 +103,9 @@ struct RemotePolicy<'a> {
     transport: Option<String>,
     lost: &'a AtomicBool,
     log_prob: Option<f64>,
-    poses: PoseThrottle,
+    live: LiveView,
+    /// Decisions per second at most (`worker.pace_hz`).
+    pace: Rate,
 }
 
 impl Policy for RemotePolicy<'_> {
@@ -100,8 +124,7 @@ impl Policy for RemotePolicy<'_> {
             self.transport = Some("the lease was lost".into());
             return Err(PolicyError::new("the lease was lost"));
         }
-        self.poses
-            .maybe_put(self.bus, self.worker, start, observation);
+        self.pace.wait();
         let request = ActRequestRef {
             worker: self.worker,
             episode_id: &start.episode_id,
@@ -117,6 +140,18 @@ impl Policy for RemotePolicy<'_> {
             Ok(reply) => {
                 self.sent_start = true;
                 self.log_prob = reply.log_prob;
+                let waypoint = reply
+                    .action
+                    .filter(|a| !a.stop)
+                    .map(|a| a.target_from(&observation.state.pose));
+                self.live.maybe_put(
+                    self.bus,
+                    self.worker,
+                    start,
+                    observation,
+                    waypoint,
+                    &reply.candidates,
+                );
                 match (reply.action, reply.error) {
                     (Some(a), None) => Ok(a),
                     (_, Some(e)) => Err(PolicyError(e)),
@@ -152,6 +187,10 @@ pub struct RemoteBrain<'a> {
     /// The policy's answer for the state a step reached, asked together with that step's reward
     /// (the two are independent), so a step waits for one round trip, not two.
     ahead: Option<(ObsFeatures, InFlight)>,
+    /// What dashboards see of the rollout.
+    live: LiveView,
+    worker: &'a str,
+    assignment: &'a Assignment,
 }
 
 impl RemoteBrain<'_> {
@@ -234,6 +273,8 @@ impl Brain for RemoteBrain<'_> {
         // the policy about `step.next`.
         self.ahead = None;
         let end = &step.end;
+        self.live
+            .rollout_step(self.bus, self.worker, self.assignment, end.position);
         if !end.terminal && !self.lost.load(Ordering::SeqCst) {
             let payload = codec::encode(&self.sample_request(step.next), WireEncoding::Cbor);
             self.ahead = self
@@ -265,27 +306,170 @@ impl Brain for RemoteBrain<'_> {
     }
 }
 
-struct PoseThrottle {
+/// At most one round per `every` (None: no rounds for `due`, no limit for `wait`).
+struct Rate {
     every: Option<Duration>,
     last: Option<Instant>,
 }
 
-impl PoseThrottle {
-    fn maybe_put(&mut self, bus: &Bus, worker: &str, episode: &EpisodeStart, obs: &Observation) {
-        let Some(every) = self.every else { return };
+impl Rate {
+    fn of_hz(hz: f64) -> Self {
+        Self {
+            every: (hz > 0.0).then(|| Duration::from_secs_f64(1.0 / hz)),
+            last: None,
+        }
+    }
+
+    fn due(&mut self) -> bool {
+        let Some(every) = self.every else {
+            return false;
+        };
         if self.last.is_some_and(|t| t.elapsed() < every) {
-            return;
+            return false;
         }
         self.last = Some(Instant::now());
-        let pose = LivePose {
-            worker: worker.into(),
-            episode_id: episode.episode_id.clone(),
-            scene: episode.scene,
-            step: obs.step,
-            pose: obs.state.pose,
-        };
-        if let Err(e) = bus.put_latest(&keys::pose(worker), &pose, WireEncoding::Json) {
+        true
+    }
+
+    /// Sleeps until a round is due (at once without a limit).
+    fn wait(&mut self) {
+        let Some(every) = self.every else { return };
+        if let Some(left) = self.last.and_then(|t| every.checked_sub(t.elapsed())) {
+            std::thread::sleep(left);
+        }
+        self.last = Some(Instant::now());
+    }
+}
+
+/// What a worker shows dashboards and recorders while it flies: the episode, its pose, what
+/// the policy commanded, and its cameras.
+struct LiveView {
+    poses: Rate,
+    frames: Rate,
+    /// The target object's centre of the episode in flight.
+    target: Vec3,
+    /// A rollout's last step: its number, position and heading.
+    last: Option<(u32, Vec3, f64)>,
+    /// The episode announced last, for `openvln/episodes/{worker}` queries (late joiners).
+    current: Arc<Mutex<Option<LiveEpisode>>>,
+}
+
+impl LiveView {
+    fn of(config: &WorkerConfig, current: Arc<Mutex<Option<LiveEpisode>>>) -> Self {
+        Self {
+            poses: Rate::of_hz(config.pose_hz),
+            frames: Rate::of_hz(config.frames_hz),
+            target: [0.0; 3],
+            last: None,
+            current,
+        }
+    }
+
+    fn put_pose(&self, bus: &Bus, mut pose: LivePose) {
+        let p = pose.pose.position;
+        pose.distance_to_target = (0..3)
+            .map(|i| (p[i] - self.target[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        if let Err(e) = bus.put_latest(&keys::pose(&pose.worker), &pose, WireEncoding::Json) {
             tracing::debug!("live pose: {e}");
+        }
+    }
+
+    /// A rollout's step, seen from where it was chosen (rollouts carry positions only: the
+    /// heading shown is the direction of travel).
+    fn rollout_step(&mut self, bus: &Bus, worker: &str, a: &Assignment, position: Vec3) {
+        let (step, yaw) = match self.last {
+            Some((step, last, yaw)) => {
+                let (dx, dy) = (position[0] - last[0], position[1] - last[1]);
+                let moved = dx.hypot(dy) > 1e-3;
+                (step + 1, if moved { dy.atan2(dx) } else { yaw })
+            }
+            None => (0, 0.0),
+        };
+        self.last = Some((step, position, yaw));
+        if self.poses.due() {
+            self.put_pose(
+                bus,
+                LivePose {
+                    worker: worker.into(),
+                    episode_id: a.episode.id.clone(),
+                    scene: a.episode.scene,
+                    step,
+                    pose: Pose::level(position, yaw),
+                    waypoint: None,
+                    candidates: Vec::new(),
+                    hint: None,
+                    distance_to_target: 0.0,
+                },
+            );
+        }
+    }
+
+    /// Announces an episode (`result` none) or its end; reliable, unlike the throttled views.
+    fn put_episode(
+        &mut self,
+        bus: &Bus,
+        worker: &str,
+        a: &Assignment,
+        result: Option<&EpisodeResult>,
+    ) {
+        self.target = a.episode.target.position;
+        self.last = None;
+        let episode = LiveEpisode {
+            worker: worker.into(),
+            episode_id: a.episode.id.clone(),
+            scene: a.episode.scene,
+            split: a.episode.split,
+            level: a.level,
+            instruction: a.episode.instruction.clone(),
+            target_category: a.episode.target.category.clone(),
+            target: a.episode.target.position,
+            reference_path: a.episode.reference_path.clone(),
+            end: result.map(|r| r.end_reason),
+            steps: result.map_or(0, |r| r.steps),
+            success: result.is_some_and(|r| r.metrics.success),
+        };
+        if let Err(e) = bus.put(&keys::episode(worker), &episode, WireEncoding::Json) {
+            tracing::debug!("live episode: {e}");
+        }
+        *self.current.lock().expect("live episode lock") = Some(episode);
+    }
+
+    fn maybe_put(
+        &mut self,
+        bus: &Bus,
+        worker: &str,
+        episode: &EpisodeStart,
+        obs: &Observation,
+        waypoint: Option<Waypoint>,
+        candidates: &[ScoredWaypoint],
+    ) {
+        if self.poses.due() {
+            let pose = LivePose {
+                worker: worker.into(),
+                episode_id: episode.episode_id.clone(),
+                scene: episode.scene,
+                step: obs.step,
+                pose: obs.state.pose,
+                waypoint,
+                candidates: candidates.to_vec(),
+                hint: obs.hint,
+                distance_to_target: 0.0,
+            };
+            self.put_pose(bus, pose);
+        }
+        if self.frames.due() {
+            let frames = LiveFrames {
+                worker: worker.into(),
+                episode_id: episode.episode_id.clone(),
+                scene: episode.scene,
+                step: obs.step,
+                frames: obs.frames.clone(),
+            };
+            if let Err(e) = bus.put_latest(&keys::cameras(worker), &frames, WireEncoding::Cbor) {
+                tracing::debug!("live frames: {e}");
+            }
         }
     }
 }
@@ -301,6 +485,9 @@ pub struct Worker {
     /// The city config scene-geometry queries are answered with (the last assignment's).
     city: Arc<Mutex<CityConfig>>,
     _scenes: Served,
+    /// The episode in flight (or the last one), answered on `openvln/episodes/{id}`.
+    current: Arc<Mutex<Option<LiveEpisode>>>,
+    _episodes: Served,
 }
 
 /// Answers `openvln/scene/{scene}` from the city config of the worker's last assignment (the
@@ -344,9 +531,32 @@ impl Worker {
         if !(0.0..=100.0).contains(&config.pose_hz) {
             anyhow::bail!("worker.pose_hz = {} must be in [0, 100]", config.pose_hz);
         }
+        if !(0.0..=30.0).contains(&config.frames_hz) {
+            anyhow::bail!("worker.frames_hz = {} must be in [0, 30]", config.frames_hz);
+        }
+        if !(0.0..=1000.0).contains(&config.pace_hz) {
+            anyhow::bail!("worker.pace_hz = {} must be in [0, 1000]", config.pace_hz);
+        }
         let presence = Presence::start(&bus, SERVICE, id, env!("CARGO_PKG_VERSION"))?;
         let city = Arc::new(Mutex::new(SimConfig::default().city));
         let scenes = serve_scenes(&bus, city.clone())?;
+        let current = Arc::new(Mutex::new(None));
+        // Any JSON request (`{}`): a dashboard that joins mid-episode asks what is flying.
+        let episodes = bus.serve(
+            &keys::episode(id),
+            WireEncoding::Json,
+            WireEncoding::Json,
+            {
+                let current = current.clone();
+                move |_: serde::de::IgnoredAny| {
+                    current
+                        .lock()
+                        .expect("live episode lock")
+                        .clone()
+                        .ok_or_else(|| "no episode flown yet".to_string())
+                }
+            },
+        )?;
         Ok(Self {
             bus,
             id: id.to_string(),
@@ -355,6 +565,8 @@ impl Worker {
             env: None,
             city,
             _scenes: scenes,
+            current,
+            _episodes: episodes,
         })
     }
 
@@ -425,13 +637,13 @@ impl Worker {
             })
         };
         let (bus, id) = (self.bus.clone(), self.id.clone());
-        let every =
-            (self.config.pose_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / self.config.pose_hz));
+        let live = LiveView::of(&self.config, self.current.clone());
+        let pace = Rate::of_hz(self.config.pace_hz);
         let rollout = a.rollout.clone();
         let outcome = (|| -> Result<Option<(Vec<u8>, WireEncoding, u64)>> {
             let env = self.env_for(&a.sim_config)?;
             if let Some(job) = rollout {
-                return fly_rollout(env, &bus, &id, &a, &job, &lost);
+                return fly_rollout(env, &bus, &id, &a, &job, &lost, live);
             }
             let mut policy = RemotePolicy {
                 bus: &bus,
@@ -441,9 +653,12 @@ impl Worker {
                 transport: None,
                 lost: &lost,
                 log_prob: None,
-                poses: PoseThrottle { every, last: None },
+                live,
+                pace,
             };
+            policy.live.put_episode(&bus, &id, &a, None);
             let result = run_episode(env, &mut policy, &a.episode, a.level, a.seed)?;
+            policy.live.put_episode(&bus, &id, &a, Some(&result));
             if let Some(why) = policy.transport {
                 tracing::warn!("episode {} handed back: {why}", a.episode.id);
                 return Ok(None);
@@ -508,6 +723,7 @@ fn fly_rollout(
     a: &Assignment,
     job: &RolloutJob,
     lost: &AtomicBool,
+    live: LiveView,
 ) -> Result<Option<(Vec<u8>, WireEncoding, u64)>> {
     let instruction = Arc::new(
         instruction_from_wire(&job.instruction)
@@ -519,7 +735,11 @@ fn fly_rollout(
         instruction: job.instruction.clone(),
         lost,
         ahead: None,
+        live,
+        worker,
+        assignment: a,
     };
+    brain.live.put_episode(bus, worker, a, None);
     let scale = action_scale(&env.config().episode);
     match rollout_episode(
         env,
@@ -532,6 +752,9 @@ fn fly_rollout(
         a.seed,
     ) {
         Ok(rollout) => {
+            brain
+                .live
+                .put_episode(bus, worker, a, Some(&rollout.result));
             let steps = rollout.steps.len() as u64;
             let sub = rollout_to_wire(worker, a.lease, job.version, &rollout);
             Ok(Some((

@@ -1,0 +1,76 @@
+# The openvln stack, one service per container, on images deploy/build-images builds (nothing is
+# pulled). docker-compose 1.29 and `docker compose` both read it.
+#
+#   deploy/build-images
+#   OPENVLN_DATA=$PWD/data/small docker-compose -f deploy/docker-compose.yml up --scale simulator=2
+#
+# The trainer runs `openvln train all` through the services (SFT, value model, then RL) on the
+# data in $OPENVLN_DATA (default ../data/small, made by `openvln dataset generate --scale small
+# --fraction 0.25 --out data/small`); checkpoints and the recording land in
+# $OPENVLN_CHECKPOINTS and $OPENVLN_RECORDINGS (default ../out/stack/...). Published on
+# 127.0.0.1 only: the router (Zenoh, 7447), its REST API (8000: curl
+# http://127.0.0.1:8000/openvln/metrics/curves/stack) and the dashboard (8080).
+version: "3.7"
+
+x-openvln: &openvln
+  image: openvln:${OPENVLN_VERSION:-0.1.0}
+  init: true
+  restart: "no"
+  depends_on: [router]
+  volumes:
+    # Read-write: the instruction embeddings are cached in DATA/embeddings.
+    - ${OPENVLN_DATA:-../data/small}:/data
+    - ${OPENVLN_CHECKPOINTS:-../out/stack/checkpoints}:/checkpoints
+    - ${OPENVLN_RECORDINGS:-../out/stack/recordings}:/recordings
+
+services:
+  router:
+    image: openvln:${OPENVLN_VERSION:-0.1.0}
+    init: true
+    command: ["router", "--listen", "tcp/0.0.0.0:7447", "--rest-port", "8000"]
+    ports:
+      - "127.0.0.1:${OPENVLN_ZENOH_PORT:-7447}:7447"
+      - "127.0.0.1:${OPENVLN_REST_PORT:-8000}:8000"
+
+  simulator:
+    <<: *openvln
+    command: ["serve", "simulator", "--connect", "tcp/router:7447"]
+
+  policy:
+    <<: *openvln
+    command: ["serve", "policy", "--connect", "tcp/router:7447", "--id", "policy-0",
+              "--from-run", "stack", "--fetch-dir", "/checkpoints/fetched", "--data", "/data"]
+
+  value:
+    <<: *openvln
+    command: ["serve", "value", "--connect", "tcp/router:7447", "--id", "value-0",
+              "--from-run", "stack", "--fetch-dir", "/checkpoints/fetched"]
+
+  verifier:
+    <<: *openvln
+    command: ["serve", "verifier", "--connect", "tcp/router:7447", "--id", "verifier-0",
+              "--data", "/data", "--config", "/opt/openvln/configs/stack.toml"]
+
+  metrics:
+    <<: *openvln
+    command: ["serve", "metrics", "--connect", "tcp/router:7447", "--id", "metrics-0"]
+
+  recorder:
+    <<: *openvln
+    command: ["serve", "recorder", "--connect", "tcp/router:7447", "--id", "recorder-0",
+              "--keys", "openvln/**", "--out", "/recordings/stack.mcap"]
+
+  trainer:
+    <<: *openvln
+    depends_on: [router, simulator, policy, value, verifier, metrics]
+    working_dir: /checkpoints
+    command: ["train", "all", "--connect", "tcp/router:7447", "--data", "/data",
+              "--config", "/opt/openvln/configs/stack.toml", "--out", "stack"]
+
+  dashboard:
+    image: openvln-dashboard:${OPENVLN_VERSION:-0.1.0}
+    init: true
+    depends_on: [router]
+    command: ["--connect", "tcp/router:7447", "--host", "0.0.0.0", "--port", "8080"]
+    ports:
+      - "127.0.0.1:${OPENVLN_DASHBOARD_PORT:-8080}:8080"

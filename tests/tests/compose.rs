@@ -1,0 +1,251 @@
+//! The docker compose stack (deploy/) on the machine's real Docker engine: images built by
+//! deploy/build-images (a debootstrap base, nothing pulled), `up` with two simulators, a short
+//! `train all` through the containers, the metrics through the router's REST port, one
+//! simulator container killed while training goes on, and `down` leaving nothing behind.
+//! Skipped, saying so, where no Docker engine runs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use openvln_e2e::*;
+
+fn docker_runs() -> bool {
+    Command::new("docker")
+        .args(["info", "--format", "{{.ServerVersion}}"])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+/// One compose project; `down -v` on every path out of the test.
+struct Project {
+    name: String,
+    env: Vec<(String, String)>,
+    file: PathBuf,
+}
+
+impl Project {
+    fn compose(&self, args: &[&str]) -> Output {
+        let mut c = Command::new("docker-compose");
+        c.args(["-p", &self.name, "-f"]).arg(&self.file).args(args);
+        for (k, v) in &self.env {
+            c.env(k, v);
+        }
+        c.output().expect("docker-compose runs")
+    }
+
+    fn compose_ok(&self, args: &[&str]) -> String {
+        let out = self.compose(args);
+        assert!(
+            out.status.success(),
+            "docker-compose {args:?}: {}{}",
+            String::from_utf8_lossy(&out.stderr),
+            self.logs()
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    }
+
+    fn logs(&self) -> String {
+        let out = self.compose(&["logs", "--no-color", "--tail", "40"]);
+        format!("\n--- logs ---\n{}", String::from_utf8_lossy(&out.stdout))
+    }
+
+    fn containers(&self, service: &str) -> Vec<String> {
+        self.compose_ok(&["ps", "-q", service])
+            .lines()
+            .map(str::to_string)
+            .collect()
+    }
+
+    /// Containers of this project that exited with a failure (a service that gave up).
+    fn failed(&self) -> Vec<String> {
+        let label = format!("label=com.docker.compose.project={}", self.name);
+        let o = Command::new("docker")
+            .args(["ps", "-a", "--filter", &label, "--filter", "status=exited"])
+            .args(["--format", "{{.Names}} {{.Status}}"])
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .filter(|l| !l.contains("Exited (0)"))
+            .map(str::to_string)
+            .collect()
+    }
+
+    /// Everything docker still holds of this project.
+    fn leftovers(&self) -> String {
+        let label = format!("label=com.docker.compose.project={}", self.name);
+        let mut out = String::new();
+        for what in [
+            &["ps", "-aq"][..],
+            &["network", "ls", "-q"],
+            &["volume", "ls", "-q"],
+        ] {
+            let o = Command::new("docker")
+                .args(what)
+                .args(["--filter", &label])
+                .output()
+                .unwrap();
+            out += String::from_utf8_lossy(&o.stdout).trim();
+        }
+        out
+    }
+}
+
+impl Drop for Project {
+    fn drop(&mut self) {
+        let _ = self.compose(&["down", "-v", "--remove-orphans", "-t", "5"]);
+    }
+}
+
+fn curl(url: &str) -> Option<serde_json::Value> {
+    let out = Command::new("curl")
+        .args(["-sf", "--max-time", "5", url])
+        .output()
+        .ok()?;
+    serde_json::from_slice(&out.stdout).ok()
+}
+
+fn s(p: &Path) -> String {
+    p.to_str().unwrap().to_string()
+}
+
+#[test]
+fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
+    if !docker_runs() {
+        eprintln!(
+            "SKIPPED: no Docker engine runs here (docker info failed); the compose test needs one"
+        );
+        return;
+    }
+    let dir = scratch("compose");
+    let t = Instant::now();
+    let build = Command::new(repo().join("deploy/build-images"))
+        .arg("--binary")
+        .arg(openvln_bin())
+        .output()
+        .unwrap();
+    assert!(
+        build.status.success(),
+        "deploy/build-images: {}",
+        String::from_utf8_lossy(&build.stderr)
+    );
+    let version = String::from_utf8_lossy(&build.stdout).trim().to_string();
+    eprintln!(
+        "images built in {:.0} s:\n{}",
+        t.elapsed().as_secs_f64(),
+        String::from_utf8_lossy(&build.stderr)
+            .lines()
+            .filter(|l| l.starts_with("build-images:"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    let data = training_dataset(&dir, 16);
+    let (checkpoints, recordings) = (dir.join("checkpoints"), dir.join("recordings"));
+    std::fs::create_dir_all(&checkpoints).unwrap();
+    std::fs::create_dir_all(&recordings).unwrap();
+    let rest = free_port();
+    let p = Project {
+        name: format!("openvlntest{}", std::process::id()),
+        env: vec![
+            ("OPENVLN_VERSION".into(), version),
+            ("OPENVLN_DATA".into(), s(&data)),
+            ("OPENVLN_CHECKPOINTS".into(), s(&checkpoints)),
+            ("OPENVLN_RECORDINGS".into(), s(&recordings)),
+            ("OPENVLN_REST_PORT".into(), rest.to_string()),
+            ("OPENVLN_ZENOH_PORT".into(), free_port().to_string()),
+            ("OPENVLN_DASHBOARD_PORT".into(), free_port().to_string()),
+        ],
+        file: repo().join("deploy/docker-compose.yml"),
+    };
+    let t = Instant::now();
+    p.compose_ok(&["up", "-d", "--scale", "simulator=2"]);
+    eprintln!("stack up in {:.1} s", t.elapsed().as_secs_f64());
+
+    // Training proceeds: curves arrive through the router's REST port.
+    let curves_url = format!("http://127.0.0.1:{rest}/openvln/metrics/curves/stack");
+    // The last iteration with curves (0: the validation before the first update).
+    let iterations = |v: &serde_json::Value| -> Option<u64> {
+        v.as_array()
+            .and_then(|replies| replies.first())
+            .and_then(|r| r["value"].as_array())
+            .and_then(|points| points.iter().filter_map(|p| p["iteration"].as_u64()).max())
+    };
+    wait_for(
+        "the curves of RL iteration 2 (of 8) over REST",
+        Duration::from_secs(600),
+        || {
+            std::thread::sleep(Duration::from_millis(500));
+            let failed = p.failed();
+            assert!(failed.is_empty(), "{failed:?}{}", p.logs());
+            curl(&curves_url).and_then(|v| iterations(&v)) >= Some(2)
+        },
+    );
+    eprintln!(
+        "iteration 2's curves after {:.0} s",
+        t.elapsed().as_secs_f64()
+    );
+
+    // One simulator container goes; the other carries on and the run completes.
+    let sims = p.containers("simulator");
+    assert_eq!(sims.len(), 2, "two simulators: {sims:?}");
+    let killed = Command::new("docker")
+        .args(["kill", &sims[0]])
+        .output()
+        .unwrap();
+    assert!(killed.status.success());
+    let trainer = p.containers("trainer");
+    assert_eq!(trainer.len(), 1);
+    let waited = Command::new("docker")
+        .args(["wait", &trainer[0]])
+        .output()
+        .unwrap();
+    assert_eq!(
+        String::from_utf8_lossy(&waited.stdout).trim(),
+        "0",
+        "the trainer's exit status{}",
+        p.logs()
+    );
+    let curves = curl(&curves_url).expect("the curves over REST after the run");
+    let points = curves[0]["value"].as_array().map_or(0, Vec::len);
+    assert_eq!(
+        (iterations(&curves), points),
+        (Some(8), 9),
+        "the curves of iterations 0 (validation) to 8: {curves}"
+    );
+    assert!(
+        checkpoints.join("stack/rl/model.safetensors").is_file(),
+        "the final checkpoint"
+    );
+    let table = curl(&format!("http://127.0.0.1:{rest}/openvln/metrics/**"));
+    assert!(table.is_some_and(|v| v.as_array().is_some_and(|a| !a.is_empty())));
+
+    p.compose_ok(&["down", "-v", "--remove-orphans", "-t", "10"]);
+    // The recorder, stopped by `down`, wrote a whole file: the rollouts' live poses and episodes,
+    // the curves, every message valid against its schema.
+    let mcap = recordings.join("stack.mcap");
+    let report = validate_mcap(&mcap, false);
+    let count = |prefix: &str| -> u64 {
+        report["by_topic"]
+            .as_object()
+            .unwrap()
+            .iter()
+            .filter(|(t, _)| t.starts_with(prefix))
+            .map(|(_, n)| n.as_u64().unwrap())
+            .sum()
+    };
+    for prefix in [
+        "openvln/poses/",
+        "openvln/episodes/",
+        "openvln/train/stack/curves",
+        "/scene",
+    ] {
+        assert!(count(prefix) > 0, "{prefix} in the recording: {report}");
+    }
+    eprintln!(
+        "recording: {} messages, {} bytes",
+        report["messages"],
+        std::fs::metadata(&mcap).unwrap().len()
+    );
+    assert_eq!(p.leftovers(), "", "containers, networks or volumes left");
+}
