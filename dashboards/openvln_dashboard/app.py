@@ -101,7 +101,10 @@ class Dashboard:
                 ("services", self._services),
             ]:
                 if self.changed(part):
-                    fn()
+                    try:
+                        fn()
+                    except Exception as e:  # one odd message must not stop the drawing
+                        log(f"drawing {part}: {e!r}")
                     sent = True
         if sent:
             self.ticks += 1
@@ -320,25 +323,31 @@ class Dashboard:
         with self.state.lock:
             tables = dict(self.state.tables)
             counters = dict(self.state.counters)
-        rows = ["| run | method | split | level | part | n | SR | OSR | SPL | NE (m) |",
-                "|---|---|---|---|---|---:|---:|---:|---:|---:|"]
-        fmt = lambda v: "-" if v is None else f"{v:.1f}"
+        fmt = lambda v: "-" if v is None else f"{v:.1f}"  # noqa: E731
+        groups = []
         for run, table in sorted(tables.items()):
             for r in table if isinstance(table, list) else []:
+                rows = [
+                    f"**{run}**: {r.get('method')}, {r.get('split') or '-'}, {r.get('level')}"
+                    f" ({r.get('policy_errors', 0)} policy errors)",
+                    "",
+                    "| | n | SR | OSR | SPL | NE (m) |",
+                    "|---|---:|---:|---:|---:|---:|",
+                ]
                 for part in ("full", "easy", "hard"):
-                    s = r.get("table", {}).get(part, {})
+                    t = r.get("table", {}).get(part, {})
                     rows.append(
-                        f"| {run} | {r.get('method')} | {r.get('split') or '-'} | {r.get('level')} "
-                        f"| {part} | {s.get('count', 0)} | {fmt(s.get('success_rate_pct'))} "
-                        f"| {fmt(s.get('oracle_success_rate_pct'))} | {fmt(s.get('spl_pct'))} "
-                        f"| {fmt(s.get('navigation_error_m'))} |"
+                        f"| {part} | {t.get('count', 0)} | {fmt(t.get('success_rate_pct'))} "
+                        f"| {fmt(t.get('oracle_success_rate_pct'))} | {fmt(t.get('spl_pct'))} "
+                        f"| {fmt(t.get('navigation_error_m'))} |"
                     )
+                groups.append("\n".join(rows))
         progress = [
             f"**{run}**: {c.get('episodes_done', 0)}/{c.get('episodes_total', 0)} episodes, "
             f"{c.get('steps_per_s', 0.0):.0f} steps/s"
             for run, c in sorted(counters.items())
         ]
-        self.table_md.content = "\n\n".join(progress + ["\n".join(rows)])
+        self.table_md.content = "\n\n".join(progress + groups) or "*no results yet*"
 
     def _curves(self):
         with self.state.lock:
@@ -351,7 +360,9 @@ class Dashboard:
         if list(self.curve_choice.options) != options:
             current = self.curve_choice.value
             self.curve_choice.options = options
-            self.curve_choice.value = current if current in options else options[0]
+            # The reward first, until someone picks another.
+            default = next((o for o in options if o.endswith(": reward")), options[0])
+            self.curve_choice.value = current if current in options else default
         run, key = self.curve_choice.value.split(": ", 1)
         pts = [p for p in curves.get(run, []) if key in p.get("values", {})]
         x = np.array([p["iteration"] for p in pts], float)
