@@ -144,7 +144,7 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
     let (checkpoints, recordings) = (dir.join("checkpoints"), dir.join("recordings"));
     std::fs::create_dir_all(&checkpoints).unwrap();
     std::fs::create_dir_all(&recordings).unwrap();
-    let rest = free_port();
+    let (rest, dashboard) = (free_port(), free_port());
     let p = Project {
         name: format!("openvlntest{}", std::process::id()),
         env: vec![
@@ -154,7 +154,7 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
             ("OPENVLN_RECORDINGS".into(), s(&recordings)),
             ("OPENVLN_REST_PORT".into(), rest.to_string()),
             ("OPENVLN_ZENOH_PORT".into(), free_port().to_string()),
-            ("OPENVLN_DASHBOARD_PORT".into(), free_port().to_string()),
+            ("OPENVLN_DASHBOARD_PORT".into(), dashboard.to_string()),
         ],
         file: repo().join("deploy/docker-compose.yml"),
     };
@@ -185,6 +185,17 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
         "iteration 2's curves after {:.0} s",
         t.elapsed().as_secs_f64()
     );
+
+    // The dashboard's container serves its page on the published loopback port.
+    wait_for("the dashboard's page", Duration::from_secs(60), || {
+        Command::new("curl")
+            .args(["-sf", "--max-time", "5"])
+            .arg(format!("http://127.0.0.1:{dashboard}/"))
+            .output()
+            .is_ok_and(|o| {
+                o.status.success() && String::from_utf8_lossy(&o.stdout).contains("<html")
+            })
+    });
 
     // One simulator container goes; the other carries on and the run completes.
     let sims = p.containers("simulator");
