@@ -211,11 +211,11 @@ impl Embedded {
         stop: &Shutdown,
     ) -> Result<Vec<(Bus, std::thread::JoinHandle<Result<()>>)>> {
         let mut workers = Vec::new();
+        let config = openvln_simulator::WorkerConfig::load(None)?;
         for k in 0..n {
             let bus = self.member()?;
             let stop = stop.clone();
-            let id = format!("sim-{k}");
-            let config = openvln_simulator::WorkerConfig::load(None)?;
+            let (id, config) = (format!("sim-{k}"), config.clone());
             workers.push((
                 bus.clone(),
                 std::thread::Builder::new()

@@ -5,6 +5,7 @@
 use std::sync::Arc;
 
 use openvln_benchmark::eval::evaluate;
+use openvln_benchmark::policy::PolicyFactory;
 use openvln_learning::instructions::InstructionBank;
 use openvln_learning::learned::{GuidanceConfig, LearnedFactory};
 use openvln_learning::pipeline::{
@@ -18,8 +19,9 @@ use openvln_learning::sft::SftConfig;
 use openvln_learning::synthetic::scripted_specs;
 use openvln_learning::value::ValueTrainConfig;
 use openvln_nn::policy::PolicyModel;
-use openvln_schemas::AssistanceLevel;
+use openvln_schemas::{AssistanceLevel, EpisodeStart};
 use openvln_world::config::SimConfig;
+use openvln_world::env::Env;
 
 #[test]
 fn sft_value_rl_and_evaluation_run_on_real_flights() {
@@ -122,6 +124,34 @@ fn sft_value_rl_and_evaluation_run_on_real_flights() {
         .unwrap();
         assert_eq!(results.len(), 2);
         assert!(results.iter().all(|r| r.steps >= 1));
+        // A guided decision reports what it weighed (dashboards draw it): the flown waypoint
+        // is the candidate of highest value; an unguided one reports nothing.
+        let mut policy = factory.make();
+        let spec = specs[4].clone();
+        policy.reset(&EpisodeStart::of(&spec, AssistanceLevel::L2, 0));
+        let obs = Env::new(sim.clone())
+            .unwrap()
+            .reset(spec, AssistanceLevel::L2)
+            .unwrap();
+        let action = policy.act(&obs).unwrap();
+        let weighed = policy.candidates();
+        if !factory.name().ends_with("+value") {
+            assert!(weighed.is_empty(), "{weighed:?}");
+        } else if !action.stop {
+            // (Empty only when the depth images ruled every candidate out.)
+            assert!(weighed.len() <= 4, "{weighed:?}");
+        }
+        if !weighed.is_empty() {
+            let best = weighed
+                .iter()
+                .max_by(|a, b| a.value.total_cmp(&b.value))
+                .unwrap();
+            let flown = action.target_from(&obs.state.pose);
+            assert!(
+                (0..3).all(|i| (best.waypoint.position[i] - flown.position[i]).abs() < 1e-6),
+                "flown {flown:?}, best {best:?}"
+            );
+        }
     }
 }
 
