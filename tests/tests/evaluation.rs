@@ -41,7 +41,13 @@ fn in_process_embedded_and_distributed_runs_agree() {
         let up = out("up");
         let mut args = vec!["up"];
         args.extend(eval_args(policy, &data, &up));
-        args.extend(["--workers", "2", "--batch-window-ms", window, "--no-dashboard"]);
+        args.extend([
+            "--workers",
+            "2",
+            "--batch-window-ms",
+            window,
+            "--no-dashboard",
+        ]);
         run_ok(&args);
         assert_eq!(
             results_by_id(&d.join(&up).join(file)),
