@@ -36,11 +36,12 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     let bus = Bus::open(&a.bus.config()?)?;
     // Let the session meet its peers before the first put.
     std::thread::sleep(Duration::from_millis(500));
-    let bar = indicatif::ProgressBar::new(rec.puts.len() as u64);
+    let total = rec.puts.len();
+    let bar = indicatif::ProgressBar::new(total as u64);
     let t0 = rec.puts.first().map_or(0, |p| p.log_time_ns);
     let start = Instant::now();
     let mut sent = 0u64;
-    for p in &rec.puts {
+    for p in rec.puts {
         if a.speed > 0.0 {
             let due =
                 Duration::from_secs_f64(p.log_time_ns.saturating_sub(t0) as f64 / 1e9 / a.speed);
@@ -53,7 +54,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         if shutdown.requested() {
             break;
         }
-        bus.put_bytes(&p.key, p.payload.clone(), &p.encoding)?;
+        bus.put_bytes(&p.key, p.payload, &p.encoding)?;
         sent += 1;
         bar.inc(1);
     }
@@ -63,7 +64,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         "{}",
         serde_json::json!({
             "puts": sent,
-            "of": rec.puts.len(),
+            "of": total,
             "seconds": start.elapsed().as_secs_f64(),
             "truncated": rec.truncated,
         })

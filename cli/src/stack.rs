@@ -118,19 +118,11 @@ fn recorder(
     file: Option<&std::path::Path>,
 ) -> Result<Option<(Bus, openvln_recorder::RecorderService)>> {
     let Some(file) = file else { return Ok(None) };
-    if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
-    }
     let bus = stack.member()?;
     let service = openvln_recorder::RecorderService::start(
         &bus,
         "recorder-0",
-        openvln_recorder::RecorderConfig {
-            keys: "openvln/**".into(),
-            out: file.to_path_buf(),
-            flush_ms: 1000,
-            metrics_every_ms: 1000,
-        },
+        openvln_recorder::RecorderConfig::everything(file.to_path_buf()),
     )?;
     println!("recording into {}", file.display());
     Ok(Some((bus, service)))

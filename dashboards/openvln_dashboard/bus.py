@@ -50,7 +50,6 @@ class Uav:
     hint: str | None = None
     distance: float = 0.0
     trail: list = field(default_factory=list)
-    updated: float = 0.0
 
 
 class BusState:
@@ -111,7 +110,6 @@ class BusState:
             u.hint = p.get("hint")
             u.distance = float(p.get("distance_to_target", 0.0))
             u.trail = (u.trail + [list(p["pose"]["position"])])[-TRAIL_POINTS:]
-            u.updated = time.monotonic()
             self.bump("uavs")
             self._want_scene(u.scene)
 
@@ -153,18 +151,8 @@ class BusState:
     def _ask_scene(self, scene):
         geometry = None
         for _ in range(10):
-            for reply in self.session.get(
-                f"openvln/scene/{scene}",
-                payload=b"{}",
-                encoding=zenoh.Encoding.APPLICATION_JSON,
-                timeout=10.0,
-            ):
-                if reply.ok is not None:
-                    try:
-                        geometry = json.loads(reply.ok.payload.to_bytes())
-                    except ValueError as e:
-                        log(f"scene {scene}: undecodable geometry: {e}")
-                    break
+            replies = self._get_json(f"openvln/scene/{scene}", payload=b"{}", timeout=10.0)
+            geometry = next((g for _, g in replies if isinstance(g, dict)), None)
             if geometry is not None:
                 break
             time.sleep(1.0)
@@ -220,12 +208,13 @@ class BusState:
                 self.services = services
                 self.bump("services")
 
-    def _get_json(self, selector, payload=None):
+    def _get_json(self, selector, payload=None, timeout=1.0):
+        """(key, decoded JSON) of every reply to `selector` (undecodable ones are counted)."""
         out = []
         extra = {} if payload is None else {
             "payload": payload, "encoding": zenoh.Encoding.APPLICATION_JSON}
         try:
-            for reply in self.session.get(selector, timeout=1.0, **extra):
+            for reply in self.session.get(selector, timeout=timeout, **extra):
                 if reply.ok is None:
                     continue
                 try:

@@ -89,14 +89,6 @@ def quaternion_rpy(roll, pitch, yaw):
     )
 
 
-def rotate(wxyz, v):
-    """v rotated by the unit quaternion wxyz."""
-    w, x, y, z = wxyz
-    q = np.array([x, y, z])
-    v = np.asarray(v, float)
-    return v + 2 * np.cross(q, np.cross(q, v) + w * v)
-
-
 @dataclass
 class Batch:
     """Every primitive of one (kind, shape): a unit mesh and one instance per primitive."""

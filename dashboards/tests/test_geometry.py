@@ -16,6 +16,14 @@ def prim(shape, kind="building", center=(1.0, 2.0, 3.0), half=(1.0, 2.0, 3.0), y
             "pitch": 0.0, "yaw": yaw, "color": list(color), "kind": kind}
 
 
+def rotate(wxyz, v):
+    """v rotated by the unit quaternion wxyz."""
+    w, x, y, z = wxyz
+    q = np.array([x, y, z])
+    v = np.asarray(v, float)
+    return v + 2 * np.cross(q, np.cross(q, v) + w * v)
+
+
 class Meshes(unittest.TestCase):
     def test_unit_meshes_are_closed_and_within_the_unit_box(self):
         for shape, (v, f) in geometry.MESHES.items():
@@ -43,7 +51,7 @@ class Meshes(unittest.TestCase):
 class Rotations(unittest.TestCase):
     def test_yaw_quaternion_turns_x_to_y(self):
         q = geometry.quaternion_rpy(0.0, 0.0, math.pi / 2)
-        np.testing.assert_allclose(geometry.rotate(q, [1, 0, 0]), [0, 1, 0], atol=1e-12)
+        np.testing.assert_allclose(rotate(q, [1, 0, 0]), [0, 1, 0], atol=1e-12)
 
     def test_order_is_yaw_after_pitch_after_roll(self):
         roll, pitch, yaw = 0.3, -0.4, 1.1
@@ -54,7 +62,7 @@ class Rotations(unittest.TestCase):
         ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
         rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
         v = np.array([0.2, -1.3, 0.7])
-        np.testing.assert_allclose(geometry.rotate(q, v), rz @ ry @ rx @ v, atol=1e-12)
+        np.testing.assert_allclose(rotate(q, v), rz @ ry @ rx @ v, atol=1e-12)
 
 
 class Batches(unittest.TestCase):

@@ -94,13 +94,17 @@ fn contract_schema(key: &str) -> Option<(&'static str, Value)> {
 }
 
 impl Recorder {
-    /// Creates (or replaces) the file at `path`.
+    /// Creates (or replaces) the file at `path`, and its directory if need be.
     pub fn create(path: &Path) -> Result<Self, RecordingError> {
         let name = path.display().to_string();
-        let file = File::create(path).map_err(|source| RecordingError::Io {
+        let io = |source| RecordingError::Io {
             path: name.clone(),
             source,
-        })?;
+        };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(&io)?;
+        }
+        let file = File::create(path).map_err(&io)?;
         let out = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(1 << 20))

@@ -30,6 +30,7 @@ import urllib.request
 
 import numpy as np
 import zenoh
+from openvln_dashboard.bus import session_config
 from PIL import Image
 from websockets.sync.client import connect as ws_connect
 
@@ -106,11 +107,7 @@ def scene_part(img):
 
 def scene_colours(connect, scene):
     """(building colours, colours of every other kind) of the scene, from its simulator."""
-    config = zenoh.Config()
-    config.insert_json5("mode", '"client"')
-    config.insert_json5("connect/endpoints", json.dumps([connect]))
-    config.insert_json5("scouting/multicast/enabled", "false")
-    with zenoh.open(config) as session:
+    with zenoh.open(session_config([connect])) as session:
         for reply in session.get(f"openvln/scene/{scene}", payload=b"{}",
                                  encoding=zenoh.Encoding.APPLICATION_JSON, timeout=30.0):
             if reply.ok is not None:

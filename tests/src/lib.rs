@@ -300,6 +300,11 @@ pub fn client(endpoint: &str) -> openvln_bus::Bus {
     openvln_bus::Bus::open(&openvln_bus::BusConfig::default().client_of(endpoint)).unwrap()
 }
 
+/// A path as a command-line argument.
+pub fn s(p: &Path) -> String {
+    p.to_str().unwrap().to_string()
+}
+
 /// The repository's root.
 pub fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -4,7 +4,7 @@
 //! simulator container killed while training goes on, and `down` leaving nothing behind.
 //! Skipped, saying so, where no Docker engine runs.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
@@ -104,10 +104,6 @@ fn curl(url: &str) -> Option<serde_json::Value> {
         .output()
         .ok()?;
     serde_json::from_slice(&out.stdout).ok()
-}
-
-fn s(p: &Path) -> String {
-    p.to_str().unwrap().to_string()
 }
 
 #[test]

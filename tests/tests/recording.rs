@@ -4,16 +4,11 @@
 //! `openvln replay` puts the recorded bytes back on the bus.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use openvln_e2e::*;
 use openvln_recording::read_recording;
-
-fn s(p: &Path) -> String {
-    p.to_str().unwrap().to_string()
-}
 
 #[test]
 fn a_recorded_evaluation_validates_survives_a_kill_and_replays() {

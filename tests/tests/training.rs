@@ -29,10 +29,6 @@ fn assert_same(expected: &Path, got: &Path, what: &str) {
     }
 }
 
-fn s(p: &Path) -> String {
-    p.to_str().unwrap().to_string()
-}
-
 struct Setup {
     dir: PathBuf,
     data: PathBuf,

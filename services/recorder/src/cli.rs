@@ -24,10 +24,10 @@ pub struct Args {
     #[arg(long, default_value = "out/run.mcap")]
     pub out: PathBuf,
     /// A chunk ends (and reaches the disk) at least this often, ms: what a crash can lose.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = crate::DEFAULT_FLUSH_MS)]
     pub flush_ms: u64,
     /// How often to ask the metrics service for its tables, counters and curves, ms (0: never).
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = crate::DEFAULT_METRICS_EVERY_MS)]
     pub metrics_every_ms: u64,
     /// This instance's id. Default: recorder-<pid>.
     #[arg(long)]
@@ -52,9 +52,6 @@ impl Args {
 }
 
 pub fn run(args: &Args, shutdown: &Shutdown) -> Result<()> {
-    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
-    }
     let bus = Bus::open(&args.bus.config()?)?;
     let stats = crate::run(&bus, &args.id(), args.config(), shutdown)?;
     bus.close();
