@@ -49,6 +49,15 @@ pub trait Policy: Send {
 pub trait PolicyFactory: Send + Sync {
     fn name(&self) -> String;
     fn make(&self) -> Box<dyn Policy>;
+    /// The same policy flying other network weights (safetensors bytes, as a trainer broadcasts
+    /// them; `what` names them in errors); `None` for a policy without such weights.
+    fn with_weights(
+        &self,
+        _safetensors: &[u8],
+        _what: &str,
+    ) -> Option<Result<Box<dyn PolicyFactory>, PolicyError>> {
+        None
+    }
 }
 
 /// Uniformly random bounded waypoints; STOP with a small probability each step.

@@ -64,6 +64,7 @@ enum Command {
 /// Errors print once, as `error: ...` with their causes, and exit 1; never a backtrace (even with
 /// RUST_BACKTRACE set) and no colour codes unless stderr is a terminal.
 fn main() -> std::process::ExitCode {
+    openvln_learning::threads::settle_thread_counts();
     use std::io::IsTerminal;
     tracing_subscriber::fmt()
         .with_env_filter(

@@ -351,10 +351,7 @@ fn up_train(c: UpTrainCommand) -> Result<()> {
         "value-0",
         encoder,
         value_model,
-        openvln_value::ValueServiceConfig {
-            batch_window_ms: stack.value_batch_window_ms,
-            ..Default::default()
-        },
+        openvln_value::cli::service_config(None, Some(stack.value_batch_window_ms))?,
     )?;
     let verifier_args = openvln_verifier::cli::Args {
         bus: BusArgs::default(),

@@ -257,7 +257,7 @@ pub fn rl(a: &RlArgs, hub: Option<&Bus>, progress: Progress) -> Result<RlSummary
         idle_timeout: Duration::from_secs(a.services.idle_timeout_s),
         weights_timeout: Duration::from_secs(a.services.weights_timeout_s),
     };
-    let mut collector = RemoteCollector::new(bus, options, &data)?;
+    let collector = RemoteCollector::new(bus, options, &data)?;
     println!(
         "run {run}: policy and value services started with --from-run {run} load its checkpoints; its curves: openvln metrics get 'openvln/metrics/curves/{run}' (plus --connect)"
     );
@@ -273,11 +273,11 @@ pub fn rl(a: &RlArgs, hub: Option<&Bus>, progress: Progress) -> Result<RlSummary
         &a.out,
         a.common.resume,
         info,
-        &mut collector,
+        &collector,
         progress,
     )?;
-    if !collector.broadcast_seconds.is_empty() {
-        let b = &collector.broadcast_seconds;
+    let b = collector.broadcast_seconds();
+    if !b.is_empty() {
         tracing::info!(
             "weights broadcast: mean {:.1} ms over {} iterations",
             1e3 * b.iter().sum::<f64>() / b.len() as f64,

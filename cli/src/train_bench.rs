@@ -120,7 +120,7 @@ pub fn run(
     };
 
     progress("in-process rollouts");
-    let mut local = LocalCollector {
+    let local = LocalCollector {
         data: &s.data,
         reference: &s.reference,
         value: &s.value,
@@ -149,6 +149,9 @@ pub fn run(
     let client = || Bus::open(&BusConfig::default().client_of(&endpoint));
     let buses: Vec<Bus> = (0..4).map(|_| client()).collect::<Result<_, _>>()?;
     let scale = action_scale(&s.data.sim.episode);
+    // The services' settings as `openvln serve` reads them (OPENVLN_POLICY__THREADS, ...).
+    let policy_config = openvln_policy::cli::service_config(None, None)?;
+    let value_config = openvln_value::cli::service_config(None, None)?;
     let policy = openvln_policy::PolicyService::start_sampling(
         &buses[0],
         "bench-policy",
@@ -159,7 +162,7 @@ pub fn run(
             &[],
         )),
         None,
-        Default::default(),
+        policy_config.clone(),
         Some(openvln_policy::Sampler::new(s.policy.duplicate()?, scale)),
     )?;
     let value = openvln_value::ValueService::start(
@@ -172,7 +175,7 @@ pub fn run(
             0,
             &openvln_nn::default_device(),
         )?,
-        Default::default(),
+        value_config.clone(),
     )?;
     let verifier = openvln_verifier::VerifierService::start(
         &buses[2],
@@ -184,6 +187,20 @@ pub fn run(
         },
         4,
     )?;
+    for (service, threads) in [
+        ("policy", policy_config.threads),
+        ("value", value_config.threads),
+    ] {
+        rows.push(BenchRow {
+            what: format!(
+                "{service} service's own pool (0 = the global one; OPENVLN_{}__THREADS)",
+                service.to_uppercase()
+            ),
+            threads,
+            value: threads as f64,
+            unit: "threads",
+        });
+    }
     let trainer = &buses[3];
     let exe = std::env::current_exe()?;
     let mut version = 0;
@@ -193,7 +210,7 @@ pub fn run(
             "rollouts through Zenoh, {k} simulator process(es)"
         ));
         let procs: Workers = spawn_workers(&exe, &endpoint, k, trainer)?;
-        let mut remote = RemoteCollector::new(
+        let remote = RemoteCollector::new(
             trainer,
             TrainerOptions {
                 run: format!("bench-{k}"),
@@ -205,7 +222,7 @@ pub fn run(
         )?;
         version += 1;
         remote.publish(version, &s.policy)?;
-        broadcast.extend(remote.broadcast_seconds.iter().copied());
+        broadcast.extend(remote.broadcast_seconds());
         let t = Instant::now();
         let got = remote.collect(
             &s.policy,

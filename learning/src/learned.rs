@@ -169,6 +169,24 @@ impl PolicyFactory for LearnedFactory {
             weighed: Vec::new(),
         })
     }
+    fn with_weights(
+        &self,
+        safetensors: &[u8],
+        what: &str,
+    ) -> Option<Result<Box<dyn PolicyFactory>, PolicyError>> {
+        let load = || -> Result<Box<dyn PolicyFactory>, LearnError> {
+            let model = self.model.duplicate()?;
+            openvln_nn::checkpoint::load_weights_bytes(safetensors, &model.varmap, what)?;
+            Ok(Box::new(Self {
+                name: self.name.clone(),
+                model: Arc::new(model),
+                guide: self.guide.clone(),
+                bank: Arc::clone(&self.bank),
+                scale: self.scale,
+            }))
+        };
+        Some(load().map_err(PolicyError::new))
+    }
 }
 
 /// The kind of model a checkpoint directory holds ("policy", "value", "cma").

@@ -9,7 +9,7 @@
 //! - [`value`]: the value model (the paper's Eq. 1, made well-posed).
 //! - [`verifier`]: the reward verifier and the other reward terms.
 //! - [`ppo`], [`rollout`]: RL fine-tuning, PPO's clipped surrogate plus beta KL(pi || pi_ref);
-//!   [`resume`]: its atomic, exactly resumable checkpoints.
+//!   [`resume`]: its atomic, exactly resumable checkpoints; [`ahead`]: asynchronous collection.
 //! - [`cma`]: the CMA baseline's training.
 //! - [`learned`]: saved policies as harness policies (`checkpoint:PATH`), with optional
 //!   value-guided waypoint selection.
@@ -18,7 +18,9 @@
 //! - [`guard`]: the non-finite guard of every optimiser step.
 //! - [`wire`]: network inputs, rollouts and reward terms to and from their wire forms.
 //! - [`bench`]: `openvln bench learn`; [`synthetic`]: generated data for tests and the bench.
+//! - [`threads`]: the rayon pool a service's forward passes run on.
 
+pub mod ahead;
 pub mod bench;
 pub mod cma;
 pub mod config;
@@ -36,6 +38,7 @@ pub mod rollout;
 pub mod samples;
 pub mod sft;
 pub mod synthetic;
+pub mod threads;
 pub mod value;
 pub mod verifier;
 pub mod wire;

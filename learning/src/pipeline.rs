@@ -293,6 +293,10 @@ pub struct RlSummary {
     pub update_seconds: f64,
     /// Summed over all rollouts (per worker thread, so it can exceed `rollout_seconds`).
     pub rollout_timing: crate::rollout::RolloutTiming,
+    /// Asynchronous runs: rollouts (and their steps) flown but dropped as older than
+    /// `rl.max_staleness`; not in `env_steps`, which counts what was learned from.
+    pub dropped_rollouts: usize,
+    pub dropped_steps: usize,
     pub validation_sr: Vec<(usize, f64)>,
     pub seconds: f64,
 }
@@ -357,24 +361,24 @@ pub struct RolloutBatch<'a> {
 
 /// Where RL rollouts are flown: in this process ([`LocalCollector`]) or by simulator workers
 /// through the policy, value and verifier services (the trainer service). The run's loop, its
-/// updates, checkpoints and curves are the same either way.
-pub trait Collector {
-    /// The policy to fly from now on, as weights version `version` (called before each
-    /// collection with a new version: the iteration, or in asynchronous mode the iteration before
-    /// the one collected).
-    fn publish(&mut self, _version: u64, _policy: &PolicyModel) -> Result<(), LearnError> {
+/// updates, checkpoints and curves are the same either way. Asynchronous runs publish and
+/// collect on a thread of their own ([`crate::ahead`]) while the loop reports curves.
+pub trait Collector: Sync {
+    /// The policy to fly from now on, as weights version `version` (called before the first
+    /// collection with a new version).
+    fn publish(&self, _version: u64, _policy: &PolicyModel) -> Result<(), LearnError> {
         Ok(())
     }
     /// Flies `batch` with the published policy (in-process: `policy`, a copy of it); the
     /// rollouts in input order.
     fn collect(
-        &mut self,
+        &self,
         policy: &PolicyModel,
         batch: &RolloutBatch,
     ) -> Result<Vec<crate::rollout::Rollout>, LearnError>;
     /// One row of the curves, as written to `curves.csv` (plus steps/s, which the file leaves
     /// out so that runs compare bit for bit).
-    fn curves(&mut self, _iteration: usize, _row: &[(&str, f64)]) {}
+    fn curves(&self, _iteration: usize, _row: &[(&str, f64)]) {}
 }
 
 /// Flies rollouts in this process: the frozen encoder, value model and expert references live
@@ -389,7 +393,7 @@ pub struct LocalCollector<'a> {
 
 impl Collector for LocalCollector<'_> {
     fn collect(
-        &mut self,
+        &self,
         policy: &PolicyModel,
         batch: &RolloutBatch,
     ) -> Result<Vec<crate::rollout::Rollout>, LearnError> {
@@ -469,7 +473,7 @@ pub fn run_rl(
     let (_, reference) = rl_start(sft_dir, config)?;
     let value = rl_value(sft_dir, value_dir)?;
     let experts = rl_experts(data, &reference, config, progress)?;
-    let mut collector = LocalCollector {
+    let collector = LocalCollector {
         data,
         reference: &reference,
         value: &value,
@@ -478,14 +482,7 @@ pub fn run_rl(
     };
     let info = serde_json::json!({"value": value_dir.display().to_string()});
     train_rl(
-        data,
-        sft_dir,
-        config,
-        out,
-        resume,
-        info,
-        &mut collector,
-        progress,
+        data, sft_dir, config, out, resume, info, &collector, progress,
     )
 }
 
@@ -516,7 +513,7 @@ pub fn train_rl(
     out: &Path,
     resume: bool,
     info: serde_json::Value,
-    collector: &mut (dyn Collector + Send),
+    collector: &dyn Collector,
     progress: Progress,
 ) -> Result<RlSummary, LearnError> {
     check_section("rl", |c| config.check(c))?;
@@ -591,6 +588,7 @@ pub fn train_rl(
     let resumed_from = (first > 1).then_some(first - 1);
     let scale = action_scale(&data.sim.episode);
     let (mut rollout_s, mut update_s) = (0.0, 0.0);
+    let (mut dropped_rollouts, mut dropped_steps) = (0, 0);
     let mut timing = crate::rollout::RolloutTiming::default();
     // Without validation episodes nothing is measured (no empty or NaN rows).
     let validating = config.eval_every > 0 && !data.validation.is_empty();
@@ -618,45 +616,53 @@ pub fn train_rl(
             .cloned()
             .collect()
     };
-    // Asynchronous: the next iteration's rollouts, flown while this one's update ran.
-    let mut ahead: Option<Vec<crate::rollout::Rollout>> = None;
-    for it in first..=config.iterations {
-        let tr = Instant::now();
-        let flown_ahead = ahead.is_some();
-        let rollouts = match ahead.take() {
-            Some(r) => r,
-            None => {
-                let episodes = choose(&mut rng);
-                collector.publish(it as u64, &policy)?;
-                collector.collect(&policy, &rl_batch(config, it, &episodes, it as u64))?
-            }
+    std::thread::scope(|scope| -> Result<(), LearnError> {
+        // Asynchronous: batches fly on a thread of their own, drawing the episodes in the same
+        // order as the synchronous loop (the run is not resumable, so `rng` is not saved).
+        let mut ahead = if config.asynchronous {
+            let mut draw_rng = rng.clone();
+            Some(crate::ahead::Ahead::start(
+                scope,
+                collector,
+                config.async_depth,
+                config.max_staleness,
+                first as u64,
+                &policy,
+                move || choose(&mut draw_rng),
+                move |b, episodes, version| rl_batch(config, first + b, episodes, version),
+            )?)
+        } else {
+            None
         };
-        let rollout_it = tr.elapsed().as_secs_f64();
-        rollout_s += rollout_it;
-        for r in &rollouts {
-            timing.simulation += r.timing.simulation;
-            timing.features += r.timing.features;
-            timing.inference += r.timing.inference;
-            timing.total += r.timing.total;
-        }
-        // The episodes are drawn in the same order in both modes.
-        let next = (config.asynchronous && it < config.iterations).then(|| choose(&mut rng));
-        if next.is_some() && flown_ahead {
-            collector.publish(it as u64, &policy)?;
-        }
-        let tu = Instant::now();
-        let critic_only = it <= config.critic_warmup_iterations;
-        let (stats, flown) = std::thread::scope(|scope| -> Result<_, LearnError> {
-            // The next batch flies on a copy of this iteration's weights (one version behind the
-            // update it will feed) while the update runs.
-            let background = match &next {
-                Some(episodes) => {
-                    let (snapshot, c) = (policy.duplicate()?, &mut *collector);
-                    let b = rl_batch(config, it + 1, episodes, it as u64);
-                    Some(scope.spawn(move || c.collect(&snapshot, &b)))
+        for it in first..=config.iterations {
+            let tr = Instant::now();
+            let (rollouts, asynchronous) = match &mut ahead {
+                Some(a) => {
+                    let next = a.next(it as u64, it == config.iterations)?;
+                    dropped_rollouts += next.dropped_rollouts;
+                    dropped_steps += next.dropped_steps;
+                    (
+                        next.flown.rollouts,
+                        Some((next.staleness, next.dropped_rollouts)),
+                    )
                 }
-                None => None,
+                None => {
+                    let episodes = choose(&mut rng);
+                    collector.publish(it as u64, &policy)?;
+                    let batch = rl_batch(config, it, &episodes, it as u64);
+                    (collector.collect(&policy, &batch)?, None)
+                }
             };
+            let rollout_it = tr.elapsed().as_secs_f64();
+            rollout_s += rollout_it;
+            for r in &rollouts {
+                timing.simulation += r.timing.simulation;
+                timing.features += r.timing.features;
+                timing.inference += r.timing.inference;
+                timing.total += r.timing.total;
+            }
+            let tu = Instant::now();
+            let critic_only = it <= config.critic_warmup_iterations;
             let stats = update(
                 &policy,
                 &reference,
@@ -666,67 +672,77 @@ pub fn train_rl(
                 critic_only,
                 config.seed + it as u64,
             )
-            .map_err(|e| e.within("iteration", it));
-            let flown = background
-                .map(|h| h.join().expect("the collection thread does not panic"))
-                .transpose()?;
-            Ok((stats?, flown))
-        })?;
-        ahead = flown;
-        update_s += tu.elapsed().as_secs_f64();
-        let steps: usize = rollouts.iter().map(|r| r.steps.len()).sum();
-        env_steps += steps;
-        let per_episode = |f: &dyn Fn(&crate::rollout::RolloutStep) -> f64| {
-            rollouts
-                .iter()
-                .map(|r| r.steps.iter().map(f).sum::<f64>())
-                .sum::<f64>()
-                / rollouts.len() as f64
-        };
-        let sr = 100.0 * rollouts.iter().filter(|r| r.result.metrics.success).count() as f64
-            / rollouts.len() as f64;
-        let mut row = vec![
-            ("reward", per_episode(&|s| s.reward)),
-            ("reward_verifier", per_episode(&|s| s.terms.verifier)),
-            ("reward_value", per_episode(&|s| s.terms.value)),
-            ("reward_success", per_episode(&|s| s.terms.success)),
-            ("reward_collision", per_episode(&|s| s.terms.collision)),
-            ("episode_length", steps as f64 / rollouts.len() as f64),
-            ("train_sr", sr),
-            ("policy_loss", stats.policy_loss),
-            ("kl", stats.kl_ref),
-            ("approx_kl", stats.approx_kl),
-            ("clip_fraction", stats.clip_fraction),
-            ("entropy", stats.entropy),
-            ("value_loss", stats.value_loss),
-            ("grad_norm", stats.grad_norm),
-        ];
-        if validating && (it % config.eval_every == 0 || it == config.iterations) {
-            let (sr, spl) = validate(data, &policy, config.level)?;
-            row.extend([("val_sr", sr), ("val_spl", spl)]);
-            val.push((it, sr));
-        }
-        curves.row(it as u64, &row)?;
-        row.push(("steps_per_second", steps as f64 / rollout_it.max(1e-9)));
-        collector.curves(it, &row);
-        if !config.asynchronous && it % config.checkpoint_every == 0 && it < config.iterations {
-            let (rng_seed, rng_stream, rng_word_pos) =
-                crate::resume::TrainerState::rng_fields(&rng);
-            let state = crate::resume::TrainerState {
-                version: crate::resume::STATE_VERSION,
-                iteration: it,
-                rng_seed,
-                rng_stream,
-                rng_word_pos,
-                env_steps,
-                validation_sr: val.clone(),
-                curves: curves.text().to_string(),
-                config: serde_json::to_value(config).expect("configs serialise"),
+            .map_err(|e| e.within("iteration", it))?;
+            if let (Some(a), true) = (&ahead, it < config.iterations) {
+                a.updated(it as u64 + 1, &policy)?;
+            }
+            update_s += tu.elapsed().as_secs_f64();
+            let steps: usize = rollouts.iter().map(|r| r.steps.len()).sum();
+            env_steps += steps;
+            let per_episode = |f: &dyn Fn(&crate::rollout::RolloutStep) -> f64| {
+                rollouts
+                    .iter()
+                    .map(|r| r.steps.iter().map(f).sum::<f64>())
+                    .sum::<f64>()
+                    / rollouts.len() as f64
             };
-            crate::resume::save(out, &policy, &adam, ckpt_info(it), &state)?;
+            let sr = 100.0 * rollouts.iter().filter(|r| r.result.metrics.success).count() as f64
+                / rollouts.len() as f64;
+            let mut row = vec![
+                ("reward", per_episode(&|s| s.reward)),
+                ("reward_verifier", per_episode(&|s| s.terms.verifier)),
+                ("reward_value", per_episode(&|s| s.terms.value)),
+                ("reward_success", per_episode(&|s| s.terms.success)),
+                ("reward_collision", per_episode(&|s| s.terms.collision)),
+                ("episode_length", steps as f64 / rollouts.len() as f64),
+                ("train_sr", sr),
+                ("policy_loss", stats.policy_loss),
+                ("kl", stats.kl_ref),
+                ("approx_kl", stats.approx_kl),
+                ("clip_fraction", stats.clip_fraction),
+                ("entropy", stats.entropy),
+                ("value_loss", stats.value_loss),
+                ("grad_norm", stats.grad_norm),
+            ];
+            if validating && (it % config.eval_every == 0 || it == config.iterations) {
+                let (sr, spl) = validate(data, &policy, config.level)?;
+                row.extend([("val_sr", sr), ("val_spl", spl)]);
+                val.push((it, sr));
+            }
+            let wall = match asynchronous {
+                // Collection overlaps the update: the iteration's whole time.
+                Some((staleness, dropped)) => {
+                    row.extend([
+                        ("staleness", staleness as f64),
+                        ("dropped_rollouts", dropped as f64),
+                    ]);
+                    tr.elapsed().as_secs_f64()
+                }
+                None => rollout_it,
+            };
+            curves.row(it as u64, &row)?;
+            row.push(("steps_per_second", steps as f64 / wall.max(1e-9)));
+            collector.curves(it, &row);
+            if !config.asynchronous && it % config.checkpoint_every == 0 && it < config.iterations {
+                let (rng_seed, rng_stream, rng_word_pos) =
+                    crate::resume::TrainerState::rng_fields(&rng);
+                let state = crate::resume::TrainerState {
+                    version: crate::resume::STATE_VERSION,
+                    iteration: it,
+                    rng_seed,
+                    rng_stream,
+                    rng_word_pos,
+                    env_steps,
+                    validation_sr: val.clone(),
+                    curves: curves.text().to_string(),
+                    config: serde_json::to_value(config).expect("configs serialise"),
+                };
+                crate::resume::save(out, &policy, &adam, ckpt_info(it), &state)?;
+            }
+            progress("rl iterations", it as u64, config.iterations as u64);
         }
-        progress("rl iterations", it as u64, config.iterations as u64);
-    }
+        Ok(())
+    })?;
     policy.save(out, adam.steps(), ckpt_info(config.iterations), Some(&adam))?;
     // The finished run's checkpoint is OUT itself; the intermediate ones have served.
     if checkpoints.exists() {
@@ -740,6 +756,8 @@ pub fn train_rl(
         rollout_seconds: rollout_s,
         update_seconds: update_s,
         rollout_timing: timing,
+        dropped_rollouts,
+        dropped_steps,
         validation_sr: val,
         seconds: t0.elapsed().as_secs_f64(),
     };

@@ -88,12 +88,20 @@ pub struct RlConfig {
     /// Write a resumable checkpoint (`OUT/checkpoints/`) every this many iterations (default 5).
     /// Range [1, 100000].
     pub checkpoint_every: usize,
-    /// Asynchronous collection (default false): iteration k+1's rollouts are flown, with the
-    /// weights that flew iteration k, while iteration k's update runs, so workers do not wait
-    /// for updates. Every rollout is then exactly one weights version old when it is learned
-    /// from (PPO's ratio uses the log-probs recorded when it was flown). No intermediate
-    /// checkpoints; not resumable.
+    /// Asynchronous collection (default false): rollouts are flown on a thread of their own
+    /// while the updates run, so workers do not wait for updates (see [`crate::ahead`]); PPO's
+    /// ratio uses the log-probs recorded when a rollout was flown. No intermediate checkpoints;
+    /// not resumable.
     pub asynchronous: bool,
+    /// Asynchronous only: how many batches collection may run ahead of the update that learns
+    /// from them (default 1, range [1, 16]). With 1 every batch is exactly one weights version
+    /// old and runs are reproducible; with more, a batch flies with the newest weights at its
+    /// start, so how old it is depends on timing.
+    pub async_depth: usize,
+    /// Asynchronous only: a batch more than this many weights versions older than the policy
+    /// it would update is dropped (counted in the curves and the summary) and the next one is
+    /// taken. Default: none (nothing is dropped). Range [1, 1000].
+    pub max_staleness: Option<usize>,
 }
 
 impl Default for RlConfig {
@@ -122,6 +130,8 @@ impl Default for RlConfig {
             seed: 0,
             checkpoint_every: 5,
             asynchronous: false,
+            async_depth: 1,
+            max_staleness: None,
         }
     }
 }
@@ -166,6 +176,21 @@ impl RlConfig {
         });
         c.count("eval_every", self.eval_every, 0, MAX_EPOCHS);
         c.count("checkpoint_every", self.checkpoint_every, 1, MAX_EPOCHS);
+        c.count("async_depth", self.async_depth, 1, 16);
+        if let Some(s) = self.max_staleness {
+            c.count("max_staleness", s, 1, 1000);
+        }
+        // Settings that would silently do nothing.
+        if !self.asynchronous && self.async_depth != 1 {
+            c.fail(
+                "async_depth",
+                self.async_depth,
+                "1 (or left out) unless rl.asynchronous = true",
+            );
+        }
+        if let (false, Some(s)) = (self.asynchronous, self.max_staleness) {
+            c.fail("max_staleness", s, "left out unless rl.asynchronous = true");
+        }
         c.count(
             "validation_episodes",
             self.validation_episodes,
@@ -421,7 +446,7 @@ pub fn update(
     Ok(stats)
 }
 
-pub const RL_COLUMNS: [&str; 16] = [
+pub const RL_COLUMNS: [&str; 18] = [
     "reward",
     "reward_verifier",
     "reward_value",
@@ -438,6 +463,10 @@ pub const RL_COLUMNS: [&str; 16] = [
     "grad_norm",
     "val_sr",
     "val_spl",
+    // Asynchronous runs only: how many versions older than the updated policy the batch was,
+    // and how many rollouts were dropped as too old before it.
+    "staleness",
+    "dropped_rollouts",
 ];
 
 #[cfg(test)]

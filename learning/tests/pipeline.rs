@@ -163,7 +163,7 @@ struct Interrupted<'a> {
 
 impl Collector for Interrupted<'_> {
     fn collect(
-        &mut self,
+        &self,
         policy: &PolicyModel,
         batch: &RolloutBatch,
     ) -> Result<Vec<Rollout>, openvln_learning::LearnError> {
@@ -223,7 +223,7 @@ fn an_interrupted_rl_run_resumes_bit_identically_and_refuses_bad_checkpoints() {
     let value_model = rl_value(&sft_dir, &value_dir).unwrap();
     let experts = rl_experts(&data, &reference, &rl, &none).unwrap();
     let run = |out: &std::path::Path, resume: bool, at: usize| {
-        let mut c = Interrupted {
+        let c = Interrupted {
             inner: LocalCollector {
                 data: &data,
                 reference: &reference,
@@ -240,7 +240,7 @@ fn an_interrupted_rl_run_resumes_bit_identically_and_refuses_bad_checkpoints() {
             out,
             resume,
             serde_json::json!({}),
-            &mut c,
+            &c,
             &none,
         )
         .map_err(|e| e.to_string())

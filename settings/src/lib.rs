@@ -16,7 +16,7 @@
 mod overrides;
 mod ranges;
 
-pub use overrides::{Origin, Source, load, load_over_defaults, load_toml_with_env};
+pub use overrides::{Origin, Source, load, load_checked, load_over_defaults, load_toml_with_env};
 pub use ranges::*;
 
 #[derive(Debug, thiserror::Error)]

@@ -143,6 +143,25 @@ pub fn load_over_defaults<T: Serialize + DeserializeOwned>(
     load(path, prefix, env, defaults)
 }
 
+/// A service's settings: [`load_over_defaults`] with the process environment, then `set` (what
+/// the command line gives, which beats both), then `validate`; an invalid result is refused
+/// naming where its values came from.
+pub fn load_checked<T: Serialize + DeserializeOwned>(
+    defaults: &T,
+    path: Option<&Path>,
+    prefix: &str,
+    set: impl FnOnce(&mut T),
+    validate: impl FnOnce(&T) -> Result<(), String>,
+) -> Result<T, ConfigError> {
+    let (mut config, origin) = load_over_defaults(defaults, path, prefix, std::env::vars())?;
+    set(&mut config);
+    validate(&config).map_err(|message| ConfigError::Invalid {
+        origin: origin.to_string(),
+        message,
+    })?;
+    Ok(config)
+}
+
 /// [`load_over_defaults`] with the defaults given as a TOML table (empty: serde's defaults).
 pub fn load<T: DeserializeOwned>(
     path: Option<&Path>,

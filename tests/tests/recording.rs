@@ -182,6 +182,13 @@ fn a_recorded_evaluation_validates_survives_a_kill_and_replays() {
                 .any(|n| n == name),
             "{name}: {report}"
         );
+        // Foxglove's own definitions (its published schema package) accept them too.
+        if name.starts_with("foxglove.") {
+            assert!(
+                report["official"][name].as_u64().unwrap_or(0) > 0,
+                "{name} not checked against Foxglove's schema: {report}"
+            );
+        }
     }
 
     // The killed recorder's file: no summary, readable to its last chunk, which holds every

@@ -77,11 +77,15 @@ fn setup(name: &str) -> Setup {
 
 impl Setup {
     fn rl_args(&self, out: &Path) -> Vec<String> {
+        self.rl_args_with(&self.config, out)
+    }
+
+    fn rl_args_with(&self, config: &Path, out: &Path) -> Vec<String> {
         [
             "--data",
             &s(&self.data),
             "--config",
-            &s(&self.config),
+            &s(config),
             "--policy",
             &s(&self.sft),
             "--value",
@@ -171,6 +175,90 @@ fn in_process_embedded_and_distributed_training_agree() {
     ] {
         assert!(last["values"][k].is_number(), "{k} missing from {last}");
     }
+    let _ = std::fs::remove_dir_all(&t.dir);
+}
+
+/// The columns of `curves.csv` and its rows of iterations 1.., as maps.
+fn curve_rows(dir: &Path) -> Vec<std::collections::HashMap<String, String>> {
+    let text = std::fs::read_to_string(dir.join("curves.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    lines
+        .map(|l| {
+            header
+                .iter()
+                .zip(l.split(','))
+                .map(|(h, v)| (h.to_string(), v.to_string()))
+                .collect()
+        })
+        .filter(|row: &std::collections::HashMap<String, String>| row["step"] != "0")
+        .collect()
+}
+
+#[test]
+fn asynchronous_collection_agrees_at_depth_one_and_keeps_its_staleness_bound() {
+    let t = setup("train-async");
+    let config = |name: &str, extra: &str| {
+        let p = t.dir.join(name);
+        std::fs::write(&p, format!("{TRAIN_CONFIG}asynchronous = true\n{extra}")).unwrap();
+        p
+    };
+    // Depth 1: each batch flies with the policy the update in progress started from, so the
+    // run is the same bits in-process and through `up`.
+    let depth1 = config("async1.toml", "");
+    let local = t.dir.join("async-local");
+    let mut args = vec!["train".to_string(), "rl".into()];
+    args.extend(t.rl_args_with(&depth1, &local));
+    run_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let up = t.dir.join("async-up");
+    let mut args = vec!["up".to_string(), "train".into(), "rl".into()];
+    args.extend(t.rl_args_with(&depth1, &up));
+    args.extend(["--workers".into(), "2".into(), "--no-dashboard".into()]);
+    run_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_same(&local, &up, "asynchronous openvln up train rl");
+    let rows = curve_rows(&local);
+    let staleness: Vec<&str> = rows.iter().map(|r| r["staleness"].as_str()).collect();
+    assert_eq!(staleness, ["0", "1", "1", "1"], "{rows:?}");
+    assert!(
+        std::fs::read(local.join("model.safetensors")).unwrap()
+            != std::fs::read(t.local.join("model.safetensors")).unwrap(),
+        "asynchronous learning from one-version-old batches gave the synchronous weights"
+    );
+
+    // Deeper: how old a batch is depends on timing, but never more than the bound; what was
+    // dropped is counted the same in the curves and the summary.
+    let deep = config("async3.toml", "async_depth = 3\nmax_staleness = 1\n");
+    let out = t.dir.join("async-deep");
+    let mut args = vec!["up".to_string(), "train".into(), "rl".into()];
+    args.extend(t.rl_args_with(&deep, &out));
+    args.extend(["--workers".into(), "2".into(), "--no-dashboard".into()]);
+    run_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let rows = curve_rows(&out);
+    assert_eq!(rows.len(), 4, "{rows:?}");
+    let mut dropped = 0;
+    for r in &rows {
+        let s: u64 = r["staleness"].parse().unwrap();
+        assert!(s <= 1, "a batch {s} versions old was learned from: {r:?}");
+        dropped += r["dropped_rollouts"].parse::<usize>().unwrap();
+    }
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["dropped_rollouts"], dropped, "{summary}");
+    eprintln!(
+        "depth 3, max_staleness 1: {dropped} rollouts ({} steps) dropped, {} steps learned from",
+        summary["dropped_steps"], summary["env_steps"]
+    );
+    // A depth without asynchronous collection would do nothing: refused, naming the setting.
+    let bad = t.dir.join("bad.toml");
+    std::fs::write(&bad, format!("{TRAIN_CONFIG}async_depth = 2\n")).unwrap();
+    let mut args = vec!["train".to_string(), "rl".into()];
+    args.extend(t.rl_args_with(&bad, &t.dir.join("bad")));
+    let o = openvln().args(&args).output().expect("runs openvln");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("rl.async_depth"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&t.dir);
 }
 

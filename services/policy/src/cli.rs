@@ -85,6 +85,25 @@ pub fn dataset_episodes(data: &std::path::Path, sim: &SimConfig) -> Result<Vec<E
     Ok(all)
 }
 
+/// The `[policy]` settings of `file` (or the defaults), with `OPENVLN_POLICY__*` overrides and
+/// the batching window, when given, over them.
+pub fn service_config(
+    file: Option<&std::path::Path>,
+    batch_window_ms: Option<f64>,
+) -> Result<PolicyServiceConfig> {
+    Ok(openvln_settings::load_checked(
+        &PolicyServiceConfig::default(),
+        file,
+        ENV_PREFIX,
+        |c| {
+            if let Some(w) = batch_window_ms {
+                c.batch_window_ms = w;
+            }
+        },
+        PolicyServiceConfig::validate,
+    )?)
+}
+
 impl Args {
     /// `--policy`, or what `--from-run` resolved to.
     pub fn policy(&self) -> Result<&str> {
@@ -116,18 +135,7 @@ impl Args {
     }
 
     pub fn service_config(&self) -> Result<PolicyServiceConfig> {
-        let (mut c, origin) = openvln_settings::load_over_defaults(
-            &PolicyServiceConfig::default(),
-            self.config.as_deref(),
-            ENV_PREFIX,
-            std::env::vars(),
-        )?;
-        if let Some(w) = self.batch_window_ms {
-            c.batch_window_ms = w;
-        }
-        c.validate()
-            .map_err(|e| anyhow::anyhow!("invalid policy service config ({origin}): {e}"))?;
-        Ok(c)
+        service_config(self.config.as_deref(), self.batch_window_ms)
     }
 
     /// The factory `--policy` names, and a loader for checkpoints published later.

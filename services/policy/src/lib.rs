@@ -10,9 +10,10 @@
 //! For RL rollouts a checkpoint policy also answers `openvln/policy/sample` with its distribution
 //! and critic at one observation's network inputs (the worker samples with its episode's RNG), for
 //! the weights version the rollout names. A trainer's `WeightsUpdate` on
-//! `openvln/policy/weights/update` replaces those weights unless their architecture or action
-//! bounds differ from this service's: then the old weights keep serving and the status says why
-//! (`detail.weights`).
+//! `openvln/policy/weights/update` replaces those weights, and those of episodes that start on
+//! `act` afterwards (their replies name the trainer's version), unless their architecture or
+//! action bounds differ from this service's: then the old weights keep serving and the status
+//! says why (`detail.weights`).
 
 pub mod cli;
 
@@ -27,6 +28,7 @@ use anyhow::Result;
 use openvln_benchmark::policy::{Policy, PolicyFactory};
 use openvln_bus::{Bus, Counters, Pending, Presence, Served, Shutdown};
 use openvln_learning::learned::policy_row;
+use openvln_learning::threads::on_own_pool;
 use openvln_learning::wire::{instruction_from_wire, obs_from_wire, row_to_wire};
 use openvln_nn::action::ActionScale;
 use openvln_nn::policy::PolicyModel;
@@ -47,6 +49,10 @@ pub struct PolicyServiceConfig {
     pub batch_window_ms: f64,
     /// Most requests in one batch (1 to 4096). Default: 64.
     pub max_batch: usize,
+    /// Threads of the service's own rayon pool, where its forward passes run (0 = the
+    /// process's global pool, shared with anything else the process runs; 0 to 256). The
+    /// answers are the same bits either way. Default: 1 (see `openvln_learning::threads`).
+    pub threads: usize,
     /// Most workers whose episode state is kept; the least recently served is dropped beyond
     /// it (1 to 1,000,000). Default: 4096.
     pub max_workers: usize,
@@ -57,6 +63,7 @@ impl Default for PolicyServiceConfig {
         Self {
             batch_window_ms: 2.0,
             max_batch: 64,
+            threads: 1,
             max_workers: 4096,
         }
     }
@@ -75,6 +82,9 @@ impl PolicyServiceConfig {
                 "max_batch = {} must be in 1..=4096",
                 self.max_batch
             ));
+        }
+        if self.threads > 256 {
+            return Err(format!("threads = {} must be in 0..=256", self.threads));
         }
         if !(1..=1_000_000).contains(&self.max_workers) {
             return Err(format!(
@@ -331,6 +341,20 @@ impl Batcher {
                 self.counters.add("updates", 1);
                 presence.set_detail("weights", format!("version {} of run {}", w.version, w.run));
                 tracing::info!("policy weights version {} of run {}", w.version, w.run);
+                // Episodes that start from now on (`act`, evaluation) fly them too.
+                let what = format!("policy weights {} of run {}", w.version, w.run);
+                match self.factory.with_weights(&w.safetensors, &what) {
+                    Some(Ok(f)) => {
+                        self.factory = f;
+                        self.version = w.version;
+                        presence.set_detail("weights_version", w.version.to_string());
+                    }
+                    Some(Err(e)) => {
+                        self.counters.add("reload_failures", 1);
+                        tracing::error!("{what} for act: {e}");
+                    }
+                    None => {}
+                }
             }
             Err(why) => {
                 self.counters.add("weights_rejected", 1);
@@ -453,7 +477,12 @@ impl PolicyService {
             let stop = stop.clone();
             std::thread::Builder::new()
                 .name("policy-batcher".into())
-                .spawn(move || run_batcher(batcher, rx, presence, &stop))?
+                .spawn(move || {
+                    let threads = batcher.config.threads;
+                    on_own_pool(threads, "policy", || {
+                        run_batcher(batcher, rx, presence, &stop)
+                    })
+                })?
         };
         Ok(Self {
             _act: act,

@@ -5,5 +5,6 @@ use std::process::ExitCode;
 use clap::Parser;
 
 fn main() -> ExitCode {
+    openvln_learning::threads::settle_thread_counts();
     openvln_policy::cli::main(openvln_policy::cli::Args::parse())
 }

@@ -38,15 +38,19 @@ fn observation() -> Observation {
     }
 }
 
-fn ask(bus: &Bus, worker: &str, first: bool) -> ActReply {
-    let start = EpisodeStart {
+fn start_of(worker: &str) -> EpisodeStart {
+    EpisodeStart {
         episode_id: format!("{worker}-ep"),
         scene: 0,
         instruction: TEXT.into(),
         start: Pose::default(),
         level: AssistanceLevel::L3,
         seed: 3,
-    };
+    }
+}
+
+fn ask(bus: &Bus, worker: &str, first: bool) -> ActReply {
+    let start = start_of(worker);
     let req = ActRequest {
         worker: worker.into(),
         episode_id: start.episode_id.clone(),
@@ -210,8 +214,9 @@ fn newer_weights_are_loaded_and_named_in_replies() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A trainer's weights (bytes) replace the sampler's unless their architecture or action bounds
-/// differ; a refused update keeps the old weights serving, named in the status.
+/// A trainer's weights (bytes) replace the sampler's, and those of episodes that start on `act`,
+/// unless their architecture or action bounds differ; a refused update keeps the old weights
+/// serving, named in the status.
 #[test]
 fn weight_updates_of_another_architecture_or_bounds_are_refused() {
     use openvln_learning::wire::{instruction_to_wire, obs_to_wire};
@@ -273,6 +278,8 @@ fn weight_updates_of_another_architecture_or_bounds_are_refused() {
     let SampleReply::Row { mean: before, .. } = sample(0) else {
         panic!("version 0 answers")
     };
+    let act_before = ask(&client, "w0", true);
+    assert_eq!(act_before.version, 0);
     assert_eq!(sample(1), SampleReply::Stale { version: 0 });
     let update =
         |version: u64, m: &PolicyModel, scale: &openvln_nn::action::ActionScale| WeightsUpdate {
@@ -310,6 +317,14 @@ fn weight_updates_of_another_architecture_or_bounds_are_refused() {
     );
     // Other action bounds.
     let other = PolicyModel::new(Default::default(), 2, &device).unwrap();
+    // Untrained policies STOP at once; this one flies, so its actions tell its weights apart.
+    {
+        let vars = other.varmap.data().lock().unwrap();
+        let bias = vars["stop.bias"].as_tensor();
+        vars["stop.bias"]
+            .set(&bias.ones_like().unwrap().affine(-100.0, 0.0).unwrap())
+            .unwrap();
+    }
     let wide = openvln_nn::action::ActionScale {
         horizontal_m: scale.horizontal_m * 2.0,
         ..scale
@@ -347,6 +362,25 @@ fn weight_updates_of_another_architecture_or_bounds_are_refused() {
     };
     assert_eq!(version, 3);
     assert_ne!(mean, before);
+    // An episode that starts now flies them on `act` too, exactly as a policy of those weights
+    // would; the one already flying keeps the weights it started on.
+    let expected = {
+        let f = LearnedFactory::from_model("b", other.duplicate().unwrap(), bank.clone(), scale);
+        let mut p = f.make();
+        p.reset(&start_of("w1"));
+        p.act(&observation()).unwrap()
+    };
+    let act = ask(&client, "w1", true);
+    assert_eq!((act.version, act.action.as_ref()), (3, Some(&expected)));
+    assert_ne!(act.action, act_before.action);
+    assert_eq!(ask(&client, "w0", false).version, 0);
+    assert_eq!(
+        status(&client)
+            .detail
+            .get("weights_version")
+            .map(String::as_str),
+        Some("3")
+    );
     service.stop();
     client.close();
     server.close();

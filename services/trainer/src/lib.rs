@@ -3,7 +3,8 @@
 //!
 //! Before each iteration it publishes the policy's weights (safetensors bytes, version = the
 //! iteration) on `openvln/policy/weights/update` and waits until every policy service reports
-//! that version (synchronous PPO: one iteration, one policy version). Then it hands the
+//! that version (one batch, one policy version; asynchronous runs publish from their collection
+//! thread before the first batch of a version, `openvln_learning::ahead`). Then it hands the
 //! iteration's episodes out under leases on `openvln/train/{run}-it{iteration}/...` (the one
 //! coordinator loop, `openvln_coordinator`), each assignment carrying the rollout's seed, step
 //! limit, weights version and instruction features, and accepts each episode's rollout once,
@@ -126,8 +127,8 @@ pub struct RemoteCollector<'a> {
     data: &'a RunData,
     sim_config: String,
     presence: Presence,
-    /// Seconds from publishing weights until every policy service held them, per iteration.
-    pub broadcast_seconds: Vec<f64>,
+    /// Seconds from publishing weights until every policy service held them, per version.
+    broadcast_seconds: std::sync::Mutex<Vec<f64>>,
 }
 
 impl<'a> RemoteCollector<'a> {
@@ -140,8 +141,13 @@ impl<'a> RemoteCollector<'a> {
             options,
             data,
             presence,
-            broadcast_seconds: Vec::new(),
+            broadcast_seconds: Default::default(),
         })
+    }
+
+    /// Seconds from publishing weights until every policy service held them, per version.
+    pub fn broadcast_seconds(&self) -> Vec<f64> {
+        self.broadcast_seconds.lock().expect("not poisoned").clone()
     }
 
     /// Waits until a value service and a verifier are up (the verifier declares itself once it
@@ -185,7 +191,7 @@ impl<'a> RemoteCollector<'a> {
 }
 
 impl Collector for RemoteCollector<'_> {
-    fn publish(&mut self, version: u64, policy: &PolicyModel) -> Result<(), LearnError> {
+    fn publish(&self, version: u64, policy: &PolicyModel) -> Result<(), LearnError> {
         let update = WeightsUpdate {
             run: self.options.run.clone(),
             version,
@@ -195,7 +201,7 @@ impl Collector for RemoteCollector<'_> {
             ),
             safetensors: openvln_nn::checkpoint::weights_bytes(&policy.varmap)?,
         };
-        if self.broadcast_seconds.is_empty() {
+        if self.broadcast_seconds().is_empty() {
             self.wait_for_services().map_err(LearnError::Data)?;
         }
         let want = format!("version {version} of run {}", self.options.run);
@@ -226,7 +232,7 @@ impl Collector for RemoteCollector<'_> {
             }
         }
         let s = since.elapsed().as_secs_f64();
-        self.broadcast_seconds.push(s);
+        self.broadcast_seconds.lock().expect("not poisoned").push(s);
         self.presence
             .set_detail("weights_version", version.to_string());
         tracing::info!(
@@ -237,7 +243,7 @@ impl Collector for RemoteCollector<'_> {
     }
 
     fn collect(
-        &mut self,
+        &self,
         _policy: &PolicyModel,
         batch: &RolloutBatch,
     ) -> Result<Vec<Rollout>, LearnError> {
@@ -288,7 +294,7 @@ impl Collector for RemoteCollector<'_> {
         Ok(rollouts.into_iter().flatten().collect())
     }
 
-    fn curves(&mut self, iteration: usize, row: &[(&str, f64)]) {
+    fn curves(&self, iteration: usize, row: &[(&str, f64)]) {
         let point = CurvePoint {
             run: self.options.run.clone(),
             iteration: iteration as u64,

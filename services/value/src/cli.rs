@@ -49,20 +49,28 @@ pub struct Args {
 
 pub const ENV_PREFIX: &str = "OPENVLN_VALUE__";
 
+/// The `[value]` settings of `file` (or the defaults), with `OPENVLN_VALUE__*` overrides and
+/// the batching window, when given, over them.
+pub fn service_config(
+    file: Option<&std::path::Path>,
+    batch_window_ms: Option<f64>,
+) -> Result<ValueServiceConfig> {
+    Ok(openvln_settings::load_checked(
+        &ValueServiceConfig::default(),
+        file,
+        ENV_PREFIX,
+        |c| {
+            if let Some(w) = batch_window_ms {
+                c.batch_window_ms = w;
+            }
+        },
+        ValueServiceConfig::validate,
+    )?)
+}
+
 impl Args {
     pub fn service_config(&self) -> Result<ValueServiceConfig> {
-        let (mut c, origin) = openvln_settings::load_over_defaults(
-            &ValueServiceConfig::default(),
-            self.config.as_deref(),
-            ENV_PREFIX,
-            std::env::vars(),
-        )?;
-        if let Some(w) = self.batch_window_ms {
-            c.batch_window_ms = w;
-        }
-        c.validate()
-            .map_err(|e| anyhow::anyhow!("invalid value service config ({origin}): {e}"))?;
-        Ok(c)
+        service_config(self.config.as_deref(), self.batch_window_ms)
     }
 
     pub fn id(&self) -> String {

@@ -19,6 +19,7 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use openvln_bus::{Bus, Counters, Pending, Presence, Served, Shutdown};
 use openvln_learning::rollout::frozen_batch;
+use openvln_learning::threads::on_own_pool;
 use openvln_learning::value::ValueModel;
 use openvln_learning::wire::{instruction_from_wire, obs_from_wire};
 use openvln_nn::features::{InstructionFeatures, ObsFeatures};
@@ -36,6 +37,10 @@ pub struct ValueServiceConfig {
     pub batch_window_ms: f64,
     /// Most requests in one batch (1 to 4096). Default: 64.
     pub max_batch: usize,
+    /// Threads of the service's own rayon pool, where its forward passes run (0 = the
+    /// process's global pool, shared with anything else the process runs; 0 to 256). The
+    /// answers are the same bits either way. Default: 1 (see `openvln_learning::threads`).
+    pub threads: usize,
 }
 
 impl Default for ValueServiceConfig {
@@ -43,6 +48,7 @@ impl Default for ValueServiceConfig {
         Self {
             batch_window_ms: 0.0,
             max_batch: 64,
+            threads: 1,
         }
     }
 }
@@ -60,6 +66,9 @@ impl ValueServiceConfig {
                 "max_batch = {} must be in 1..=4096",
                 self.max_batch
             ));
+        }
+        if self.threads > 256 {
+            return Err(format!("threads = {} must be in 0..=256", self.threads));
         }
         Ok(())
     }
@@ -247,7 +256,11 @@ impl ValueService {
             let stop = stop.clone();
             std::thread::Builder::new()
                 .name("value-batcher".into())
-                .spawn(move || run(model, rx, presence, config, &stop))?
+                .spawn(move || {
+                    on_own_pool(config.threads, "value", || {
+                        run(model, rx, presence, config, &stop)
+                    })
+                })?
         };
         Ok(Self {
             _features: features,

@@ -5,5 +5,6 @@ use std::process::ExitCode;
 use clap::Parser;
 
 fn main() -> ExitCode {
+    openvln_learning::threads::settle_thread_counts();
     openvln_verifier::cli::main(openvln_verifier::cli::Args::parse())
 }

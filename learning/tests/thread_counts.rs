@@ -1,0 +1,21 @@
+//! `settle_thread_counts` (in a process of its own: it sets an environment variable): candle's
+//! count is written down once, rayon's global pool keeps the logical CPUs.
+
+#[test]
+fn candle_reads_its_count_from_the_environment_and_rayon_keeps_its_default() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_some() {
+        eprintln!("skipped: RAYON_NUM_THREADS is set, so there is nothing to settle");
+        return;
+    }
+    let candle = candle_core::utils::get_num_threads();
+    openvln_learning::threads::settle_thread_counts();
+    assert_eq!(
+        std::env::var("RAYON_NUM_THREADS").unwrap(),
+        candle.to_string()
+    );
+    assert_eq!(candle_core::utils::get_num_threads(), candle);
+    assert_eq!(
+        rayon::current_num_threads(),
+        std::thread::available_parallelism().unwrap().get()
+    );
+}
