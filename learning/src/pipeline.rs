@@ -347,10 +347,11 @@ pub fn validate(
 
 /// One iteration's episodes, as a [`Collector`] flies them.
 pub struct RolloutBatch<'a> {
-    /// 1-based.
+    /// 1-based: the iteration it is flown for (asynchronous runs that drop batches number
+    /// them on, past the iterations).
     pub iteration: usize,
     /// The weights version that flies it (see [`Collector::publish`]): the iteration, or in
-    /// asynchronous mode the one before.
+    /// asynchronous mode an earlier one (see [`crate::ahead`]).
     pub version: u64,
     pub episodes: &'a [EpisodeSpec],
     pub level: openvln_schemas::AssistanceLevel,
@@ -636,7 +637,7 @@ pub fn train_rl(
         };
         for it in first..=config.iterations {
             let tr = Instant::now();
-            let (rollouts, asynchronous) = match &mut ahead {
+            let (rollouts, async_stats) = match &mut ahead {
                 Some(a) => {
                     let next = a.next(it as u64, it == config.iterations)?;
                     dropped_rollouts += next.dropped_rollouts;
@@ -709,7 +710,7 @@ pub fn train_rl(
                 row.extend([("val_sr", sr), ("val_spl", spl)]);
                 val.push((it, sr));
             }
-            let wall = match asynchronous {
+            let wall = match async_stats {
                 // Collection overlaps the update: the iteration's whole time.
                 Some((staleness, dropped)) => {
                     row.extend([

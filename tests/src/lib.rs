@@ -34,15 +34,22 @@ pub fn openvln() -> Command {
     c
 }
 
-/// Runs `openvln ARGS` to the end; panics with its stderr unless it succeeds.
-pub fn run_ok(args: &[&str]) -> Output {
-    let out = openvln().args(args).output().expect("runs openvln");
+/// Runs `cmd` to the end; panics with its stderr, naming it `what`, unless it succeeds.
+pub fn succeeded(cmd: &mut Command, what: &str) -> Output {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("{what} does not start: {e}"));
     assert!(
         out.status.success(),
-        "openvln {args:?} failed: {}",
+        "{what} failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
     out
+}
+
+/// Runs `openvln ARGS` to the end; panics with its stderr unless it succeeds.
+pub fn run_ok(args: &[&str]) -> Output {
+    succeeded(openvln().args(args), &format!("openvln {args:?}"))
 }
 
 pub fn free_port() -> u16 {
@@ -313,15 +320,11 @@ pub fn repo() -> PathBuf {
         .to_path_buf()
 }
 
-/// The project's Python venv (eclipse-zenoh, cbor2, zenoh-cli), made by `scripts/install-python`.
+/// The project's Python venv (the pins of `scripts/install-python`, which makes it).
 pub fn venv() -> PathBuf {
-    let out = Command::new(repo().join("scripts/install-python"))
-        .output()
-        .expect("scripts/install-python runs");
-    assert!(
-        out.status.success(),
-        "scripts/install-python failed: {}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = succeeded(
+        &mut Command::new(repo().join("scripts/install-python")),
+        "scripts/install-python",
     );
     PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
 }

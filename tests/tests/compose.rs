@@ -116,15 +116,11 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
     }
     let dir = scratch("compose");
     let t = Instant::now();
-    let build = Command::new(repo().join("deploy/build-images"))
-        .arg("--binary")
-        .arg(openvln_bin())
-        .output()
-        .unwrap();
-    assert!(
-        build.status.success(),
-        "deploy/build-images: {}",
-        String::from_utf8_lossy(&build.stderr)
+    let build = succeeded(
+        Command::new(repo().join("deploy/build-images"))
+            .arg("--binary")
+            .arg(openvln_bin()),
+        "deploy/build-images",
     );
     let version = String::from_utf8_lossy(&build.stdout).trim().to_string();
     eprintln!(

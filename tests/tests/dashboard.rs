@@ -71,14 +71,10 @@ fn the_dashboard_draws_the_city_and_a_flying_uav_in_chromium() {
 
 #[test]
 fn the_dashboards_python_unit_tests_pass() {
-    let out = Command::new(venv().join("bin/python"))
-        .args(["-m", "unittest", "discover", "-s"])
-        .arg(repo().join("dashboards/tests"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "dashboards/tests: {}",
-        String::from_utf8_lossy(&out.stderr)
+    succeeded(
+        Command::new(venv().join("bin/python"))
+            .args(["-m", "unittest", "discover", "-s"])
+            .arg(repo().join("dashboards/tests")),
+        "dashboards/tests",
     );
 }

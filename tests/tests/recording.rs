@@ -108,24 +108,20 @@ fn a_recorded_evaluation_validates_survives_a_kill_and_replays() {
         expected.len(),
         "an end reason per episode"
     );
-    let references: u64 = rec
-        .by_topic
-        .iter()
-        .filter(|(t, _)| t.starts_with("/uav/") && t.ends_with("/reference"))
-        .map(|(_, n)| n)
-        .sum();
+    // Messages on the per-UAV topics `/uav/{worker}...{suffix}`.
+    let uav_topics = |suffix: &str| -> u64 {
+        rec.by_topic
+            .iter()
+            .filter(|(t, _)| t.starts_with("/uav/") && t.ends_with(suffix))
+            .map(|(_, n)| n)
+            .sum()
+    };
     assert_eq!(
-        references,
+        uav_topics("/reference"),
         expected.len() as u64,
         "a reference path per episode"
     );
-    let views: u64 = rec
-        .by_topic
-        .iter()
-        .filter(|(t, _)| t.starts_with("/uav/") && t.ends_with("/pose"))
-        .map(|(_, n)| n)
-        .sum();
-    assert_eq!(views, poses, "a Foxglove pose per live pose");
+    assert_eq!(uav_topics("/pose"), poses, "a Foxglove pose per live pose");
     assert_eq!(rec.by_topic.get("/tf"), Some(&poses));
     let frames = rec
         .puts
@@ -134,14 +130,8 @@ fn a_recorded_evaluation_validates_survives_a_kill_and_replays() {
         .count() as u64;
     assert!(frames > 0, "no camera frames recorded");
     for kind in ["/rgb", "/depth"] {
-        let images: u64 = rec
-            .by_topic
-            .iter()
-            .filter(|(t, _)| t.starts_with("/uav/") && t.ends_with(kind))
-            .map(|(_, n)| n)
-            .sum();
         assert_eq!(
-            images,
+            uav_topics(kind),
             5 * frames,
             "an image of each view per frame put ({kind})"
         );
@@ -216,15 +206,7 @@ fn a_recorded_evaluation_validates_survives_a_kill_and_replays() {
             h.lock().unwrap().push((k.to_string(), p.to_vec()))
         })
         .unwrap();
-    let out = openvln()
-        .args(["replay", &s(&kept), "--connect", &e, "--speed", "0"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "replay: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    run_ok(&["replay", &s(&kept), "--connect", &e, "--speed", "0"]);
     wait_for("the replayed results", Duration::from_secs(20), || {
         heard.lock().unwrap().len() >= 8
     });
