@@ -170,14 +170,19 @@ pub fn coordinate<W: Work>(
     };
     let mut last_progress = Instant::now();
     loop {
-        let drained: Vec<_> = std::mem::take(&mut state.lock().expect("lease book").accepted);
+        // Taken together under the lock the submit handler accepts under: a result accepted
+        // between the two would otherwise end the run without being handed on.
+        let (drained, done) = {
+            let mut s = state.lock().expect("lease book");
+            (std::mem::take(&mut s.accepted), s.book.is_done())
+        };
         if !drained.is_empty() {
             last_progress = Instant::now();
         }
         for (index, worker, accepted) in drained {
             on_accepted(index, worker, accepted)?;
         }
-        if state.lock().expect("lease book").book.is_done() {
+        if done {
             break;
         }
         // Woken by each accepted result; the timeout only paces the idle check.
