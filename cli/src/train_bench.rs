@@ -233,9 +233,10 @@ pub fn run(
             },
         )?;
         let rate = steps(&got) as f64 / t.elapsed().as_secs_f64();
-        // Without `episode.fresh_world` a worker's Env flies other episodes before a given one
-        // than the in-process threads' Envs do, and a camera may break a tie between two
-        // surfaces differently (see the setting): count the rollouts that stayed the same.
+        // A worker's Env flies other episodes before a given one than the in-process threads'
+        // Envs do; with the rapier camera backend and without `episode.fresh_world` a camera may
+        // then break a tie between two surfaces differently (see the setting): count the
+        // rollouts that stayed the same.
         let same = got
             .iter()
             .zip(&expected)

@@ -10,6 +10,7 @@ use openvln_nn::optim::Adam;
 use openvln_nn::policy::PolicyModel;
 use openvln_schemas::AssistanceLevel;
 use openvln_world::bench::{BenchRow, pool};
+use openvln_world::camera::CameraBackend;
 use openvln_world::config::SimConfig;
 
 use crate::LearnError;
@@ -140,6 +141,23 @@ pub fn run(mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, LearnError> 
             Ok((r, s.elapsed().as_secs_f64()))
         })?;
         let steps: usize = rollouts.iter().map(|r| r.steps.len()).sum();
+        // The same rollouts with rapier's query pipeline behind the cameras, side by side.
+        let mut rapier_sim = sim.clone();
+        rapier_sim.camera.backend = CameraBackend::Rapier;
+        let (rapier_rollouts, rapier_secs) = pool(t).install(|| -> Result<_, LearnError> {
+            let s = Instant::now();
+            let r = collect_rollouts(
+                &rapier_sim,
+                &models,
+                &specs,
+                &bank,
+                AssistanceLevel::L1,
+                config.max_steps,
+                0,
+            )?;
+            Ok((r, s.elapsed().as_secs_f64()))
+        })?;
+        let rapier_steps: usize = rapier_rollouts.iter().map(|r| r.steps.len()).sum();
         let trainee = policy.duplicate()?;
         let mut adam = Adam::new(&trainee.varmap, config.adam)?;
         let s = Instant::now();
@@ -153,6 +171,12 @@ pub fn run(mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, LearnError> 
             what: "RL rollout steps (simulation + inference)".into(),
             threads: t,
             value: steps as f64 / secs,
+            unit: "steps/s",
+        });
+        rows.push(BenchRow {
+            what: "RL rollout steps, rapier camera backend".into(),
+            threads: t,
+            value: rapier_steps as f64 / rapier_secs,
             unit: "steps/s",
         });
         rows.push(BenchRow {

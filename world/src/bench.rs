@@ -1,5 +1,5 @@
 //! `openvln bench sim`: ray casts, rendering, physics and decision steps per second, measured on
-//! one thread and on all cores in one run.
+//! one thread and on all cores in one run, for both camera backends side by side.
 
 use std::time::Instant;
 
@@ -8,7 +8,7 @@ use openvln_schemas::{AssistanceLevel, EpisodeSpec, Pose};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
-use crate::camera::{Camera, CameraConfig, query_pipeline};
+use crate::camera::{Camera, CameraBackend, CameraConfig};
 use crate::config::SimConfig;
 use crate::env::{Env, SimError};
 use crate::flight::{Airframe, Controller, Reference};
@@ -99,33 +99,15 @@ fn sample_poses(world: &World, n: usize) -> Result<Vec<Pose>, SimError> {
     Ok(poses)
 }
 
-/// Bare rapier queries: the renderer's rays (same kind, range and row-parallel layout), nothing else.
+/// Bare queries: the renderer's rays cast the way it casts them (tiles for the fast tracer, one
+/// query per ray for rapier), nothing shaded.
 fn bare_ray_casts(world: &World, camera: &Camera, poses: &[Pose]) -> (f64, usize) {
-    let w = camera.config().width as usize;
-    let range = camera.config().max_range_m as f32;
-    let rays: Vec<Vec<_>> = poses
-        .iter()
-        .map(|p| {
-            openvln_schemas::CameraView::ALL
-                .iter()
-                .flat_map(|&v| camera.world_rays(p, v))
-                .collect::<Vec<_>>()
-        })
-        .collect();
     let start = Instant::now();
     let mut total = 0usize;
-    for pose_rays in &rays {
-        let sum: f32 = pose_rays
-            .par_chunks(w)
-            .map(|row| {
-                let q = query_pipeline(world, None);
-                row.iter()
-                    .map(|r| q.cast_ray(r, range, true).map_or(range, |h| h.1))
-                    .sum::<f32>()
-            })
-            .sum();
-        std::hint::black_box(sum);
-        total += pose_rays.len();
+    for p in poses {
+        let hits = camera.trace_views(world, p, &openvln_schemas::CameraView::ALL, None);
+        total += hits.iter().map(Vec::len).sum::<usize>();
+        std::hint::black_box(hits);
     }
     (start.elapsed().as_secs_f64(), total)
 }
@@ -168,6 +150,16 @@ fn fly(
     (steps, start.elapsed().as_secs_f64())
 }
 
+/// Both backends, rapier first (the ratios divide by it).
+const BACKENDS: [CameraBackend; 2] = [CameraBackend::Rapier, CameraBackend::Fast];
+
+fn backend_name(backend: CameraBackend) -> &'static str {
+    match backend {
+        CameraBackend::Rapier => "rapier",
+        CameraBackend::Fast => "fast",
+    }
+}
+
 /// Runs every measurement; `progress` is told what is being measured.
 pub fn run(
     options: &BenchOptions,
@@ -183,40 +175,69 @@ pub fn run(
         threads.push(all);
     }
     let mut rows = Vec::new();
+    progress("building the fast tracer");
+    let start = Instant::now();
+    let built = World::new(scene.clone());
+    let (primitives, cells, entries) = built.tracer().size();
+    rows.push(BenchRow {
+        what: format!(
+            "fast tracer build (scene {}: {primitives} primitives, {cells} cells, {entries} entries)",
+            options.scene
+        ),
+        threads: 1,
+        value: start.elapsed().as_secs_f64() * 1e3,
+        unit: "ms",
+    });
+    drop(built);
     for &size in &[64u32, 128] {
-        let camera = Camera::new(CameraConfig {
-            width: size,
-            height: size,
-            ..config.camera.clone()
-        })?;
         for &t in &threads {
             progress(&format!("rendering {size}x{size} on {t} thread(s)"));
-            // Interleaved and best of three, so a burst of load elsewhere does not skew the ratio.
-            let (mut bare, mut render, mut rays) = (f64::INFINITY, f64::INFINITY, 0);
+            let label = format!("{size}x{size}");
+            // Interleaved and best of three, so a burst of load elsewhere does not skew the ratios.
+            let mut bare = [f64::INFINITY; 2];
+            let mut render = [f64::INFINITY; 2];
+            let mut rays = 0;
             let workers = pool(t);
             for _ in 0..3 {
-                let (b, n) = workers.install(|| bare_ray_casts(&world, &camera, &poses));
-                bare = bare.min(b);
-                rays = n;
-                render = render.min(workers.install(|| render_all(&world, &camera, &poses)));
+                for (k, backend) in BACKENDS.into_iter().enumerate() {
+                    let camera = Camera::new(CameraConfig {
+                        width: size,
+                        height: size,
+                        backend,
+                        ..config.camera.clone()
+                    })?;
+                    let (b, n) = workers.install(|| bare_ray_casts(&world, &camera, &poses));
+                    bare[k] = bare[k].min(b);
+                    rays = n;
+                    render[k] =
+                        render[k].min(workers.install(|| render_all(&world, &camera, &poses)));
+                }
             }
-            let label = format!("{size}x{size}");
+            for (k, backend) in BACKENDS.into_iter().enumerate() {
+                let name = backend_name(backend);
+                rows.push(BenchRow {
+                    what: format!("raw {name} ray casts ({label} rays)"),
+                    threads: t,
+                    value: rays as f64 / bare[k],
+                    unit: "rays/s",
+                });
+                rows.push(BenchRow {
+                    what: format!("observations, 5 views RGB-D {label}, {name}"),
+                    threads: t,
+                    value: poses.len() as f64 / render[k],
+                    unit: "obs/s",
+                });
+                rows.push(BenchRow {
+                    what: format!("rendering / bare queries ({label}, {name})"),
+                    threads: t,
+                    value: render[k] / bare[k],
+                    unit: "ratio",
+                });
+            }
             rows.push(BenchRow {
-                what: format!("raw rapier ray casts ({label} rays)"),
+                what: format!("fast / rapier rays per second ({label})"),
                 threads: t,
-                value: rays as f64 / bare,
-                unit: "rays/s",
-            });
-            rows.push(BenchRow {
-                what: format!("observations, 5 views RGB-D {label}"),
-                threads: t,
-                value: poses.len() as f64 / render,
-                unit: "obs/s",
-            });
-            rows.push(BenchRow {
-                what: format!("rendering / bare queries ({label})"),
-                threads: t,
-                value: render / bare,
+                value: bare[0] / bare[1],
                 unit: "ratio",
             });
         }
@@ -241,34 +262,44 @@ pub fn run(
     });
 
     let episodes = scripted_episodes(&world, options.episodes * all.max(1));
-    for &t in &threads {
-        progress(&format!("scripted flight on {t} thread(s)"));
-        let (steps, secs) = if t == 1 {
-            pool(1).install(|| {
-                fly(
-                    &config,
-                    &scene,
-                    &episodes[..options.episodes.min(episodes.len())],
-                )
-            })
-        } else {
-            // One environment per core, each rendering on its own thread.
-            let chunks: Vec<_> = episodes.chunks(episodes.len().div_ceil(t).max(1)).collect();
-            let start = Instant::now();
-            let steps: usize = pool(t).install(|| {
-                chunks
-                    .par_iter()
-                    .map(|c| pool(1).install(|| fly(&config, &scene, c).0))
-                    .sum()
+    for backend in BACKENDS {
+        let mut config = config.clone();
+        config.camera.backend = backend;
+        for &t in &threads {
+            progress(&format!(
+                "scripted flight on {t} thread(s), {}",
+                backend_name(backend)
+            ));
+            let (steps, secs) = if t == 1 {
+                pool(1).install(|| {
+                    fly(
+                        &config,
+                        &scene,
+                        &episodes[..options.episodes.min(episodes.len())],
+                    )
+                })
+            } else {
+                // One environment per core, each rendering on its own thread.
+                let chunks: Vec<_> = episodes.chunks(episodes.len().div_ceil(t).max(1)).collect();
+                let start = Instant::now();
+                let steps: usize = pool(t).install(|| {
+                    chunks
+                        .par_iter()
+                        .map(|c| pool(1).install(|| fly(&config, &scene, c).0))
+                        .sum()
+                });
+                (steps, start.elapsed().as_secs_f64())
+            };
+            rows.push(BenchRow {
+                what: format!(
+                    "decision steps, scripted flight, 5x64x64 RGB-D, {}",
+                    backend_name(backend)
+                ),
+                threads: t,
+                value: steps as f64 / secs,
+                unit: "steps/s",
             });
-            (steps, start.elapsed().as_secs_f64())
-        };
-        rows.push(BenchRow {
-            what: "decision steps, scripted flight, 5x64x64 RGB-D".into(),
-            threads: t,
-            value: steps as f64 / secs,
-            unit: "steps/s",
-        });
+        }
     }
     Ok(rows)
 }

@@ -1,10 +1,11 @@
-//! The UAV's five RGB-D cameras, rendered by ray casting through rapier's query pipeline.
+//! The UAV's five RGB-D cameras, rendered by ray casting: through the fast tracer of the city
+//! ([`crate::tracer`], the default) or through rapier's query pipeline (`camera.backend`).
 //!
-//! Each pixel casts one ray (`cast_ray`, solid, up to the camera range) and shades the hit from
+//! Each pixel casts one ray (solid, up to the camera range) and shades the hit from
 //! the primitive it belongs to: albedo, a window pattern on building walls, one directional sun
 //! plus ambient light, and exponential distance fog; misses show a sky gradient. Depth is the
 //! distance along the ray in metres (AirSim's DepthPerspective), clipped at the range.
-//! Rows of all five views are rendered in parallel with rayon.
+//! Bands of rows of all five views are rendered in parallel with rayon.
 
 use nalgebra::{UnitQuaternion, Vector3};
 use openvln_schemas::{CameraFrame, CameraView, InstanceFrame, Pose};
@@ -16,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::flight::glam_quat;
 use crate::scene::SKY_INSTANCE;
 use crate::settings::{Interval, SettingError, check, check_int};
+use crate::tracer::Candidates;
 use crate::world::{SurfaceTag, World, glam_vec, surface_normal};
 
 /// Camera settings. Defaults follow TravelUAV's cameras at a lower resolution; ranges are
@@ -37,6 +39,21 @@ pub struct CameraConfig {
     /// (0, 100000]. Fog grows as `d / (d + fog_distance)`, which is cheaper than an exponential
     /// and looks the same here.
     pub fog_distance_m: f64,
+    /// Which ray tracer renders. Default `"fast"`: [`crate::tracer`] over the city's primitives,
+    /// about 4x rapier's rays per second and the same pixels (see `world/tests/same_pixels.rs`);
+    /// `"rapier"`: rapier's query pipeline, kept so any doubt about the fast one can be checked.
+    pub backend: CameraBackend,
+}
+
+/// The ray tracer behind the cameras.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum CameraBackend {
+    /// [`crate::tracer::FastTracer`] for the scene, parry for the pad and other UAVs.
+    #[default]
+    Fast,
+    /// rapier's `QueryPipeline::cast_ray`.
+    Rapier,
 }
 
 impl Default for CameraConfig {
@@ -47,6 +64,7 @@ impl Default for CameraConfig {
             hfov_deg: 90.0,
             max_range_m: 100.0,
             fog_distance_m: 250.0,
+            backend: CameraBackend::default(),
         }
     }
 }
@@ -96,6 +114,10 @@ pub fn view_rotation(view: CameraView) -> UnitQuaternion<f64> {
         CameraView::Down => UnitQuaternion::from_euler_angles(0.0, FRAC_PI_2, 0.0),
     }
 }
+
+/// Side of the square pixel tiles the fast tracer culls for, and height of the bands of rows
+/// rendered as one parallel task.
+const TILE: usize = 8;
 
 /// Precomputed per-pixel ray directions in the camera frame.
 pub struct Camera {
@@ -213,7 +235,6 @@ impl Camera {
         let (w, h) = (self.config.width as usize, self.config.height as usize);
         let range = self.config.max_range_m as f32;
         let fog = &self.fog;
-        let origin = glam_vec(&pose.position_vector());
         let mut frames: Vec<CameraFrame> = views
             .iter()
             .map(|&view| CameraFrame {
@@ -233,56 +254,189 @@ impl Camera {
                 ids: vec![0; w * h],
             })
             .collect();
-        // Every row of every view, written in place.
-        let rows: Vec<_> = frames
+        let shared = self.prepare(world, pose, views, exclude);
+        // Bands of TILE rows of every view, written in place.
+        let bands: Vec<_> = frames
             .iter_mut()
             .zip(instances.iter_mut())
-            .flat_map(|(f, ids)| {
-                let (view, rot) = (f.view, self.view_matrix(pose, f.view));
+            .enumerate()
+            .flat_map(|(v, (f, ids))| {
                 f.rgb
-                    .chunks_mut(w * 3)
-                    .zip(f.depth.chunks_mut(w))
-                    .zip(ids.ids.chunks_mut(w))
+                    .chunks_mut(w * 3 * TILE)
+                    .zip(f.depth.chunks_mut(w * TILE))
+                    .zip(ids.ids.chunks_mut(w * TILE))
                     .enumerate()
-                    .map(move |(y, ((rgb, depth), inst))| (view, rot, y, rgb, depth, inst))
+                    .map(move |(b, ((rgb, depth), inst))| (v, b * TILE, rgb, depth, inst))
             })
             .collect();
-        rows.into_par_iter()
-            .for_each(|(view, rot, y, rgb, depth, inst)| {
-                let dirs = &self.rays[y * w..(y + 1) * w];
-                let skies = &self.sky[y * w..(y + 1) * w];
-                let down = view == CameraView::Down;
-                // QueryPipeline is not Sync, so each task builds its own (cheap).
-                let query = query_pipeline(world, exclude);
-                // Two passes over the row: all ray casts first, then all shading, so neither loop's
-                // branches and caches are disturbed by the other's.
-                let rays: Vec<Ray> = dirs
-                    .iter()
-                    .map(|dir| Ray::new(origin, rot * *dir))
-                    .collect();
-                let hits: Vec<Option<(ColliderHandle, f32)>> = rays
-                    .iter()
-                    .map(|ray| query.cast_ray(ray, range, true))
-                    .collect();
-                for (k, (ray, hit)) in rays.iter().zip(hits).enumerate() {
-                    let (colour, d, id) =
-                        match hit.and_then(|(c, toi)| world.surface(c).map(|s| (s, toi))) {
-                            Some(((collider, tag), toi)) => {
-                                (shade(collider, tag, ray, toi, fog), toi, tag.instance)
-                            }
-                            None => (
-                                if down { sky(ray.dir) } else { skies[k] },
-                                range,
-                                SKY_INSTANCE,
-                            ),
-                        };
-                    rgb[3 * k..3 * k + 3].copy_from_slice(&colour);
-                    depth[k] = d;
-                    inst[k] = id;
-                }
-            });
+        bands.into_par_iter().for_each(|(v, y0, rgb, depth, inst)| {
+            // Two passes over the band: all ray casts first, then all shading, so neither
+            // loop's branches and caches are disturbed by the other's.
+            let (rays, hits) = self.trace_band(world, &shared, v, y0, depth.len() / w);
+            let skies = &self.sky[y0 * w..y0 * w + rays.len()];
+            let down = views[v] == CameraView::Down;
+            for (k, (ray, hit)) in rays.iter().zip(hits).enumerate() {
+                let (colour, d, id) =
+                    match hit.and_then(|(c, toi)| world.surface(c).map(|s| (s, toi))) {
+                        Some(((collider, tag), toi)) => {
+                            (shade(collider, tag, ray, toi, fog), toi, tag.instance)
+                        }
+                        None => (
+                            if down { sky(ray.dir) } else { skies[k] },
+                            range,
+                            SKY_INSTANCE,
+                        ),
+                    };
+                rgb[3 * k..3 * k + 3].copy_from_slice(&colour);
+                depth[k] = d;
+                inst[k] = id;
+            }
+        });
         Rendered { frames, instances }
     }
+
+    /// Every pixel's ray of `views` from `pose`, cast as [`Camera::render_views`] casts them but
+    /// not shaded: per view, row-major, the collider hit and its distance. (What `openvln bench
+    /// sim` times as a backend's bare ray casts.)
+    pub fn trace_views(
+        &self,
+        world: &World,
+        pose: &Pose,
+        views: &[CameraView],
+        exclude: Option<RigidBodyHandle>,
+    ) -> Vec<Vec<Hit>> {
+        let (w, h) = (self.config.width as usize, self.config.height as usize);
+        let shared = self.prepare(world, pose, views, exclude);
+        let mut out = vec![vec![None; w * h]; views.len()];
+        let bands: Vec<_> = out
+            .iter_mut()
+            .enumerate()
+            .flat_map(|(v, hits)| {
+                hits.chunks_mut(w * TILE)
+                    .enumerate()
+                    .map(move |(b, band)| (v, b * TILE, band))
+            })
+            .collect();
+        bands.into_par_iter().for_each(|(v, y0, band)| {
+            band.copy_from_slice(&self.trace_band(world, &shared, v, y0, band.len() / w).1);
+        });
+        out
+    }
+
+    /// What all bands of one render share: for the fast tracer, the colliders that move (with
+    /// their boxes) and, per view, the primitives within range of the origin that the view can
+    /// see.
+    fn prepare<'w>(
+        &self,
+        world: &'w World,
+        pose: &Pose,
+        views: &[CameraView],
+        exclude: Option<RigidBodyHandle>,
+    ) -> Shared<'w> {
+        let (w, h) = (self.config.width as usize, self.config.height as usize);
+        let origin = glam_vec(&pose.position_vector());
+        let range = self.config.max_range_m as f32;
+        let rotations: Vec<Mat3> = views.iter().map(|&v| self.view_matrix(pose, v)).collect();
+        let (moving, seen) = match self.config.backend {
+            CameraBackend::Fast => {
+                let near = world.tracer().candidates(origin, range);
+                let seen = rotations
+                    .iter()
+                    .map(|rot| {
+                        let dirs = [0, w - 1, w * (h - 1), w * h - 1].map(|k| *rot * self.rays[k]);
+                        near.within(&[dirs[0], dirs[1], dirs[3], dirs[2]])
+                    })
+                    .collect();
+                (world.moving_colliders(exclude), seen)
+            }
+            CameraBackend::Rapier => (Vec::new(), Vec::new()),
+        };
+        let moving_boxes = Candidates::of_boxes(
+            origin,
+            moving.iter().enumerate().map(|(i, (_, co))| {
+                let b = co.compute_aabb();
+                (i as u32, b.mins, b.maxs)
+            }),
+        );
+        Shared {
+            origin,
+            rotations,
+            exclude,
+            moving,
+            moving_boxes,
+            seen,
+        }
+    }
+
+    /// Casts the rays of `rows` rows of view `v` from row `y0` on: the rays and what they hit.
+    fn trace_band(
+        &self,
+        world: &World,
+        shared: &Shared,
+        v: usize,
+        y0: usize,
+        rows: usize,
+    ) -> (Vec<Ray>, Vec<Hit>) {
+        let w = self.config.width as usize;
+        let range = self.config.max_range_m as f32;
+        let rot = shared.rotations[v];
+        let rays: Vec<Ray> = self.rays[y0 * w..(y0 + rows) * w]
+            .iter()
+            .map(|dir| Ray::new(shared.origin, rot * *dir))
+            .collect();
+        let hits = match self.config.backend {
+            CameraBackend::Fast => {
+                let tracer = world.tracer();
+                let mut hits = vec![None; rays.len()];
+                // Tiles of TILE x TILE pixels: each ray is tested only against what its tile's
+                // pyramid can see, nearest first.
+                for x0 in (0..w).step_by(TILE) {
+                    let x1 = (x0 + TILE).min(w);
+                    let dir = |x: usize, y: usize| rays[y * w + x].dir;
+                    let corners = [
+                        dir(x0, 0),
+                        dir(x1 - 1, 0),
+                        dir(x1 - 1, rows - 1),
+                        dir(x0, rows - 1),
+                    ];
+                    let tile = shared.seen[v].within(&corners);
+                    let movers = shared.moving_boxes.within(&corners);
+                    for y in 0..rows {
+                        for k in y * w + x0..y * w + x1 {
+                            let hit = tracer
+                                .cast_among(&tile, &rays[k], range)
+                                .map(|(p, t)| (world.static_collider(p), t));
+                            let moving = movers.ids().iter().map(|&i| &shared.moving[i as usize]);
+                            hits[k] = world.nearer_moving(&rays[k], range, hit, moving);
+                        }
+                    }
+                }
+                hits
+            }
+            CameraBackend::Rapier => {
+                // QueryPipeline is not Sync, so each task builds its own (cheap).
+                let query = query_pipeline(world, shared.exclude);
+                rays.iter()
+                    .map(|ray| query.cast_ray(ray, range, true))
+                    .collect()
+            }
+        };
+        (rays, hits)
+    }
+}
+
+/// What a pixel's ray hit: the collider and the distance.
+pub type Hit = Option<(ColliderHandle, f32)>;
+
+/// See [`Camera::prepare`].
+struct Shared<'w> {
+    origin: Vec3,
+    rotations: Vec<Mat3>,
+    exclude: Option<RigidBodyHandle>,
+    moving: Vec<(ColliderHandle, &'w Collider)>,
+    /// Their bounding boxes, for culling per tile.
+    moving_boxes: Candidates,
+    seen: Vec<Candidates>,
 }
 
 /// One render of some views: what each view shows (a policy's input) and, view for view, the

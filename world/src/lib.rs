@@ -16,5 +16,6 @@ pub mod route;
 pub mod scene;
 pub mod scripted;
 pub mod settings;
+pub mod tracer;
 pub mod trajectory;
 pub mod world;

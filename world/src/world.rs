@@ -12,6 +12,7 @@ use rapier3d::parry::shape::TypedShape;
 use rapier3d::prelude::*;
 
 use crate::scene::{InstanceKind, Scene, Shape};
+use crate::tracer::{DEFAULT_CELL_M, FastTracer};
 
 /// `user_data` of the UAV's collider: it is not a scene surface.
 pub const UAV_USER_DATA: u128 = u128::MAX;
@@ -72,6 +73,10 @@ pub struct World {
     scene: Scene,
     pub physics: PhysicsWorld,
     pad: Option<ColliderHandle>,
+    /// Primitive `k`'s collider is `statics[k]`.
+    statics: Vec<ColliderHandle>,
+    /// Built on first use: worlds that only fly (or render with rapier) never pay for it.
+    tracer: std::sync::OnceLock<FastTracer>,
 }
 
 /// The take-off pad: half extents and colour.
@@ -95,6 +100,7 @@ impl World {
     pub fn new(scene: Scene) -> Self {
         let mut physics = PhysicsWorld::new();
         physics.gravity = Vec3::new(0.0, 0.0, -9.81);
+        let mut statics = Vec::with_capacity(scene.primitives.len());
         for p in &scene.primitives {
             let rotation = Quat::from_euler(EulerRot::ZYX, p.yaw, p.pitch, p.roll);
             let center = Vec3::from_array(p.center);
@@ -114,14 +120,64 @@ impl World {
                 _ => None,
             };
             let tag = SurfaceTag { instance: p.instance, color: p.color, windows, box_half };
-            physics.insert_collider(
+            statics.push(physics.insert_collider(
                 builder.position(Pose::from_parts(center, collider_rotation)).user_data(tag.pack()),
                 None,
-            );
+            ));
         }
         // Static colliders reach the broad-phase BVH (and so scene queries) only after a step.
         physics.step();
-        Self { scene, physics, pad: None }
+        Self { scene, physics, pad: None, statics, tracer: std::sync::OnceLock::new() }
+    }
+
+    /// The fast tracer over the scene's static primitives (built on the first call).
+    pub fn tracer(&self) -> &FastTracer {
+        self.tracer.get_or_init(|| {
+            let colliders: Vec<&Collider> = self.statics.iter().map(|h| &self.physics.colliders[*h]).collect();
+            FastTracer::build(&self.scene, &colliders, DEFAULT_CELL_M)
+        })
+    }
+
+    /// The collider of scene primitive `k`.
+    #[inline]
+    pub fn static_collider(&self, k: u32) -> ColliderHandle {
+        self.statics[k as usize]
+    }
+
+    /// The colliders that are not static scene geometry (the pad, every body's colliders), except
+    /// those of `exclude`: what the fast tracer leaves to parry.
+    pub fn moving_colliders(&self, exclude: Option<RigidBodyHandle>) -> Vec<(ColliderHandle, &Collider)> {
+        let bodies = self.physics.bodies.iter().filter(|(h, _)| Some(*h) != exclude).flat_map(|(_, b)| b.colliders());
+        self.pad.iter().chain(bodies).filter_map(|h| self.physics.colliders.get(*h).map(|c| (*h, c))).collect()
+    }
+
+    /// The nearest surface along the ray within `max`, through the fast tracer: the scene's
+    /// primitives, then `moving` (from [`World::moving_colliders`]), which win only when strictly
+    /// nearer. The same answer as rapier's `cast_ray(ray, max, true)` up to ties, grazing rays
+    /// and parry's GJK error on cylinders and cones (see `world/tests/same_pixels.rs`).
+    pub fn trace(&self, ray: &Ray, max: f32, moving: &[(ColliderHandle, &Collider)]) -> Option<(ColliderHandle, f32)> {
+        let hit = self.tracer().cast(ray, max).map(|(k, t)| (self.statics[k as usize], t));
+        self.nearer_moving(ray, max, hit, moving)
+    }
+
+    /// `hit`, or the nearest of `moving` along the ray if it is strictly nearer.
+    #[inline]
+    pub fn nearer_moving<'a>(
+        &self,
+        ray: &Ray,
+        max: f32,
+        mut hit: Option<(ColliderHandle, f32)>,
+        moving: impl IntoIterator<Item = &'a (ColliderHandle, &'a Collider)>,
+    ) -> Option<(ColliderHandle, f32)> {
+        for (h, co) in moving {
+            let limit = hit.map_or(max, |(_, t)| t);
+            if let Some(t) = co.shape().cast_ray(co.position(), ray, limit, true)
+                && hit.is_none_or(|(_, best)| t < best)
+            {
+                hit = Some((*h, t));
+            }
+        }
+        hit
     }
 
     /// Places the take-off pad with its top face centred at `top` (replacing any earlier pad).

@@ -71,14 +71,14 @@ pub struct EpisodeConfig {
     /// A start this close above the surface (metres, below the UAV's centre) gets a take-off pad
     /// and starts resting on it. Default 1.5; range [0, 100].
     pub ground_start_m: f64,
-    /// Build the scene's physics world afresh for every episode. Default false. Rapier's query
-    /// BVH is optimised incrementally as the take-off pad and the UAV come and go, and it decides
-    /// which of two surfaces at exactly the same distance a camera ray reports: an episode flown
-    /// after others can see a few pixels in another colour (2 of 32 scripted episodes on scene
-    /// 0). On, every episode's observations are independent of what the `Env` flew before, so
-    /// runs split differently over threads or simulator workers agree bit for bit at any size,
-    /// at up to 30% fewer decision steps/s on short episodes (`openvln bench sim`: 115 -> 82 per
-    /// core; no measurable cost on the small benchmark's RL, about 40 steps per episode).
+    /// Build the scene's physics world afresh for every episode. Default false. Needed only with
+    /// `camera.backend = "rapier"`: rapier's query BVH is optimised incrementally as the take-off
+    /// pad and the UAV come and go, and it decides which of two surfaces at exactly the same
+    /// distance a camera ray reports, so an episode flown after others can see a few pixels in
+    /// another colour (2 of 32 scripted episodes on scene 0). On, every episode's observations are
+    /// independent of what the `Env` flew before, at up to 30% fewer decision steps/s on short
+    /// episodes. The fast tracer (the default backend) breaks such ties by primitive index, so
+    /// its observations are independent of history either way (`learning/tests/env_history.rs`).
     pub fresh_world: bool,
 }
 

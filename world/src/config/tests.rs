@@ -449,3 +449,28 @@ fn a_config_sent_as_toml_reads_back_equal() {
     let e = SimConfig::from_toml_str("[camera]\nwidth = 0").unwrap_err();
     assert!(e.to_string().contains("camera.width"), "{e}");
 }
+
+#[test]
+fn the_camera_backend_is_chosen_by_name_and_a_wrong_name_is_refused() {
+    use crate::camera::CameraBackend;
+    assert_eq!(SimConfig::default().camera.backend, CameraBackend::Fast);
+    let c = SimConfig::load_with_env(None, env_of(&[("OPENVLN_SIM__CAMERA__BACKEND", "rapier")]))
+        .unwrap();
+    assert_eq!(c.camera.backend, CameraBackend::Rapier);
+    let path = temp_file("[camera]\nbackend = \"fast\"\n");
+    assert_eq!(
+        SimConfig::load_with_env(Some(&path), [])
+            .unwrap()
+            .camera
+            .backend,
+        CameraBackend::Fast
+    );
+    let e = SimConfig::load_with_env(None, env_of(&[("OPENVLN_SIM__CAMERA__BACKEND", "embree")]))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("embree") && e.contains("fast") && e.contains("rapier"),
+        "{e}"
+    );
+    assert!(e.contains("OPENVLN_SIM__CAMERA__BACKEND"), "{e}");
+}
