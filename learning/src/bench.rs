@@ -127,36 +127,28 @@ pub fn run(mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, LearnError> 
             scale,
             gamma: config.gamma,
         };
-        let (rollouts, secs) = pool(t).install(|| -> Result<_, LearnError> {
-            let s = Instant::now();
-            let r = collect_rollouts(
-                &sim,
-                &models,
-                &specs,
-                &bank,
-                AssistanceLevel::L1,
-                config.max_steps,
-                0,
-            )?;
-            Ok((r, s.elapsed().as_secs_f64()))
-        })?;
+        // Rollouts on `sim` timed on this pool: the rollouts and the seconds they took.
+        let timed = |sim: &SimConfig| {
+            pool(t).install(|| -> Result<_, LearnError> {
+                let s = Instant::now();
+                let r = collect_rollouts(
+                    sim,
+                    &models,
+                    &specs,
+                    &bank,
+                    AssistanceLevel::L1,
+                    config.max_steps,
+                    0,
+                )?;
+                Ok((r, s.elapsed().as_secs_f64()))
+            })
+        };
+        let (rollouts, secs) = timed(&sim)?;
         let steps: usize = rollouts.iter().map(|r| r.steps.len()).sum();
         // The same rollouts with rapier's query pipeline behind the cameras, side by side.
         let mut rapier_sim = sim.clone();
         rapier_sim.camera.backend = CameraBackend::Rapier;
-        let (rapier_rollouts, rapier_secs) = pool(t).install(|| -> Result<_, LearnError> {
-            let s = Instant::now();
-            let r = collect_rollouts(
-                &rapier_sim,
-                &models,
-                &specs,
-                &bank,
-                AssistanceLevel::L1,
-                config.max_steps,
-                0,
-            )?;
-            Ok((r, s.elapsed().as_secs_f64()))
-        })?;
+        let (rapier_rollouts, rapier_secs) = timed(&rapier_sim)?;
         let rapier_steps: usize = rapier_rollouts.iter().map(|r| r.steps.len()).sum();
         let trainee = policy.duplicate()?;
         let mut adam = Adam::new(&trainee.varmap, config.adam)?;

@@ -260,16 +260,16 @@ fn fast_tracer_renders_rapiers_pixels() {
         let mut world = World::new(generate_scene(scene_id, &config.city).unwrap());
         let poses = free_poses(&world, n, u64::from(scene_id) + 1);
         let mut t = Tally::default();
-        for pose in &poses {
-            compare(
-                &world,
-                &fast,
-                pose,
-                &fast.render(&world, pose, None),
-                &rapier.render(&world, pose, None),
-                None,
-                &mut t,
+        // Both backends render the pose; the pixels are compared.
+        let check = |world: &World, pose: &Pose, exclude, t: &mut Tally| {
+            let (a, b) = (
+                fast.render(world, pose, exclude),
+                rapier.render(world, pose, exclude),
             );
+            compare(world, &fast, pose, &a, &b, exclude, t);
+        };
+        for pose in &poses {
+            check(&world, pose, None, &mut t);
         }
         // Things that move: a pad under the first pose, a second UAV 6 m ahead of the next,
         // seen by a UAV that is itself excluded from its own views.
@@ -295,15 +295,7 @@ fn fast_tracer_renders_rapiers_pixels() {
             (&poses[1], Some(own.body)),
             (&poses[1], None),
         ] {
-            compare(
-                &world,
-                &fast,
-                pose,
-                &fast.render(&world, pose, exclude),
-                &rapier.render(&world, pose, exclude),
-                exclude,
-                &mut t,
-            );
+            check(&world, pose, exclude, &mut t);
         }
         let (_, ids) = fast.render_view(
             &world,

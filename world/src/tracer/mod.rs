@@ -137,15 +137,10 @@ impl FastTracer {
     /// `range` of it, nearest box first.
     pub fn candidates(&self, origin: Vec3, range: f32) -> Candidates {
         let mut seen = vec![false; self.solids.len()];
-        let mut found: Vec<(f32, u32)> = Vec::new();
+        let mut found: Vec<u32> = Vec::new();
         let mut consider = |k: u32| {
             if !std::mem::replace(&mut seen[k as usize], true) {
-                let (lo, hi) = self.boxes[k as usize];
-                let gap = (lo - origin).max(origin - hi).max(Vec3::ZERO);
-                let near = gap.length();
-                if near <= range {
-                    found.push((near, k));
-                }
+                found.push(k);
             }
         };
         for &k in &self.global {
@@ -166,13 +161,11 @@ impl FastTracer {
                 }
             }
         }
-        found.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let mut out = Candidates::default();
-        for (near, k) in found {
+        let boxes = found.into_iter().map(|k| {
             let (lo, hi) = self.boxes[k as usize];
-            out.push(near, k, lo - origin, hi - origin);
-        }
-        out
+            (k, lo, hi)
+        });
+        Candidates::nearest_first(origin, range, boxes)
     }
 
     /// The nearest of `candidates` (from [`FastTracer::candidates`] for the ray's origin, or a
@@ -235,12 +228,24 @@ impl Candidates {
     /// Candidates made of any boxes (world frame, with ids of the caller's) seen from `origin`,
     /// nearest first: the colliders that move, culled per tile like the scene's.
     pub fn of_boxes(origin: Vec3, boxes: impl IntoIterator<Item = (u32, Vec3, Vec3)>) -> Self {
+        let grown = boxes
+            .into_iter()
+            .map(|(id, lo, hi)| (id, lo - Vec3::splat(MARGIN), hi + Vec3::splat(MARGIN)));
+        Self::nearest_first(origin, f32::INFINITY, grown)
+    }
+
+    /// The boxes (world frame, grown already) within `range` of `origin`, nearest first (ties by
+    /// id).
+    fn nearest_first(
+        origin: Vec3,
+        range: f32,
+        boxes: impl IntoIterator<Item = (u32, Vec3, Vec3)>,
+    ) -> Self {
         let mut found: Vec<(f32, u32, Vec3, Vec3)> = boxes
             .into_iter()
-            .map(|(id, lo, hi)| {
-                let (lo, hi) = (lo - Vec3::splat(MARGIN), hi + Vec3::splat(MARGIN));
+            .filter_map(|(id, lo, hi)| {
                 let near = (lo - origin).max(origin - hi).max(Vec3::ZERO).length();
-                (near, id, lo - origin, hi - origin)
+                (near <= range).then_some((near, id, lo - origin, hi - origin))
             })
             .collect();
         found.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));

@@ -329,6 +329,12 @@ mod tests {
         assert!(s.is_some());
     }
 
+    /// Asserts the ray from `o` along `d` hits `s` at `t` (within `tol`), the range 100 m.
+    fn assert_hit(s: &Solid, o: [f32; 3], d: [f32; 3], t: f32, tol: f32) {
+        let hit = s.cast(&ray(o, d), 100.0);
+        assert!(hit.is_some_and(|h| (h - t).abs() < tol), "{hit:?} vs {t}");
+    }
+
     #[test]
     fn round_solids_by_hand() {
         // An upright cylinder r = 1, |z| <= 2 at the origin: side hit at 9, cap hit from above.
@@ -343,20 +349,8 @@ mod tests {
             2,
         );
         let s = Solid::new(&cyl, Pose::IDENTITY);
-        assert!(
-            (s.cast(&ray([-10.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 100.0)
-                .unwrap()
-                - 9.0)
-                .abs()
-                < 1e-6
-        );
-        assert!(
-            (s.cast(&ray([0.5, 0.0, 10.0], [0.0, 0.0, -1.0]), 100.0)
-                .unwrap()
-                - 8.0)
-                .abs()
-                < 1e-6
-        );
+        assert_hit(&s, [-10.0, 0.0, 0.0], [1.0, 0.0, 0.0], 9.0, 1e-6);
+        assert_hit(&s, [0.5, 0.0, 10.0], [0.0, 0.0, -1.0], 8.0, 1e-6);
         assert_eq!(
             s.cast(&ray([0.0, 0.0, 0.0], [0.0, 1.0, 0.0]), 100.0),
             Some(0.0)
@@ -378,38 +372,14 @@ mod tests {
             2,
         );
         let s = Solid::new(&cone, Pose::IDENTITY);
-        assert!(
-            (s.cast(&ray([-10.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 100.0)
-                .unwrap()
-                - 9.0)
-                .abs()
-                < 1e-6
-        );
-        assert!(
-            (s.cast(&ray([0.0, 0.0, 10.0], [0.0, 0.0, -1.0]), 100.0)
-                .unwrap()
-                - 8.0)
-                .abs()
-                < 1e-6
-        );
-        assert!(
-            (s.cast(&ray([1.5, 0.0, -10.0], [0.0, 0.0, 1.0]), 100.0)
-                .unwrap()
-                - 8.0)
-                .abs()
-                < 1e-6
-        );
+        assert_hit(&s, [-10.0, 0.0, 0.0], [1.0, 0.0, 0.0], 9.0, 1e-6);
+        assert_hit(&s, [0.0, 0.0, 10.0], [0.0, 0.0, -1.0], 8.0, 1e-6);
+        assert_hit(&s, [1.5, 0.0, -10.0], [0.0, 0.0, 1.0], 8.0, 1e-6);
         assert_eq!(s.cast(&ray([-10.0, 0.0, 1.5], [1.0, 0.0, 0.0]), 9.0), None);
         // Lying along x (pitch 90 degrees): the cylinder's cap faces the ray.
         let mut lying = cyl;
         (lying.pitch, lying.yaw) = (std::f32::consts::FRAC_PI_2, 0.0);
         let s = Solid::new(&lying, Pose::IDENTITY);
-        assert!(
-            (s.cast(&ray([-10.0, 0.0, 0.0], [1.0, 0.0, 0.0]), 100.0)
-                .unwrap()
-                - 8.0)
-                .abs()
-                < 1e-5
-        );
+        assert_hit(&s, [-10.0, 0.0, 0.0], [1.0, 0.0, 0.0], 8.0, 1e-5);
     }
 }
