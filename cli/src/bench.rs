@@ -35,6 +35,11 @@ pub enum BenchCommand {
         /// history, so all bit-identical to in-process).
         #[arg(long)]
         fresh_world: bool,
+        /// Training part: the services and simulator processes join the router as Zenoh peers
+        /// (linked to each other directly, as gossip tells them) instead of as its clients
+        /// (everything through the router).
+        #[arg(long)]
+        peers: bool,
         /// Episodes of the evaluation (two scenes).
         #[arg(long, default_value_t = 24)]
         episodes: usize,
@@ -73,6 +78,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
             part,
             rollouts,
             fresh_world,
+            peers,
             episodes,
             workers,
             requests,
@@ -96,6 +102,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
                     rollouts,
                     &workers,
                     fresh_world,
+                    peers,
                     |what| bar.set_message(what.to_string()),
                 )?);
             }

@@ -44,21 +44,26 @@ pub fn loopback_router() -> Result<(openvln_router::Router, String)> {
 /// Simulator processes, killed on drop.
 pub struct Workers(Vec<Child>);
 
-/// Starts `k` `openvln serve simulator` processes against `endpoint` and waits until `bus` sees
-/// them alive.
-pub fn spawn_workers(exe: &std::path::Path, endpoint: &str, k: u32, bus: &Bus) -> Result<Workers> {
+/// Starts `k` `openvln serve simulator` processes as clients of `endpoint` (or, given a bus
+/// config file, with that session) and waits until `bus` sees them alive.
+pub fn spawn_workers(
+    exe: &std::path::Path,
+    endpoint: &str,
+    session: Option<&std::path::Path>,
+    k: u32,
+    bus: &Bus,
+) -> Result<Workers> {
+    let link = match session {
+        Some(file) => ["--bus-config".to_string(), file.display().to_string()],
+        None => ["--connect".to_string(), endpoint.to_string()],
+    };
     let workers = Workers(
         (0..k)
             .map(|i| {
                 Command::new(exe)
-                    .args([
-                        "serve",
-                        "simulator",
-                        "--connect",
-                        endpoint,
-                        "--id",
-                        &format!("bench-sim-{i}"),
-                    ])
+                    .args(["serve", "simulator"])
+                    .args(&link)
+                    .args(["--id", &format!("bench-sim-{i}")])
                     .env("RUST_LOG", "warn")
                     .stdout(Stdio::null())
                     .stderr(Stdio::null())
@@ -157,7 +162,7 @@ pub fn run(o: &BusBenchOptions, progress: impl Fn(&str)) -> Result<Vec<BenchRow>
         progress(&format!(
             "evaluation through Zenoh, {k} simulator process(es)"
         ));
-        let workers = spawn_workers(&exe, &endpoint, k, &coordinator)?;
+        let workers = spawn_workers(&exe, &endpoint, None, k, &coordinator)?;
         let c = Coordination {
             run: format!("bench-{k}"),
             method: "bench".into(),

@@ -2,6 +2,7 @@
 
 mod bench;
 mod bus_bench;
+mod compare;
 mod dataset;
 mod eval;
 mod paths;
@@ -56,6 +57,9 @@ enum Command {
     Replay(replay::ReplayArgs),
     /// Draw training curves (curves.csv of one or more runs) as PNG plots and an index.md.
     Report(report::ReportArgs),
+    /// Two methods' results on the same episodes, paired: differences of SR / OSR / SPL / NE
+    /// with bootstrap 95% intervals over episodes and seeds, and McNemar's test of SR.
+    Compare(compare::CompareArgs),
     /// Train the learned policies: sft, value, rl, cma, or all (sft + value + rl).
     #[command(subcommand)]
     Train(train::TrainCommand),
@@ -110,6 +114,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Router(a) => stack::router(a),
         Command::Train(c) => train::run(c),
         Command::Report(a) => report::run(a),
+        Command::Compare(a) => compare::run(a),
         Command::Replay(a) => replay::run(a),
     }
 }

@@ -104,6 +104,7 @@ pub fn run(
     episodes: usize,
     workers: &[u32],
     fresh_world: bool,
+    peers: bool,
     progress: impl Fn(&str),
 ) -> Result<Vec<BenchRow>> {
     progress("expert flights and a short imitation");
@@ -146,8 +147,33 @@ pub fn run(
 
     progress("starting the router and the policy, value and verifier services");
     let (router, endpoint) = loopback_router()?;
-    let client = || Bus::open(&BusConfig::default().client_of(&endpoint));
-    let buses: Vec<Bus> = (0..4).map(|_| client()).collect::<Result<_, _>>()?;
+    let session = if peers {
+        BusConfig::peer(vec!["tcp/127.0.0.1:0".into()], vec![endpoint.clone()])
+    } else {
+        BusConfig::default().client_of(&endpoint)
+    };
+    let buses: Vec<Bus> = (0..4)
+        .map(|_| Bus::open(&session))
+        .collect::<Result<_, _>>()?;
+    // The simulator processes open the same kind of session.
+    let session_file = std::env::temp_dir().join(format!(
+        "openvln-train-bench-bus-{}.toml",
+        std::process::id()
+    ));
+    std::fs::write(&session_file, toml::to_string(&session)?)?;
+    rows.push(BenchRow {
+        what: format!(
+            "sessions: {} (--peers: direct links between the services and simulators)",
+            if peers {
+                "peers of the router"
+            } else {
+                "clients of the router"
+            }
+        ),
+        threads: 1,
+        value: f64::from(u8::from(peers)),
+        unit: "peers",
+    });
     let scale = action_scale(&s.data.sim.episode);
     // The services' settings as `openvln serve` reads them (OPENVLN_POLICY__THREADS, ...).
     let policy_config = openvln_policy::cli::service_config(None, None)?;
@@ -201,6 +227,15 @@ pub fn run(
             unit: "threads",
         });
     }
+    // The simulator processes read their `[worker]` settings from the environment, as here.
+    let at_once = openvln_simulator::WorkerConfig::load(None)?.episodes_at_once;
+    rows.push(BenchRow {
+        what: "episodes a simulator process flies at once (OPENVLN_WORKER__EPISODES_AT_ONCE)"
+            .into(),
+        threads: 1,
+        value: at_once as f64,
+        unit: "episodes",
+    });
     let trainer = &buses[3];
     let exe = std::env::current_exe()?;
     let mut version = 0;
@@ -209,7 +244,7 @@ pub fn run(
         progress(&format!(
             "rollouts through Zenoh, {k} simulator process(es)"
         ));
-        let procs: Workers = spawn_workers(&exe, &endpoint, k, trainer)?;
+        let procs: Workers = spawn_workers(&exe, &endpoint, Some(&session_file), k, trainer)?;
         let remote = RemoteCollector::new(
             trainer,
             TrainerOptions {
@@ -438,5 +473,6 @@ pub fn run(
         b.close();
     }
     router.close().context("closing the router")?;
+    let _ = std::fs::remove_file(&session_file);
     Ok(rows)
 }

@@ -328,3 +328,67 @@ fn a_failing_policy_is_a_policy_error_not_a_stop() {
     let table = String::from_utf8_lossy(&r.stdout);
     assert!(table.contains("| broken | L1 | 1 | 1 |"), "{table}");
 }
+
+#[test]
+fn compare_pairs_two_methods_and_names_a_bad_file() {
+    let d = scratch("compare");
+    let data = dataset(&d, episodes().to_vec());
+    let out = d.join("eval");
+    for policy in ["oracle", "random"] {
+        let args = owned(&[
+            "eval",
+            "--policy",
+            policy,
+            "--data",
+            s(&data),
+            "--out",
+            s(&out),
+        ]);
+        ok(&openvln(&args, &[]));
+    }
+    let (a, b) = (
+        out.join("oracle_test_seen_l1.jsonl"),
+        out.join("random_test_seen_l1.jsonl"),
+    );
+    let json = d.join("rows.json");
+    let table = ok(&openvln(
+        &["compare", s(&a), s(&b), "--json", s(&json)],
+        &[],
+    ));
+    assert!(
+        table.contains("A = oracle_test_seen_l1, B = random_test_seen_l1"),
+        "{table}"
+    );
+    assert!(
+        table.contains("### Test-Seen") && table.contains("| L1 | Full | 3 |"),
+        "{table}"
+    );
+    // The rows agree with the files' own successes.
+    let wins = |f: &Path| {
+        jsonl::read::<EpisodeResult>(f, "r")
+            .unwrap()
+            .iter()
+            .filter(|r| r.metrics.success)
+            .count() as f64
+    };
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let full = &rows[0];
+    assert_eq!(full["subset"], "Full");
+    let diff = full["sr"]["diff"].as_f64().unwrap();
+    assert!(
+        (diff - 100.0 * (wins(&a) - wins(&b)) / 3.0).abs() < 1e-9,
+        "{full}"
+    );
+    // A method against itself: no difference, nothing discordant.
+    let same = ok(&openvln(&["compare", s(&a), s(&a)], &[]));
+    assert!(same.contains("| 1.000 (0 : 0) |"), "{same}");
+    // A missing file and a bootstrap too small to read a 95% interval from are refused.
+    let e = error_of(&openvln(&["compare", s(&a), "no/such.jsonl"], &[]));
+    assert!(e.contains("no/such.jsonl"), "{e}");
+    let e = error_of(&openvln(
+        &["compare", s(&a), s(&b), "--resamples", "5"],
+        &[],
+    ));
+    assert!(e.contains("--resamples"), "{e}");
+}

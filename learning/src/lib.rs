@@ -25,6 +25,7 @@ pub mod bench;
 pub mod cma;
 pub mod config;
 pub mod curves;
+pub mod diagnostics;
 mod error;
 pub mod guard;
 pub mod imitation;

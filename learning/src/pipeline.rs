@@ -25,6 +25,7 @@ use crate::LearnError;
 use crate::cma::{CmaTrainConfig, train_cma};
 use crate::config::check_section;
 use crate::curves::CurveWriter;
+use crate::diagnostics::{RolloutView, rollout_diagnostics};
 use crate::instructions::InstructionBank;
 use crate::learned::{LearnedFactory, policy_row};
 use crate::ppo::{RL_COLUMNS, RlConfig, update};
@@ -590,6 +591,12 @@ pub fn train_rl(
     let scale = action_scale(&data.sim.episode);
     let (mut rollout_s, mut update_s) = (0.0, 0.0);
     let (mut dropped_rollouts, mut dropped_steps) = (0, 0);
+    // Where each training episode's target is, for the STOP rate by distance in the curves.
+    let targets: std::collections::HashMap<&str, [f64; 3]> = data
+        .train
+        .iter()
+        .map(|e| (e.id.as_str(), e.target.position))
+        .collect();
     let mut timing = crate::rollout::RolloutTiming::default();
     // Without validation episodes nothing is measured (no empty or NaN rows).
     let validating = config.eval_every > 0 && !data.validation.is_empty();
@@ -697,6 +704,23 @@ pub fn train_rl(
                 ("reward_collision", per_episode(&|s| s.terms.collision)),
                 ("episode_length", steps as f64 / rollouts.len() as f64),
                 ("train_sr", sr),
+            ];
+            let views: Vec<RolloutView> = rollouts
+                .iter()
+                .map(|r| RolloutView {
+                    result: &r.result,
+                    target: targets
+                        .get(r.result.episode_id.as_str())
+                        .copied()
+                        .unwrap_or_default(),
+                    steps: r.steps.iter().map(|s| (s.reward, s.sample.stop)).collect(),
+                })
+                .collect();
+            row.extend(rollout_diagnostics(
+                &views,
+                data.sim.measures.success_radius_m,
+            ));
+            row.extend([
                 ("policy_loss", stats.policy_loss),
                 ("kl", stats.kl_ref),
                 ("approx_kl", stats.approx_kl),
@@ -704,7 +728,8 @@ pub fn train_rl(
                 ("entropy", stats.entropy),
                 ("value_loss", stats.value_loss),
                 ("grad_norm", stats.grad_norm),
-            ];
+                ("advantage_std", stats.advantage_std),
+            ]);
             if validating && (it % config.eval_every == 0 || it == config.iterations) {
                 let (sr, spl) = validate(data, &policy, config.level)?;
                 row.extend([("val_sr", sr), ("val_spl", spl)]);

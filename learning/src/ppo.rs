@@ -259,6 +259,8 @@ pub struct UpdateStats {
     pub entropy: f64,
     pub value_loss: f64,
     pub grad_norm: f64,
+    /// Standard deviation of the batch's advantages before normalisation.
+    pub advantage_std: f64,
 }
 
 struct Flat<'a> {
@@ -333,18 +335,20 @@ pub fn update(
     if flat.is_empty() {
         return Err(LearnError::Data("no rollout steps to learn from".into()));
     }
-    if config.normalize_advantages && config.objective == Objective::Gae && flat.len() > 1 {
+    let advantage_std = {
         let n = flat.len() as f64;
         let mean = flat.iter().map(|f| f.advantage).sum::<f64>() / n;
-        let std = (flat
+        let ss = flat
             .iter()
             .map(|f| (f.advantage - mean).powi(2))
-            .sum::<f64>()
-            / (n - 1.0))
-            .sqrt();
-        flat.iter_mut()
-            .for_each(|f| f.advantage = (f.advantage - mean) / (std + 1e-8));
-    }
+            .sum::<f64>();
+        let std = (ss / (n - 1.0).max(1.0)).sqrt();
+        if config.normalize_advantages && config.objective == Objective::Gae && flat.len() > 1 {
+            flat.iter_mut()
+                .for_each(|f| f.advantage = (f.advantage - mean) / (std + 1e-8));
+        }
+        std
+    };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut order: Vec<usize> = (0..flat.len()).collect();
     let (mut stats, mut n) = (UpdateStats::default(), 0.0);
@@ -443,10 +447,11 @@ pub fn update(
     ] {
         *v /= n;
     }
+    stats.advantage_std = advantage_std;
     Ok(stats)
 }
 
-pub const RL_COLUMNS: [&str; 18] = [
+pub const RL_COLUMNS: [&str; 31] = [
     "reward",
     "reward_verifier",
     "reward_value",
@@ -454,6 +459,19 @@ pub const RL_COLUMNS: [&str; 18] = [
     "reward_collision",
     "episode_length",
     "train_sr",
+    // `crate::diagnostics::DIAGNOSTIC_COLUMNS`.
+    "train_osr",
+    "stop_precision",
+    "successes_per_1k_steps",
+    "reward_std",
+    "ends_stop",
+    "ends_collision",
+    "ends_out_of_bounds",
+    "ends_stuck",
+    "ends_step_limit",
+    "stop_rate_within_radius",
+    "stop_rate_1_to_3_radii",
+    "stop_rate_beyond_3_radii",
     "policy_loss",
     "kl",
     "approx_kl",
@@ -461,6 +479,8 @@ pub const RL_COLUMNS: [&str; 18] = [
     "entropy",
     "value_loss",
     "grad_norm",
+    // Of the GAE advantages before normalisation.
+    "advantage_std",
     "val_sr",
     "val_spl",
     // Asynchronous runs only: how many versions older than the updated policy the batch was,

@@ -1,8 +1,10 @@
 //! The same evaluation in-process, through `openvln up`, and through a router with two simulator
 //! processes, a policy and a metrics service gives the same per-episode result lines; killing a
-//! worker mid-run loses and doubles nothing; the metrics come back over REST.
+//! worker mid-run loses and doubles nothing; the metrics come back over REST; one worker flying
+//! three episodes at once (`worker.episodes_at_once`) gives the same results, each lane its UAV.
 
 use std::process::Command;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use openvln_e2e::*;
@@ -188,5 +190,82 @@ fn killing_a_worker_mid_run_loses_and_doubles_nothing() {
         got, expected,
         "every episode exactly once, with the in-process result"
     );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn one_worker_flies_episodes_at_once_with_the_in_process_results() {
+    let d = scratch("at-once");
+    let data = small_dataset(&d, 6);
+    let data = s(&data);
+    let local = d.join("local");
+    run_ok(&eval_args("random", &data, &s(&local)));
+    let expected = results_by_id(&local.join("m_test_seen_l1.jsonl"));
+
+    let logs = d.join("logs");
+    std::fs::create_dir_all(&logs).unwrap();
+    let mut stack = Stack::start(&logs, 0, &["--policy", "random"]);
+    let bus = client(&stack.endpoint);
+    // (UAV, episode, started) in the order announced.
+    let announced = Arc::new(Mutex::new(Vec::<(String, String, bool)>::new()));
+    let _episodes = {
+        let announced = announced.clone();
+        bus.subscribe(
+            "openvln/episodes/*",
+            openvln_schemas::WireEncoding::Json,
+            move |_, e: serde_json::Value| {
+                announced.lock().unwrap().push((
+                    e["worker"].as_str().unwrap_or_default().into(),
+                    e["episode_id"].as_str().unwrap_or_default().into(),
+                    e["end"].is_null(),
+                ))
+            },
+        )
+        .unwrap()
+    };
+    // At a watchable pace each episode lasts long enough for the three lanes to overlap.
+    stack.procs.spawn_cmd(
+        "sim-0",
+        &logs,
+        openvln()
+            .args(["serve", "simulator", "--connect", &stack.endpoint])
+            .args(["--id", "sim-0"])
+            .env("OPENVLN_WORKER__EPISODES_AT_ONCE", "3")
+            .env("OPENVLN_WORKER__PACE_HZ", "20"),
+    );
+    wait_for("the worker", Duration::from_secs(30), || {
+        status_of(&bus, "simulator", "sim-0").is_some()
+    });
+    let dist = d.join("dist");
+    let dist_arg = s(&dist);
+    let mut args = eval_args("random", &data, &dist_arg);
+    args.extend(["--run", "at-once"]);
+    stack.eval(&args);
+    assert_eq!(
+        results_by_id(&dist.join("m_test_seen_l1.jsonl")),
+        expected,
+        "three lanes of one worker give the in-process results"
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let announced = announced.lock().unwrap().clone();
+    let uavs: std::collections::BTreeSet<&str> =
+        announced.iter().map(|(u, _, _)| u.as_str()).collect();
+    assert_eq!(
+        uavs.into_iter().collect::<Vec<_>>(),
+        ["sim-0", "sim-0-1", "sim-0-2"],
+        "{announced:?}"
+    );
+    // Some moment had two or more episodes in flight.
+    let mut flying = 0i32;
+    let most = announced
+        .iter()
+        .map(|(_, _, started)| {
+            flying += if *started { 1 } else { -1 };
+            flying
+        })
+        .max();
+    assert!(most >= Some(2), "{announced:?}");
+    assert_eq!(announced.len(), 2 * expected.len(), "{announced:?}");
+    stack.procs.terminate("sim-0");
     let _ = std::fs::remove_dir_all(&d);
 }

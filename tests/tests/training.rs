@@ -172,6 +172,10 @@ fn in_process_embedded_and_distributed_training_agree() {
         "value_loss",
         "val_sr",
         "steps_per_second",
+        "train_osr",
+        "successes_per_1k_steps",
+        "ends_stop",
+        "advantage_std",
     ] {
         assert!(last["values"][k].is_number(), "{k} missing from {last}");
     }

@@ -55,6 +55,10 @@ pub struct WorkerConfig {
     /// At most this many decision steps per second in evaluations, so people can watch a
     /// flight on the dashboard at a human pace (0 to 1000; 0 = as fast as it can). Default: 0.
     pub pace_hz: f64,
+    /// Episodes this worker flies at once, each under its own lease and in its own world (1 to
+    /// 64): while one waits for the policy, value and verifier services, another simulates.
+    /// Default: 2.
+    pub episodes_at_once: u32,
 }
 
 impl WorkerConfig {
@@ -77,6 +81,7 @@ impl Default for WorkerConfig {
             frames_hz: 2.0,
             idle_ms: 200,
             pace_hz: 0.0,
+            episodes_at_once: 2,
         }
     }
 }
@@ -144,14 +149,8 @@ impl Policy for RemotePolicy<'_> {
                     .action
                     .filter(|a| !a.stop)
                     .map(|a| a.target_from(&observation.state.pose));
-                self.live.maybe_put(
-                    self.bus,
-                    self.worker,
-                    start,
-                    observation,
-                    waypoint,
-                    &reply.candidates,
-                );
+                self.live
+                    .maybe_put(self.bus, start, observation, waypoint, &reply.candidates);
                 match (reply.action, reply.error) {
                     (Some(a), None) => Ok(a),
                     (_, Some(e)) => Err(PolicyError(e)),
@@ -189,7 +188,6 @@ pub struct RemoteBrain<'a> {
     ahead: Option<(ObsFeatures, InFlight)>,
     /// What dashboards see of the rollout.
     live: LiveView,
-    worker: &'a str,
     assignment: &'a Assignment,
 }
 
@@ -274,7 +272,7 @@ impl Brain for RemoteBrain<'_> {
         self.ahead = None;
         let end = &step.end;
         self.live
-            .rollout_step(self.bus, self.worker, self.assignment, end.position);
+            .rollout_step(self.bus, self.assignment, end.position);
         if !end.terminal && !self.lost.load(Ordering::SeqCst) {
             let payload = codec::encode(&self.sample_request(step.next), WireEncoding::Cbor);
             self.ahead = self
@@ -350,18 +348,21 @@ struct LiveView {
     target: Vec3,
     /// A rollout's last step: its number, position and heading.
     last: Option<(u32, Vec3, f64)>,
-    /// The episode announced last, for `openvln/episodes/{worker}` queries (late joiners).
+    /// The UAV's name on the live keys: the worker's id, `{id}-{k}` for its lane k > 0.
+    uav: String,
+    /// The episode announced last, for `openvln/episodes/{uav}` queries (late joiners).
     current: Arc<Mutex<Option<LiveEpisode>>>,
 }
 
 impl LiveView {
-    fn of(config: &WorkerConfig, current: Arc<Mutex<Option<LiveEpisode>>>) -> Self {
+    fn of(config: &WorkerConfig, uav: &LiveUav) -> Self {
         Self {
             poses: Rate::of_hz(config.pose_hz),
             frames: Rate::of_hz(config.frames_hz),
             target: [0.0; 3],
             last: None,
-            current,
+            uav: uav.name.clone(),
+            current: uav.current.clone(),
         }
     }
 
@@ -378,7 +379,7 @@ impl LiveView {
 
     /// A rollout's step, seen from where it was chosen (rollouts carry positions only: the
     /// heading shown is the direction of travel).
-    fn rollout_step(&mut self, bus: &Bus, worker: &str, a: &Assignment, position: Vec3) {
+    fn rollout_step(&mut self, bus: &Bus, a: &Assignment, position: Vec3) {
         let (step, yaw) = match self.last {
             Some((step, last, yaw)) => {
                 let (dx, dy) = (position[0] - last[0], position[1] - last[1]);
@@ -392,7 +393,7 @@ impl LiveView {
             self.put_pose(
                 bus,
                 LivePose {
-                    worker: worker.into(),
+                    worker: self.uav.clone(),
                     episode_id: a.episode.id.clone(),
                     scene: a.episode.scene,
                     step,
@@ -407,17 +408,11 @@ impl LiveView {
     }
 
     /// Announces an episode (`result` none) or its end; reliable, unlike the throttled views.
-    fn put_episode(
-        &mut self,
-        bus: &Bus,
-        worker: &str,
-        a: &Assignment,
-        result: Option<&EpisodeResult>,
-    ) {
+    fn put_episode(&mut self, bus: &Bus, a: &Assignment, result: Option<&EpisodeResult>) {
         self.target = a.episode.target.position;
         self.last = None;
         let episode = LiveEpisode {
-            worker: worker.into(),
+            worker: self.uav.clone(),
             episode_id: a.episode.id.clone(),
             scene: a.episode.scene,
             split: a.episode.split,
@@ -430,7 +425,7 @@ impl LiveView {
             steps: result.map_or(0, |r| r.steps),
             success: result.is_some_and(|r| r.metrics.success),
         };
-        if let Err(e) = bus.put(&keys::episode(worker), &episode, WireEncoding::Json) {
+        if let Err(e) = bus.put(&keys::episode(&self.uav), &episode, WireEncoding::Json) {
             tracing::debug!("live episode: {e}");
         }
         *self.current.lock().expect("live episode lock") = Some(episode);
@@ -439,7 +434,6 @@ impl LiveView {
     fn maybe_put(
         &mut self,
         bus: &Bus,
-        worker: &str,
         episode: &EpisodeStart,
         obs: &Observation,
         waypoint: Option<Waypoint>,
@@ -447,7 +441,7 @@ impl LiveView {
     ) {
         if self.poses.due() {
             let pose = LivePose {
-                worker: worker.into(),
+                worker: self.uav.clone(),
                 episode_id: episode.episode_id.clone(),
                 scene: episode.scene,
                 step: obs.step,
@@ -461,13 +455,13 @@ impl LiveView {
         }
         if self.frames.due() {
             let frames = LiveFrames {
-                worker: worker.into(),
+                worker: self.uav.clone(),
                 episode_id: episode.episode_id.clone(),
                 scene: episode.scene,
                 step: obs.step,
                 frames: obs.frames.clone(),
             };
-            if let Err(e) = bus.put_latest(&keys::cameras(worker), &frames, WireEncoding::Cbor) {
+            if let Err(e) = bus.put_latest(&keys::cameras(&self.uav), &frames, WireEncoding::Cbor) {
                 tracing::debug!("live frames: {e}");
             }
         }
@@ -480,14 +474,46 @@ pub struct Worker {
     id: String,
     config: WorkerConfig,
     presence: Presence,
-    /// The world of the last assignment's config (rebuilt when a run brings another config).
-    env: Option<(String, Env)>,
     /// The city config scene-geometry queries are answered with (the last assignment's).
     city: Arc<Mutex<CityConfig>>,
     _scenes: Served,
-    /// The episode in flight (or the last one), answered on `openvln/episodes/{id}`.
+    /// One UAV on the live keys per episode flown at once.
+    uavs: Vec<LiveUav>,
+}
+
+/// A lane's UAV on the live keys, and the episode it flies (or flew last), answered on
+/// `openvln/episodes/{name}`.
+struct LiveUav {
+    name: String,
     current: Arc<Mutex<Option<LiveEpisode>>>,
     _episodes: Served,
+}
+
+impl LiveUav {
+    fn serve(bus: &Bus, name: String) -> Result<Self> {
+        let current = Arc::new(Mutex::new(None));
+        // Any JSON request (`{}`): a dashboard that joins mid-episode asks what is flying.
+        let episodes = bus.serve(
+            &keys::episode(&name),
+            WireEncoding::Json,
+            WireEncoding::Json,
+            {
+                let current = current.clone();
+                move |_: serde::de::IgnoredAny| {
+                    current
+                        .lock()
+                        .expect("live episode lock")
+                        .clone()
+                        .ok_or_else(|| "no episode flown yet".to_string())
+                }
+            },
+        )?;
+        Ok(Self {
+            name,
+            current,
+            _episodes: episodes,
+        })
+    }
 }
 
 /// Answers `openvln/scene/{scene}` from the city config of the worker's last assignment (the
@@ -537,36 +563,29 @@ impl Worker {
         if !(0.0..=1000.0).contains(&config.pace_hz) {
             anyhow::bail!("worker.pace_hz = {} must be in [0, 1000]", config.pace_hz);
         }
+        if !(1..=64).contains(&config.episodes_at_once) {
+            anyhow::bail!(
+                "worker.episodes_at_once = {} must be in 1..=64",
+                config.episodes_at_once
+            );
+        }
         let presence = Presence::start(&bus, SERVICE, id, env!("CARGO_PKG_VERSION"))?;
         let city = Arc::new(Mutex::new(SimConfig::default().city));
         let scenes = serve_scenes(&bus, city.clone())?;
-        let current = Arc::new(Mutex::new(None));
-        // Any JSON request (`{}`): a dashboard that joins mid-episode asks what is flying.
-        let episodes = bus.serve(
-            &keys::episode(id),
-            WireEncoding::Json,
-            WireEncoding::Json,
-            {
-                let current = current.clone();
-                move |_: serde::de::IgnoredAny| {
-                    current
-                        .lock()
-                        .expect("live episode lock")
-                        .clone()
-                        .ok_or_else(|| "no episode flown yet".to_string())
-                }
-            },
-        )?;
+        let uavs = (0..config.episodes_at_once)
+            .map(|k| match k {
+                0 => LiveUav::serve(&bus, id.to_string()),
+                k => LiveUav::serve(&bus, format!("{id}-{k}")),
+            })
+            .collect::<Result<_>>()?;
         Ok(Self {
             bus,
             id: id.to_string(),
             config,
             presence,
-            env: None,
             city,
             _scenes: scenes,
-            current,
-            _episodes: episodes,
+            uavs,
         })
     }
 
@@ -574,16 +593,54 @@ impl Worker {
         self.presence.counters.clone()
     }
 
-    /// Asks for work and flies it until `shutdown`; an episode in flight is finished (or, if the
-    /// policy cannot be reached, handed back) first.
-    pub fn run(&mut self, shutdown: &Shutdown) -> Result<()> {
-        let idle = Duration::from_millis(self.config.idle_ms);
+    /// Asks for work and flies it until `shutdown`, `episodes_at_once` episodes at a time; an
+    /// episode in flight is finished (or, if the policy cannot be reached, handed back) first.
+    pub fn run(&self, shutdown: &Shutdown) -> Result<()> {
+        let worker = self;
+        std::thread::scope(|s| {
+            let lanes: Vec<_> = worker
+                .uavs
+                .iter()
+                .map(|uav| {
+                    std::thread::Builder::new()
+                        .name(uav.name.clone())
+                        .spawn_scoped(s, move || {
+                            Lane {
+                                worker,
+                                uav,
+                                env: None,
+                            }
+                            .run(shutdown)
+                        })
+                })
+                .collect::<Result<_, _>>()?;
+            for lane in lanes {
+                lane.join()
+                    .map_err(|_| anyhow::anyhow!("a simulator lane panicked"))??;
+            }
+            tracing::info!("simulator {} stops", worker.id);
+            Ok(())
+        })
+    }
+}
+
+/// One of a worker's episodes in flight: its own lease loop and world, the worker's session.
+struct Lane<'w> {
+    worker: &'w Worker,
+    uav: &'w LiveUav,
+    /// The world of the last assignment's config (rebuilt when a run brings another config).
+    env: Option<(String, Env)>,
+}
+
+impl Lane<'_> {
+    fn run(mut self, shutdown: &Shutdown) -> Result<()> {
+        let idle = Duration::from_millis(self.worker.config.idle_ms);
         while !shutdown.requested() {
             let ask = LeaseRequest {
-                worker: self.id.clone(),
+                worker: self.worker.id.clone(),
                 renew: None,
             };
-            match self.bus.query::<_, LeaseReply>(
+            match self.worker.bus.query::<_, LeaseReply>(
                 keys::LEASE_ANY,
                 &ask,
                 WireEncoding::Json,
@@ -592,7 +649,7 @@ impl Worker {
                 Ok(LeaseReply::Granted(a)) => {
                     if let Err(e) = self.fly(*a) {
                         tracing::error!("{}", openvln_schemas::error_chain(e.as_ref()));
-                        self.presence.counters.add("failed", 1);
+                        self.worker.presence.counters.add("failed", 1);
                     }
                 }
                 Ok(LeaseReply::Wait { retry_ms }) => {
@@ -611,7 +668,6 @@ impl Worker {
                 }
             }
         }
-        tracing::info!("simulator {} stops", self.id);
         Ok(())
     }
 
@@ -619,7 +675,7 @@ impl Worker {
         if self.env.as_ref().is_none_or(|(text, _)| text != sim_config) {
             let config = SimConfig::from_toml_str(sim_config)
                 .context("the assignment's simulator config")?;
-            *self.city.lock().expect("city config lock") = config.city.clone();
+            *self.worker.city.lock().expect("city config lock") = config.city.clone();
             self.env = Some((sim_config.to_string(), Env::new(config)?));
         }
         Ok(&mut self.env.as_mut().expect("just set").1)
@@ -629,16 +685,17 @@ impl Worker {
         let lost = Arc::new(AtomicBool::new(false));
         let finished = Arc::new(AtomicBool::new(false));
         let renewer = {
-            let (bus, lost, finished) = (self.bus.clone(), lost.clone(), finished.clone());
-            let (key, worker, lease) = (a.lease_key(), self.id.clone(), a.lease);
+            let (bus, lost, finished) = (self.worker.bus.clone(), lost.clone(), finished.clone());
+            let (key, worker, lease) = (a.lease_key(), self.worker.id.clone(), a.lease);
             let every = Duration::from_millis((a.lease_ms / 3).max(10));
             std::thread::spawn(move || {
                 renew_until(&bus, &key, &worker, lease, every, &finished, &lost)
             })
         };
-        let (bus, id) = (self.bus.clone(), self.id.clone());
-        let live = LiveView::of(&self.config, self.current.clone());
-        let pace = Rate::of_hz(self.config.pace_hz);
+        let (bus, id) = (self.worker.bus.clone(), self.worker.id.clone());
+        let uav = self.uav;
+        let live = LiveView::of(&self.worker.config, uav);
+        let pace = Rate::of_hz(self.worker.config.pace_hz);
         let rollout = a.rollout.clone();
         let outcome = (|| -> Result<Option<(Vec<u8>, WireEncoding, u64)>> {
             let env = self.env_for(&a.sim_config)?;
@@ -647,7 +704,8 @@ impl Worker {
             }
             let mut policy = RemotePolicy {
                 bus: &bus,
-                worker: &id,
+                // The policy service keeps one episode's state per name it is asked by.
+                worker: &uav.name,
                 start: None,
                 sent_start: false,
                 transport: None,
@@ -656,9 +714,9 @@ impl Worker {
                 live,
                 pace,
             };
-            policy.live.put_episode(&bus, &id, &a, None);
+            policy.live.put_episode(&bus, &a, None);
             let result = run_episode(env, &mut policy, &a.episode, a.level, a.seed)?;
-            policy.live.put_episode(&bus, &id, &a, Some(&result));
+            policy.live.put_episode(&bus, &a, Some(&result));
             if let Some(why) = policy.transport {
                 tracing::warn!("episode {} handed back: {why}", a.episode.id);
                 return Ok(None);
@@ -678,14 +736,14 @@ impl Worker {
         finished.store(true, Ordering::SeqCst);
         let _ = renewer.join();
         let Some((payload, encoding, steps)) = outcome? else {
-            self.presence.counters.add("handed_back", 1);
+            self.worker.presence.counters.add("handed_back", 1);
             return Ok(());
         };
         let submit = a.submit_key();
         // The coordinator may be briefly unreachable: try a few times, then let the lease expire
         // (the episode is flown again elsewhere; nothing is counted twice).
         for attempt in 0..5 {
-            match self.bus.query_encoded::<SubmitReply>(
+            match self.worker.bus.query_encoded::<SubmitReply>(
                 &submit,
                 payload.clone(),
                 encoding,
@@ -697,9 +755,9 @@ impl Worker {
                         SubmitReply::Duplicate => "duplicates",
                         SubmitReply::Unknown => "unknown",
                     };
-                    self.presence.counters.add(counter, 1);
+                    self.worker.presence.counters.add(counter, 1);
                     if reply == SubmitReply::Accepted {
-                        self.presence.counters.add("steps", steps);
+                        self.worker.presence.counters.add("steps", steps);
                     }
                     return Ok(());
                 }
@@ -709,7 +767,7 @@ impl Worker {
                 }
             }
         }
-        self.presence.counters.add("handed_back", 1);
+        self.worker.presence.counters.add("handed_back", 1);
         Ok(())
     }
 }
@@ -736,10 +794,9 @@ fn fly_rollout(
         lost,
         ahead: None,
         live,
-        worker,
         assignment: a,
     };
-    brain.live.put_episode(bus, worker, a, None);
+    brain.live.put_episode(bus, a, None);
     let scale = action_scale(&env.config().episode);
     match rollout_episode(
         env,
@@ -752,9 +809,7 @@ fn fly_rollout(
         a.seed,
     ) {
         Ok(rollout) => {
-            brain
-                .live
-                .put_episode(bus, worker, a, Some(&rollout.result));
+            brain.live.put_episode(bus, a, Some(&rollout.result));
             let steps = rollout.steps.len() as u64;
             let sub = rollout_to_wire(worker, a.lease, job.version, &rollout);
             Ok(Some((
@@ -804,6 +859,5 @@ fn renew_until(
 
 /// Shared by the binary and `openvln serve simulator`.
 pub fn serve(bus: Bus, id: &str, config: WorkerConfig, shutdown: &Shutdown) -> Result<()> {
-    let mut worker = Worker::start(bus, id, config)?;
-    worker.run(shutdown)
+    Worker::start(bus, id, config)?.run(shutdown)
 }
