@@ -141,6 +141,15 @@ pub fn paired_table(
     Ok(rows)
 }
 
+/// Three decimals, or two significant digits below 0.001 (a p-value of "0.000" says nothing).
+fn p_cell(p: f64) -> String {
+    if p < 1e-3 {
+        format!("{p:.1e}")
+    } else {
+        format!("{p:.3}")
+    }
+}
+
 /// The files that hold results of `group`.
 fn holding(files: &[Results], group: Group) -> Vec<&Results> {
     files
@@ -177,7 +186,7 @@ pub fn markdown(a: &str, b: &str, rows: &[PairedRow]) -> String {
         out.push_str("|---|---|---:|---:|---|---|---|---|---|\n");
         for r in rows.iter().filter(|r| r.split == split) {
             out.push_str(&format!(
-                "| {:?} | {} | {}{} | {:.1} / {:.1} | {} | {:.3} ({} : {}) | {} | {} | {} |\n",
+                "| {:?} | {} | {}{} | {:.1} / {:.1} | {} | {} ({} : {}) | {} | {} | {} |\n",
                 r.level,
                 r.subset,
                 r.sr.episodes,
@@ -189,7 +198,7 @@ pub fn markdown(a: &str, b: &str, rows: &[PairedRow]) -> String {
                 r.sr.a,
                 r.sr.b,
                 cell(&r.sr, 1),
-                r.mcnemar_sr.p_value,
+                p_cell(r.mcnemar_sr.p_value),
                 r.mcnemar_sr.a_only,
                 r.mcnemar_sr.b_only,
                 cell(&r.osr, 1),
@@ -265,6 +274,11 @@ mod tests {
         assert!(
             md.contains("| L1 | Full | 7 (1 unpaired) | 85.7 / 14.3 |"),
             "{md}"
+        );
+        assert!(md.contains("| 0.062 (5 : 0) |"), "{md}");
+        assert_eq!(
+            (p_cell(0.0625), p_cell(1.5e-8)),
+            ("0.062".into(), "1.5e-8".into())
         );
     }
 
