@@ -31,6 +31,15 @@ use openvln_world::config::SimConfig;
 
 use crate::bus_bench::{Workers, loopback_router, spawn_workers};
 
+/// A temporary file, removed when this goes out of scope.
+struct RemovedOnDrop(std::path::PathBuf);
+
+impl Drop for RemovedOnDrop {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
 fn steps(r: &[Rollout]) -> usize {
     r.iter().map(|r| r.steps.len()).sum()
 }
@@ -155,12 +164,12 @@ pub fn run(
     let buses: Vec<Bus> = (0..4)
         .map(|_| Bus::open(&session))
         .collect::<Result<_, _>>()?;
-    // The simulator processes open the same kind of session.
-    let session_file = std::env::temp_dir().join(format!(
+    // The simulator processes open the same kind of session (the file goes on every path).
+    let session_file = RemovedOnDrop(std::env::temp_dir().join(format!(
         "openvln-train-bench-bus-{}.toml",
         std::process::id()
-    ));
-    std::fs::write(&session_file, toml::to_string(&session)?)?;
+    )));
+    std::fs::write(&session_file.0, toml::to_string(&session)?)?;
     rows.push(BenchRow {
         what: format!(
             "sessions: {} (--peers: direct links between the services and simulators)",
@@ -244,7 +253,7 @@ pub fn run(
         progress(&format!(
             "rollouts through Zenoh, {k} simulator process(es)"
         ));
-        let procs: Workers = spawn_workers(&exe, &endpoint, Some(&session_file), k, trainer)?;
+        let procs: Workers = spawn_workers(&exe, &endpoint, Some(&session_file.0), k, trainer)?;
         let remote = RemoteCollector::new(
             trainer,
             TrainerOptions {
@@ -473,6 +482,5 @@ pub fn run(
         b.close();
     }
     router.close().context("closing the router")?;
-    let _ = std::fs::remove_file(&session_file);
     Ok(rows)
 }

@@ -179,12 +179,6 @@ mod tests {
         assert_eq!(get("stop_rate_1_to_3_radii"), Some(0.0));
         assert_eq!(get("stop_rate_beyond_3_radii"), Some(100.0 / 7.0));
         assert!(row.iter().all(|(c, _)| DIAGNOSTIC_COLUMNS.contains(c)));
-        // The curves writer refuses a column it was not created with.
-        assert!(
-            DIAGNOSTIC_COLUMNS
-                .iter()
-                .all(|c| crate::ppo::RL_COLUMNS.contains(c))
-        );
     }
 
     #[test]

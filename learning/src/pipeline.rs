@@ -28,7 +28,7 @@ use crate::curves::CurveWriter;
 use crate::diagnostics::{RolloutView, rollout_diagnostics};
 use crate::instructions::InstructionBank;
 use crate::learned::{LearnedFactory, policy_row};
-use crate::ppo::{RL_COLUMNS, RlConfig, update};
+use crate::ppo::{RlConfig, rl_columns, update};
 use crate::rollout::{RolloutModels, collect_rollouts};
 use crate::samples::{Learner, Trajectory, action_scale, collect};
 use crate::sft::{SFT_COLUMNS, SftConfig, fit, split_validation};
@@ -562,7 +562,7 @@ pub fn train_rl(
                 r.state.iteration
             );
             let rng = r.state.rng().map_err(LearnError::Data)?;
-            let curves = CurveWriter::restore(&curves_path, &RL_COLUMNS, &r.state.curves)?;
+            let curves = CurveWriter::restore(&curves_path, &rl_columns(), &r.state.curves)?;
             (
                 r.policy,
                 r.adam,
@@ -575,7 +575,7 @@ pub fn train_rl(
         }
         None => {
             let adam = Adam::new(&start.varmap, config.adam)?;
-            let curves = CurveWriter::create(&curves_path, &RL_COLUMNS)?;
+            let curves = CurveWriter::create(&curves_path, &rl_columns())?;
             (
                 start,
                 adam,

@@ -451,7 +451,8 @@ pub fn update(
     Ok(stats)
 }
 
-pub const RL_COLUMNS: [&str; 31] = [
+/// What the rollouts scored: the first of [`rl_columns`].
+const RL_OUTCOME_COLUMNS: [&str; 7] = [
     "reward",
     "reward_verifier",
     "reward_value",
@@ -459,19 +460,9 @@ pub const RL_COLUMNS: [&str; 31] = [
     "reward_collision",
     "episode_length",
     "train_sr",
-    // `crate::diagnostics::DIAGNOSTIC_COLUMNS`.
-    "train_osr",
-    "stop_precision",
-    "successes_per_1k_steps",
-    "reward_std",
-    "ends_stop",
-    "ends_collision",
-    "ends_out_of_bounds",
-    "ends_stuck",
-    "ends_step_limit",
-    "stop_rate_within_radius",
-    "stop_rate_1_to_3_radii",
-    "stop_rate_beyond_3_radii",
+];
+/// What the update measured, the validation, the asynchronous figures: the last of [`rl_columns`].
+const RL_UPDATE_COLUMNS: [&str; 12] = [
     "policy_loss",
     "kl",
     "approx_kl",
@@ -488,6 +479,17 @@ pub const RL_COLUMNS: [&str; 31] = [
     "staleness",
     "dropped_rollouts",
 ];
+
+/// The columns of RL's `curves.csv`: the rollouts' outcomes, their diagnostics
+/// ([`crate::diagnostics::DIAGNOSTIC_COLUMNS`]), the update's figures.
+pub fn rl_columns() -> Vec<&'static str> {
+    [
+        &RL_OUTCOME_COLUMNS[..],
+        &crate::diagnostics::DIAGNOSTIC_COLUMNS,
+        &RL_UPDATE_COLUMNS,
+    ]
+    .concat()
+}
 
 #[cfg(test)]
 mod tests {
