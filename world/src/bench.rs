@@ -59,9 +59,15 @@ pub fn pool(threads: usize) -> rayon::ThreadPool {
 /// solid, not unlucky.
 const DRAWS_PER_POSE: usize = 1000;
 
-/// Free camera poses spread over the scene, 10 to 60 m up.
-fn sample_poses(world: &World, n: usize) -> Result<Vec<Pose>, SimError> {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+/// `n` free camera poses spread over the scene at heights in `altitude`, level, facing anywhere
+/// (seeded; the camera benches and the backends' same-pixels test fly them).
+pub fn free_poses(
+    world: &World,
+    n: usize,
+    altitude: std::ops::Range<f64>,
+    seed: u64,
+) -> Result<Vec<Pose>, SimError> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let [w, h] = world.scene().size;
     let obstacles = Obstacles {
         world,
@@ -87,7 +93,7 @@ fn sample_poses(world: &World, n: usize) -> Result<Vec<Pose>, SimError> {
         let p = Vector3::new(
             rng.random_range(0.0..w as f64),
             rng.random_range(0.0..h as f64),
-            rng.random_range(10.0..60.0),
+            rng.random_range(altitude.clone()),
         );
         if obstacles.point_is_free(&p, 1.0) {
             poses.push(Pose::level(
@@ -168,7 +174,7 @@ pub fn run(
     let config = SimConfig::default();
     let scene = crate::city::generate_scene(options.scene, &config.city)?;
     let world = World::new(scene.clone());
-    let poses = sample_poses(&world, options.poses)?;
+    let poses = free_poses(&world, options.poses, 10.0..60.0, 7)?;
     let all = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut threads = vec![1];
     if all > 1 {

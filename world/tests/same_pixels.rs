@@ -16,46 +16,18 @@
 
 use nalgebra::Vector3;
 use openvln_schemas::{CameraView, Pose};
+use openvln_world::bench::free_poses;
 use openvln_world::camera::{Camera, CameraBackend, CameraConfig, Rendered, query_pipeline};
 use openvln_world::city::generate_scene;
 use openvln_world::config::SimConfig;
 use openvln_world::flight::Airframe;
-use openvln_world::planner::Obstacles;
 use openvln_world::scene::SKY_INSTANCE;
 use openvln_world::world::World;
-use rand::{Rng, SeedableRng};
 use rapier3d::glamx::Quat;
 use rapier3d::parry::shape::TypedShape;
 use rapier3d::prelude::{ColliderHandle, Ray, RigidBodyHandle};
 
 const DEPTH_TOLERANCE_M: f32 = 1e-4;
-
-fn free_poses(world: &World, n: usize, seed: u64) -> Vec<Pose> {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let [w, h] = world.scene().size;
-    let obstacles = Obstacles {
-        world,
-        uav: None,
-        pad: None,
-        radius: 0.3,
-    };
-    let mut poses = Vec::new();
-    for _ in 0..n * 1000 {
-        if poses.len() == n {
-            break;
-        }
-        let p = Vector3::new(
-            rng.random_range(0.0..w as f64),
-            rng.random_range(0.0..h as f64),
-            rng.random_range(3.0..80.0),
-        );
-        if obstacles.point_is_free(&p, 1.0) {
-            poses.push(Pose::level(p.into(), rng.random_range(-3.2..3.2)));
-        }
-    }
-    assert_eq!(poses.len(), n, "free poses");
-    poses
-}
 
 #[derive(Debug, Default)]
 struct Tally {
@@ -258,7 +230,7 @@ fn fast_tracer_renders_rapiers_pixels() {
     // Two training maps, the harbour and the park town.
     for (scene_id, n) in [(0u32, 80usize), (7, 60), (20, 60), (21, 60)] {
         let mut world = World::new(generate_scene(scene_id, &config.city).unwrap());
-        let poses = free_poses(&world, n, u64::from(scene_id) + 1);
+        let poses = free_poses(&world, n, 3.0..80.0, u64::from(scene_id) + 1).unwrap();
         let mut t = Tally::default();
         // Both backends render the pose; the pixels are compared.
         let check = |world: &World, pose: &Pose, exclude, t: &mut Tally| {
