@@ -279,6 +279,19 @@ impl Stack {
         s
     }
 
+    /// Waits until `n` simulator workers hold liveliness, so a test that checks every worker
+    /// took part does not race a worker that is still starting.
+    pub fn wait_for_simulators(&self, n: usize) {
+        let bus = client(&self.endpoint);
+        wait_for("the simulator workers", Duration::from_secs(60), || {
+            bus.alive(
+                &openvln_schemas::keys::alive_all("simulator"),
+                Duration::from_secs(1),
+            )
+            .is_ok_and(|a| a.len() >= n)
+        });
+    }
+
     /// `openvln eval ... --connect` against this stack.
     pub fn eval(&self, args: &[&str]) -> Output {
         let mut a = args.to_vec();

@@ -71,6 +71,7 @@ fn in_process_embedded_and_distributed_runs_agree() {
                 window,
             ],
         );
+        stack.wait_for_simulators(2);
         let dist = out("dist");
         let mut args = eval_args(policy, &data, &dist);
         args.extend(["--run", tag]);
@@ -81,7 +82,7 @@ fn in_process_embedded_and_distributed_runs_agree() {
             "{policy}: distributed differs from in-process"
         );
 
-        // Both workers took part, and the metrics service's table is the in-process one.
+        // The metrics service's table is the in-process one, and its counters add up.
         let summary: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(d.join(&local).join("summary.json")).unwrap(),
         )
@@ -120,11 +121,18 @@ fn in_process_embedded_and_distributed_runs_agree() {
             .iter()
             .find(|r| r["key"] == format!("openvln/metrics/{tag}/counters"))
             .unwrap();
-        assert_eq!(
-            counters["value"]["workers"].as_object().unwrap().len(),
-            2,
-            "{counters}"
-        );
+        let workers = counters["value"]["workers"].as_object().unwrap();
+        let flown: u64 = workers
+            .values()
+            .map(|w| w["episodes"].as_u64().unwrap())
+            .sum();
+        assert_eq!(flown, EPISODES as u64, "{counters}");
+        // Both workers took part in the random run. The checkpoint's episodes end after one
+        // step, so the first worker to find the coordinator (workers poll every 200 ms) can fly
+        // all 16 before the other asks: CI saw exactly that.
+        if tag == "random" {
+            assert_eq!(workers.len(), 2, "{counters}");
+        }
     }
     let _ = std::fs::remove_dir_all(&d);
 }
