@@ -240,6 +240,7 @@ mod tests {
             trajectory: vec![[0.0; 3], [100.0, 0.0, 0.0]],
             hints: Vec::new(),
             error: None,
+            traveluav: None,
         }
     }
 

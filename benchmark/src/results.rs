@@ -83,11 +83,28 @@ pub fn check_result(r: &EpisodeResult) -> Result<(), String> {
         ));
     }
     let flown = PathLength::compute(&r.trajectory);
-    if (flown - m.path_length_m).abs() > 1e-6 * flown.max(1.0) {
-        return Err(format!(
-            "path_length_m is {} but the trajectory is {flown} m long",
-            m.path_length_m
-        ));
+    match &r.traveluav {
+        None if (flown - m.path_length_m).abs() > 1e-6 * flown.max(1.0) => {
+            return Err(format!(
+                "path_length_m is {} but the trajectory is {flown} m long",
+                m.path_length_m
+            ));
+        }
+        // TravelUAV's SPL takes the dense flight log, which passes through every decision-step
+        // position, so it is never shorter than their polyline.
+        Some(t)
+            if m.path_length_m != t.dense_path_length_m
+                || t.dense_path_length_m < flown - 1e-6 * flown.max(1.0) =>
+        {
+            return Err(format!(
+                "path_length_m is {} but TravelUAV's dense flight log is {} m long and the decision-step positions {flown} m",
+                m.path_length_m, t.dense_path_length_m
+            ));
+        }
+        _ => {}
+    }
+    if m.success && r.traveluav.is_some_and(|t| t.early_stop_step.is_some()) {
+        return Err("success after a STOP beyond the success radius (TravelUAV's rules)".into());
     }
     if !(0.0..=1.0).contains(&m.spl) {
         return Err(format!("spl is {}; it lies in [0, 1]", m.spl));
@@ -266,7 +283,7 @@ impl ResultLog {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use openvln_schemas::{Difficulty, EpisodeMetrics};
+    use openvln_schemas::{Difficulty, EpisodeMetrics, TravelUavRecord};
     use proptest::prelude::*;
 
     pub(crate) fn result(id: &str) -> EpisodeResult {
@@ -289,7 +306,27 @@ pub(crate) mod tests {
             trajectory: vec![[0.0, 0.0, 1.0], [10.0, 0.0, 1.0], [20.0, 0.0, 1.0]],
             hints: vec![],
             error: None,
+            traveluav: None,
         }
+    }
+
+    fn travel(early_stop_step: Option<u32>, dense_path_length_m: f64) -> TravelUavRecord {
+        TravelUavRecord {
+            early_stop_step,
+            dense_path_length_m,
+        }
+    }
+
+    #[test]
+    fn a_travel_uav_result_takes_its_path_length_from_the_dense_log() {
+        let mut r = result("e0");
+        r.metrics.path_length_m = 25.0;
+        r.traveluav = Some(travel(None, 25.0));
+        check_result(&r).unwrap();
+        r.metrics.success = false;
+        r.metrics.spl = 0.0;
+        r.traveluav = Some(travel(Some(1), 25.0));
+        check_result(&r).unwrap();
     }
 
     fn dir(name: &str) -> std::path::PathBuf {
@@ -321,6 +358,21 @@ pub(crate) mod tests {
             (
                 "path_length_m is 99",
                 Box::new(|r| r.metrics.path_length_m = 99.0),
+            ),
+            (
+                "TravelUAV's dense flight log is 19 m",
+                Box::new(|r| r.traveluav = Some(travel(None, 19.0))),
+            ),
+            (
+                "dense flight log is 25 m",
+                Box::new(|r| r.traveluav = Some(travel(None, 25.0))),
+            ),
+            (
+                "success after a STOP beyond the success radius",
+                Box::new(|r| {
+                    r.metrics.path_length_m = 25.0;
+                    r.traveluav = Some(travel(Some(1), 25.0))
+                }),
             ),
             (
                 "reference_length_m is 0",

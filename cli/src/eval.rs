@@ -13,7 +13,9 @@ use openvln_benchmark::results::{Existing, ResultLog, read_results};
 use openvln_benchmark::splits::{file_stem, parse_split};
 use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
 use openvln_learning::policy_spec::{PolicyInputs, PolicySpec, make_factory};
-use openvln_schemas::{AssistanceLevel, EpisodeResult, EpisodeSpec, Split, check_name, jsonl};
+use openvln_schemas::{
+    AssistanceLevel, EpisodeResult, EpisodeSpec, Protocol, Split, check_name, jsonl,
+};
 use openvln_world::config::SimConfig;
 
 use crate::paths::refuse_overlap;
@@ -63,6 +65,13 @@ pub struct EvalArgs {
     pub seed: u64,
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// The rules episodes are flown and scored under: `openvln` (ours) or `traveluav`
+    /// (TravelUAV's: a STOP beyond the success radius ends the episode only once the UAV has come
+    /// within it, no success then; the episode ends after 10 decision steps without getting
+    /// closer; SPL over the dense flight log). Default: the config's `episode.protocol`
+    /// (`openvln`).
+    #[arg(long, value_parser = protocol)]
+    pub protocol: Option<Protocol>,
     /// Run the evaluation through the services on this Zenoh network (simulator workers, a
     /// policy service serving --policy, optionally metrics) instead of in-process; the files
     /// written are the same.
@@ -93,6 +102,14 @@ pub struct MetricsArgs {
     /// Also write the summary rows as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+}
+
+fn protocol(s: &str) -> Result<Protocol, String> {
+    match s {
+        "openvln" => Ok(Protocol::Openvln),
+        "traveluav" => Ok(Protocol::Traveluav),
+        _ => Err(format!("{s:?} is not a protocol (openvln or traveluav)")),
+    }
 }
 
 fn at_least_one(s: &str) -> Result<usize, String> {
@@ -179,7 +196,10 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
 pub fn run_eval_on(args: EvalArgs, via: Option<&openvln_bus::Bus>) -> Result<()> {
     // Everything is checked before anything flies: config, names, paths, every episode, every
     // output file.
-    let config = SimConfig::load(args.config.as_deref())?;
+    let mut config = SimConfig::load(args.config.as_deref())?;
+    if let Some(p) = args.protocol {
+        config.episode.protocol = p;
+    }
     let splits = parse_splits(&args.split)?;
     let levels = parse_levels(&args.level)?;
     let name = method_name(&args)?;
@@ -223,6 +243,24 @@ pub fn run_eval_on(args: EvalArgs, via: Option<&openvln_bus::Bus>) -> Result<()>
                 level_name(level)
             ));
             let log = ResultLog::open(&file, existing, &ids, level, Some(*split))?;
+            let traveluav = config.episode.protocol == Protocol::Traveluav;
+            if let Some(r) = log
+                .done()
+                .iter()
+                .find(|r| r.traveluav.is_some() != traveluav)
+            {
+                bail!(
+                    "{}: episode {} was flown under the {} protocol, this evaluation uses {:?} (--protocol); resume with the same protocol or write to another --out",
+                    file.display(),
+                    r.episode_id,
+                    if r.traveluav.is_some() {
+                        "traveluav"
+                    } else {
+                        "openvln"
+                    },
+                    config.episode.protocol
+                );
+            }
             jobs.push((*split, specs, level, log));
         }
     }

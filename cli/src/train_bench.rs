@@ -429,15 +429,17 @@ pub fn run(
         )?;
         Ok(())
     })?;
+    // A step, not a start: the verifier scores it.
     let reward = RewardRequest {
-        episode_id: first.result.episode_id.clone(),
-        position: [10.0, 10.0, 5.0],
-        next: obs.clone(),
-        instruction: ins.clone(),
-        value_before: 0.0,
-        terminal: false,
-        success: false,
-        collided: false,
+        reached: [12.0, 10.0, 5.0],
+        distance: 50.0,
+        start: false,
+        ..RewardRequest::start(
+            first.result.episode_id.clone(),
+            [10.0, 10.0, 5.0],
+            obs.clone(),
+            ins.clone(),
+        )
     };
     let reward_ms = time(&|| {
         let _: RewardReply = trainer.query(

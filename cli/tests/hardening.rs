@@ -172,6 +172,49 @@ fn evaluation_keeps_resumes_and_refuses() {
 }
 
 #[test]
+fn the_travel_uav_protocol_is_recorded_and_not_mixed_with_ours() {
+    let d = scratch("protocol");
+    let data = dataset(&d, episodes().to_vec());
+    let eval = |out: &Path, extra: &[&str]| {
+        let mut a = oracle_eval(&data, &["--out", s(out), "--episodes", "2"]);
+        a.extend(owned(extra));
+        openvln(&a, &[])
+    };
+    let (ours, theirs) = (d.join("ours"), d.join("theirs"));
+    ok(&eval(&ours, &[]));
+    ok(&eval(&theirs, &["--protocol", "traveluav"]));
+    let read = |dir: &Path| -> Vec<EpisodeResult> {
+        jsonl::read(&dir.join("oracle_test_seen_l1.jsonl"), "r").unwrap()
+    };
+    let (a, b) = (read(&ours), read(&theirs));
+    assert!(a.iter().all(|r| r.traveluav.is_none()));
+    // The oracle stops only within reach; SPL takes the dense flight log under TravelUAV's rules
+    // (`metrics` below checks it against the decision-step positions).
+    assert_eq!(a.len(), b.len());
+    for y in &b {
+        let t = y.traveluav.expect("a TravelUAV record");
+        assert_eq!(t.early_stop_step, None);
+        assert_eq!(y.metrics.path_length_m, t.dense_path_length_m);
+    }
+    assert!(b.iter().any(|y| y.metrics.success), "{b:?}");
+    ok(&openvln(
+        &[
+            "metrics",
+            "--episodes",
+            s(&theirs.join("oracle_test_seen_l1.jsonl")),
+        ],
+        &[],
+    ));
+    let e = error_of(&eval(&theirs, &["--resume"]));
+    assert!(
+        e.contains("traveluav protocol") && e.contains("--protocol"),
+        "{e}"
+    );
+    let e = error_of(&eval(&ours, &["--protocol", "airsim"]));
+    assert!(e.contains("\"airsim\" is not a protocol"), "{e}");
+}
+
+#[test]
 fn bad_inputs_are_refused_before_anything_flies() {
     let d = scratch("refuse");
     let mut bad = episodes().to_vec();

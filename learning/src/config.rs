@@ -315,7 +315,7 @@ mod tests {
     }
 
     /// (key, value as TOML, value as shown in the error, range as shown in the error).
-    const REFUSED: [(&str, &str, &str, &str); 34] = [
+    const REFUSED: [(&str, &str, &str, &str); 37] = [
         ("sft.adam.lr", "inf", "inf", "(0, 1]"),
         ("sft.adam.lr", "nan", "NaN", "(0, 1]"),
         ("rl.adam.lr", "-1.0", "-1.0", "(0, 1]"),
@@ -348,6 +348,9 @@ mod tests {
         ("rl.beta", "inf", "inf", ">= 0"),
         ("rl.rewards.r_level", "0.0", "0.0", "> 0"),
         ("rl.rewards.r_level", "nan", "NaN", "> 0"),
+        ("rl.rewards.miss_penalty", "-1.0", "-1.0", ">= 0"),
+        ("rl.rewards.progress_weight", "inf", "inf", ">= 0"),
+        ("sft.hint_dropout", "1.5", "1.5", "[0, 1]"),
         ("cma.truncate", "0", "0", "[1, 10000]"),
         ("cma.model.dim", "33", "33", "even"),
     ];

@@ -127,6 +127,7 @@ mod tests {
             trajectory,
             hints: Vec::new(),
             error: None,
+            traveluav: None,
         }
     }
 

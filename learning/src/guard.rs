@@ -68,6 +68,16 @@ pub fn optimise(
     Ok(Stepped { loss, grad_norm })
 }
 
+/// The gradient norm of `loss` alone, without a step (a diagnostic); a non-finite gradient is
+/// refused as in [`optimise`].
+pub fn grad_norm_alone(
+    adam: &Adam,
+    loss: &Tensor,
+    step: impl FnOnce() -> TrainStep,
+) -> Result<f64, LearnError> {
+    adam.grad_norm_of(loss).map_err(at(step))
+}
+
 /// Passes a measured value (a validation loss, a reward) through when it is finite; `kind` says
 /// what it is in the error.
 pub fn check_value(

@@ -702,6 +702,8 @@ pub fn train_rl(
                 ("reward_value", per_episode(&|s| s.terms.value)),
                 ("reward_success", per_episode(&|s| s.terms.success)),
                 ("reward_collision", per_episode(&|s| s.terms.collision)),
+                ("reward_miss", per_episode(&|s| s.terms.miss)),
+                ("reward_progress", per_episode(&|s| s.terms.progress)),
                 ("episode_length", steps as f64 / rollouts.len() as f64),
                 ("train_sr", sr),
             ];
@@ -728,6 +730,8 @@ pub fn train_rl(
                 ("entropy", stats.entropy),
                 ("value_loss", stats.value_loss),
                 ("grad_norm", stats.grad_norm),
+                ("actor_grad_norm", stats.actor_grad_norm),
+                ("critic_grad_norm", stats.critic_grad_norm),
                 ("advantage_std", stats.advantage_std),
             ]);
             if validating && (it % config.eval_every == 0 || it == config.iterations) {

@@ -17,7 +17,7 @@ use crate::LearnError;
 use crate::config::{
     CAP, CLIP, Checks, LOG_STD, MAX_BATCH, MAX_EPISODES, MAX_EPOCHS, MAX_STEPS, NON_NEGATIVE, UNIT,
 };
-use crate::guard::{TrainStep, check_value, optimise};
+use crate::guard::{TrainStep, check_value, grad_norm_alone, optimise};
 use crate::rollout::Rollout;
 use crate::verifier::RewardConfig;
 
@@ -52,6 +52,9 @@ pub struct RlConfig {
     pub normalize_advantages: bool,
     /// Critic loss weight (default 0.5). Finite and >= 0.
     pub value_coef: f64,
+    /// The critic head reads the backbone's features detached (default false): its regression
+    /// on the returns then trains only the head and cannot move the backbone the actor shares.
+    pub detach_critic: bool,
     /// Entropy bonus weight (default 0). Finite and >= 0.
     pub entropy_coef: f64,
     /// Optimisation passes over each iteration's rollouts (default 4). Range [1, 1000].
@@ -115,6 +118,7 @@ impl Default for RlConfig {
             objective: Objective::Gae,
             normalize_advantages: true,
             value_coef: 0.5,
+            detach_critic: false,
             entropy_coef: 0.0,
             update_epochs: 4,
             minibatch: 64,
@@ -173,6 +177,8 @@ impl RlConfig {
             c.real("value_weight", r.value_weight, NON_NEGATIVE);
             c.real("success_bonus", r.success_bonus, NON_NEGATIVE);
             c.real("collision_penalty", r.collision_penalty, NON_NEGATIVE);
+            c.real("miss_penalty", r.miss_penalty, NON_NEGATIVE);
+            c.real("progress_weight", r.progress_weight, NON_NEGATIVE);
         });
         c.count("eval_every", self.eval_every, 0, MAX_EPOCHS);
         c.count("checkpoint_every", self.checkpoint_every, 1, MAX_EPOCHS);
@@ -259,6 +265,10 @@ pub struct UpdateStats {
     pub entropy: f64,
     pub value_loss: f64,
     pub grad_norm: f64,
+    /// Gradient norms of the actor's terms (surrogate, KL, entropy) and of the weighted critic
+    /// loss, each alone, on the update's first minibatch (0 in a critic-only update).
+    pub actor_grad_norm: f64,
+    pub critic_grad_norm: f64,
     /// Standard deviation of the batch's advantages before normalisation.
     pub advantage_std: f64,
 }
@@ -403,7 +413,7 @@ pub fn update(
             // 3. Clipped surrogate, KL to the reference policy, critic regression, entropy.
             let (policy_loss, clip_fraction) = clipped_surrogate(&log_ratio, &adv, config.clip)?;
             let kl_ref = out.dist.kl(&reference)?.mean_all()?;
-            let critic = if critic_only {
+            let critic = if critic_only || config.detach_critic {
                 policy.net.critic_of(&out.backbone.features.detach())?
             } else {
                 out.critic.clone()
@@ -411,21 +421,29 @@ pub fn update(
             let value_loss = ((&critic - &returns)?.sqr()?.mean_all()? * 0.5)?;
             let entropy = out.dist.entropy()?.mean_all()?;
             let critic_loss = (&value_loss * config.value_coef)?;
+            let actor_loss =
+                ((&policy_loss + (&kl_ref * config.beta)?)? - (&entropy * config.entropy_coef)?)?;
             let loss = if critic_only {
-                critic_loss
+                critic_loss.clone()
             } else {
-                (((&policy_loss + (&kl_ref * config.beta)?)? + critic_loss)?
-                    - (&entropy * config.entropy_coef)?)?
+                (&actor_loss + &critic_loss)?
             };
-            // 4. One clipped Adam step (refused when anything is non-finite).
+            let s = |t: &Tensor| -> Result<f64, LearnError> { Ok(t.to_scalar::<f32>()? as f64) };
+            // Diagnostics: how hard the actor's and the critic's terms pull on the shared
+            // weights, measured apart on each update's first minibatch (before any step).
             let at = || TrainStep::new("rl", &[("epoch", epoch), ("minibatch", minibatch + 1)]);
+            // (A non-finite loss is left to `optimise`, which names it.)
+            if epoch == 1 && minibatch == 0 && !critic_only && s(&loss)?.is_finite() {
+                stats.actor_grad_norm = grad_norm_alone(adam, &actor_loss, at)?;
+                stats.critic_grad_norm = grad_norm_alone(adam, &critic_loss, at)?;
+            }
+            // 4. One clipped Adam step (refused when anything is non-finite).
             let grad_norm =
                 optimise(adam, &loss, if critic_only { "critic" } else { "ppo" }, at)?.grad_norm;
             // Diagnostics: approx KL(old || new) = E[(r - 1) - log r] (Schulman's k3).
             let approx_kl = ((log_ratio.exp()? - 1.0)? - &log_ratio)?
                 .mean_all()?
                 .to_scalar::<f32>()? as f64;
-            let s = |t: &Tensor| -> Result<f64, LearnError> { Ok(t.to_scalar::<f32>()? as f64) };
             stats.policy_loss += s(&policy_loss)?;
             stats.kl_ref += s(&kl_ref)?;
             stats.approx_kl += approx_kl;
@@ -452,17 +470,19 @@ pub fn update(
 }
 
 /// What the rollouts scored: the first of [`rl_columns`].
-const RL_OUTCOME_COLUMNS: [&str; 7] = [
+const RL_OUTCOME_COLUMNS: [&str; 9] = [
     "reward",
     "reward_verifier",
     "reward_value",
     "reward_success",
     "reward_collision",
+    "reward_miss",
+    "reward_progress",
     "episode_length",
     "train_sr",
 ];
 /// What the update measured, the validation, the asynchronous figures: the last of [`rl_columns`].
-const RL_UPDATE_COLUMNS: [&str; 12] = [
+const RL_UPDATE_COLUMNS: [&str; 14] = [
     "policy_loss",
     "kl",
     "approx_kl",
@@ -470,6 +490,8 @@ const RL_UPDATE_COLUMNS: [&str; 12] = [
     "entropy",
     "value_loss",
     "grad_norm",
+    "actor_grad_norm",
+    "critic_grad_norm",
     // Of the GAE advantages before normalisation.
     "advantage_std",
     "val_sr",
@@ -690,6 +712,28 @@ mod tests {
             "{} vs {want}",
             s.policy_loss
         );
+    }
+
+    #[test]
+    fn a_detached_critic_pulls_only_on_its_head() {
+        let run = |detach_critic| {
+            let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
+            let data = rollouts(&policy);
+            let reference = policy.duplicate().unwrap();
+            let mut adam = Adam::new(&policy.varmap, AdamConfig::default()).unwrap();
+            let config = RlConfig {
+                detach_critic,
+                ..RlConfig::default()
+            };
+            update(&policy, &reference, &mut adam, &data, &config, false, 0).unwrap()
+        };
+        let (attached, detached) = (run(false), run(true));
+        assert!(
+            detached.critic_grad_norm > 0.0
+                && detached.critic_grad_norm < attached.critic_grad_norm,
+            "{detached:?} vs {attached:?}"
+        );
+        assert_eq!(detached.actor_grad_norm, attached.actor_grad_norm);
     }
 
     #[test]

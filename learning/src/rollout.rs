@@ -32,7 +32,8 @@ use crate::instructions::InstructionBank;
 use crate::learned::policy_row;
 use crate::value::ValueModel;
 use crate::verifier::{
-    ExpertReferences, RewardConfig, RewardTerms, Scored, StepEnd, StepInput, score,
+    Carried, ExpertReferences, RewardConfig, RewardTerms, Scored, StepEnd, StepInput, score,
+    score_start,
 };
 
 #[derive(Debug, Clone)]
@@ -43,8 +44,8 @@ pub struct RolloutStep {
     pub critic: f32,
     pub terms: RewardTerms,
     pub reward: f64,
-    /// The episode ended at this step in a terminal state (STOP, collision, out of bounds, stuck):
-    /// no bootstrap. A cut at `max_steps` or at the simulator's step limit is not terminal.
+    /// The episode ended at this step in a terminal state (STOP, collision, out of bounds, stuck;
+    /// in every reward arm but the literal one also a time limit): no bootstrap.
     pub terminal: bool,
 }
 
@@ -118,8 +119,15 @@ pub trait Brain {
         obs: &ObsFeatures,
         ins: &InstructionFeatures,
     ) -> Result<(DistRow, f32), LearnError>;
-    /// V of the episode's first observation (frozen encoder, value head).
-    fn value(&mut self, obs: &ObsFeatures, ins: &InstructionFeatures) -> Result<f64, LearnError>;
+    /// What the rewards carry from the episode's first observation, taken at `position` (its V
+    /// by the frozen encoder and value head, the reward arm's potential and reference waypoint).
+    fn start(
+        &mut self,
+        episode: &str,
+        position: [f64; 3],
+        obs: &ObsFeatures,
+        ins: &InstructionFeatures,
+    ) -> Result<Carried, LearnError>;
     /// The reward terms of one step, their weighted sum and V of the state reached.
     fn reward(&mut self, step: &StepInput) -> Result<Scored, LearnError>;
 }
@@ -138,9 +146,16 @@ impl Brain for LocalBrain<'_> {
         policy_row(self.models.policy, obs, ins)
     }
 
-    fn value(&mut self, obs: &ObsFeatures, ins: &InstructionFeatures) -> Result<f64, LearnError> {
+    fn start(
+        &mut self,
+        episode: &str,
+        position: [f64; 3],
+        obs: &ObsFeatures,
+        ins: &InstructionFeatures,
+    ) -> Result<Carried, LearnError> {
         let m = self.models;
-        Ok(frozen_batch(m.reference, m.value, &[(obs, ins)])?.1[0] as f64)
+        let (f, v) = frozen_batch(m.reference, m.value, &[(obs, ins)])?;
+        score_start(m.experts, &m.rewards, episode, position, &f[0], v[0] as f64)
     }
 
     fn reward(&mut self, step: &StepInput) -> Result<Scored, LearnError> {
@@ -212,8 +227,8 @@ struct Roller<'a> {
     max_steps: usize,
     rng: ChaCha8Rng,
     context: EpisodeContext,
-    /// The current observation's features and frozen value.
-    now: Option<(ObsFeatures, f64)>,
+    /// The current observation's features and what the rewards carry from it.
+    now: Option<(ObsFeatures, Carried)>,
     /// What was chosen at the current observation: the sample, its log-prob and critic estimate,
     /// and where the UAV was (the verifier picks its reference waypoint from there).
     pending: Option<(ActionSample, f32, f32, [f64; 3])>,
@@ -243,9 +258,14 @@ impl Pilot for Roller<'_> {
         self.context.start = obs.state.pose;
         let features = self.features(obs)?;
         let clock = Instant::now();
-        let v = self.brain.value(&features, self.instruction)?;
+        let carried = self.brain.start(
+            self.episode,
+            obs.state.pose.position,
+            &features,
+            self.instruction,
+        )?;
         self.timing.inference += clock.elapsed().as_secs_f64();
-        self.now = Some((features, v));
+        self.now = Some((features, carried));
         Ok(())
     }
 
@@ -270,18 +290,22 @@ impl Pilot for Roller<'_> {
 
     fn stepped(&mut self, env: &Env, out: &EnvOutcome) -> Result<ControlFlow<()>, LearnError> {
         self.timing.simulation += self.clock.elapsed().as_secs_f64();
-        let (features, v_now) = self.now.take().expect("start or the last step set it");
+        let (features, before) = self.now.take().expect("start or the last step set it");
         let (sample, log_prob, critic, position) = self.pending.take().expect("act set it");
         let next = self.features(&out.observation)?;
-        let terminal = out.done && out.end_reason != Some(EndReason::StepLimit);
+        let step_limit = out.end_reason == Some(EndReason::StepLimit);
+        let cut = !out.done && self.steps.len() + 1 >= self.max_steps;
         let success = out.done && env.result()?.metrics.success;
         let clock = Instant::now();
         let scored = self.brain.reward(&StepInput {
             end: StepEnd {
                 episode: self.episode,
                 position,
-                value_before: v_now,
-                terminal,
+                reached: out.observation.state.pose.position,
+                distance: out.info.distance_to_target_m,
+                before,
+                terminal: out.done && !step_limit,
+                time_limit: step_limit || cut,
                 success,
                 collided: out.collided,
             },
@@ -296,15 +320,15 @@ impl Pilot for Roller<'_> {
             critic,
             reward: scored.reward,
             terms: scored.terms,
-            terminal,
+            terminal: scored.terminal,
         });
-        if out.done || self.steps.len() >= self.max_steps {
-            if !terminal {
+        if out.done || cut {
+            if !scored.terminal {
                 self.bootstrap = self.brain.policy(&next, self.instruction)?.1;
             }
             return Ok(ControlFlow::Break(()));
         }
-        self.now = Some((next, scored.value_next));
+        self.now = Some((next, scored.next));
         Ok(ControlFlow::Continue(()))
     }
 }

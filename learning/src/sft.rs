@@ -7,12 +7,12 @@ use std::time::Instant;
 use candle_core::{Device, Tensor};
 use openvln_nn::NonFiniteKind;
 use openvln_nn::action::ActionScale;
-use openvln_nn::features::{Batch, PATCHES};
+use openvln_nn::features::{Batch, ObsFeatures, PATCHES};
 use openvln_nn::optim::{Adam, AdamConfig};
 use openvln_nn::policy::{PolicyConfig, PolicyModel};
 use openvln_schemas::AssistanceLevel;
-use rand::SeedableRng;
 use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
@@ -49,6 +49,10 @@ pub struct SftConfig {
     pub level: AssistanceLevel,
     /// Share of trajectories held out to report a validation loss (default 0.1). Range [0, 1).
     pub validation_fraction: f64,
+    /// Hint dropout: the probability that a training step is shown without its assistant hint,
+    /// drawn afresh for every step of every epoch (default 0: never), so that the no-hint input
+    /// of L3 is in distribution. Range [0, 1].
+    pub hint_dropout: f64,
     /// Seed of initialisation, shuffling and DAgger mixing (default 0).
     pub seed: u64,
 }
@@ -70,6 +74,7 @@ impl Default for SftConfig {
             dagger_epochs: 4,
             level: AssistanceLevel::L1,
             validation_fraction: 0.1,
+            hint_dropout: 0.0,
             seed: 0,
         }
     }
@@ -87,6 +92,7 @@ impl SftConfig {
         c.real("dagger_beta", self.dagger_beta, UNIT);
         c.count("dagger_epochs", self.dagger_epochs, 1, MAX_EPOCHS);
         c.real("validation_fraction", self.validation_fraction, HELD_OUT);
+        c.real("hint_dropout", self.hint_dropout, UNIT);
     }
 }
 
@@ -98,13 +104,25 @@ pub struct LabelledBatch {
     pub target_mask: Tensor,
 }
 
+/// `items` as a batch; the steps flagged in `hintless` (none when it is shorter) are shown
+/// without their hint.
 pub fn labelled_batch(
     items: &[(&Step, &Trajectory)],
+    hintless: &[bool],
     device: &Device,
 ) -> Result<LabelledBatch, LearnError> {
+    let dropped: Vec<Option<ObsFeatures>> = (0..items.len())
+        .map(|k| {
+            hintless
+                .get(k)
+                .is_some_and(|&h| h)
+                .then(|| items[k].0.obs.without_hint())
+        })
+        .collect();
     let inputs: Vec<_> = items
         .iter()
-        .map(|(s, t)| (&s.obs, t.instruction.as_ref()))
+        .zip(&dropped)
+        .map(|((s, t), d)| (d.as_ref().unwrap_or(&s.obs), t.instruction.as_ref()))
         .collect();
     let batch = Batch::new(&inputs, device)?;
     let labels: Vec<_> = items.iter().map(|(s, _)| s.expert).collect();
@@ -169,7 +187,15 @@ pub fn fit(
         let e = epoch_offset + epoch + 1;
         for (b, chunk) in order.chunks(config.batch_size.max(1)).enumerate() {
             let picked: Vec<_> = chunk.iter().map(|&i| items[i]).collect();
-            let lb = labelled_batch(&picked, &device)?;
+            // No draws without dropout, so such a run keeps its shuffles.
+            let hintless: Vec<bool> = match config.hint_dropout > 0.0 {
+                true => picked
+                    .iter()
+                    .map(|_| rng.random::<f64>() < config.hint_dropout)
+                    .collect(),
+                false => Vec::new(),
+            };
+            let lb = labelled_batch(&picked, &hintless, &device)?;
             let out = model.net.forward(&lb.batch)?;
             let loss = imitation_loss(
                 &out.dist,
@@ -249,7 +275,7 @@ pub fn evaluate_loss(
         .collect();
     let (mut sum, mut n) = (0.0, 0);
     for chunk in items.chunks(config.batch_size.max(1)) {
-        let lb = labelled_batch(chunk, device)?;
+        let lb = labelled_batch(chunk, &[], device)?;
         let out = model.net.forward(&lb.batch)?;
         let l = imitation_loss(
             &out.dist,
@@ -326,7 +352,7 @@ mod tests {
         let (loaded, side) = PolicyModel::load(&dir, &Device::Cpu).unwrap();
         assert_eq!(side.step, adam.steps());
         let items: Vec<_> = trajs[0].steps.iter().map(|s| (s, &trajs[0])).collect();
-        let lb = labelled_batch(&items, &Device::Cpu).unwrap();
+        let lb = labelled_batch(&items, &[], &Device::Cpu).unwrap();
         let a = model
             .net
             .forward(&lb.batch)
@@ -348,6 +374,18 @@ mod tests {
             .to_vec1::<f32>()
             .unwrap();
         assert_eq!(a, b);
+        // Hint dropout shows the flagged steps as at L3 and leaves the others as they are.
+        let flags: Vec<bool> = (0..items.len()).map(|k| k % 2 == 0).collect();
+        let dropped = labelled_batch(&items, &flags, &Device::Cpu).unwrap();
+        let rows = dropped.batch.state.to_vec2::<f32>().unwrap();
+        for (k, (row, (step, _))) in rows.iter().zip(&items).enumerate() {
+            let want = match flags[k] {
+                true => step.obs.without_hint().state,
+                false => step.obs.state,
+            };
+            assert_ne!(step.obs.without_hint().state, step.obs.state, "step {k}");
+            assert_eq!(row.as_slice(), want.as_slice(), "step {k}");
+        }
     }
 
     fn nan_into(model: &PolicyModel, name: &str) {

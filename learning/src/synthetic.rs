@@ -60,6 +60,7 @@ pub fn successful_result(id: &str, steps: u32) -> EpisodeResult {
         trajectory: vec![],
         hints: vec![],
         error: None,
+        traveluav: None,
     }
 }
 

@@ -10,7 +10,13 @@
 //!   it only makes progress visible at every step).
 //! - **Outcome**: a success bonus at the end of a successful episode and a collision penalty.
 //!
-//! Each term has a weight; the reward of a step is the weighted sum.
+//! Each term has a weight; the reward of a step is the weighted sum. Which terms are paid is the
+//! [`RewardArm`]: the paper's as written ([`RewardArm::Literal`], the default) pays the verifier's
+//! score at every step, so a policy that hovers near the goal earns more than one that stops
+//! there. The other arms keep the optimum at stopping at the goal: every dense term is a
+//! potential difference gamma * Phi(s') - Phi(s) (Ng et al. 1999), Phi of a terminal state 0,
+//! and every failed end (a STOP outside the radius, out of bounds, stuck, or the time limit,
+//! which is terminal in these arms) costs its distance to the target.
 
 use std::collections::HashMap;
 
@@ -21,11 +27,41 @@ use serde::{Deserialize, Serialize};
 use crate::LearnError;
 use crate::samples::Trajectory;
 
+/// Which reward a rollout is paid (see the module's documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardArm {
+    /// The paper's reward as written: the verifier's score at every step, value progress, the
+    /// success bonus and the collision penalty; a rollout cut at its step limit is bootstrapped.
+    #[default]
+    Literal,
+    /// The verifier as a potential: Phi = S, the verifier's score of the state reached against a
+    /// reference waypoint that only moves forward (picked from the state reached, never behind
+    /// the previous one); value progress; the terminal terms.
+    Potential,
+    /// Only the terminal terms: the success bonus, the miss and collision penalties.
+    Outcome,
+    /// An oracle potential, Phi = minus the distance left along the expert's path over the path's
+    /// length (from where the UAV is, through the forward-only reference waypoint); the terminal
+    /// terms. Not a method: the upper bound any dense term can hope for, since it reads the
+    /// ground truth.
+    Oracle,
+}
+
+impl RewardArm {
+    /// Every arm but the literal one: terminal time limit, miss penalty, potential terms.
+    pub fn keeps_the_optimum(self) -> bool {
+        self != RewardArm::Literal
+    }
+}
+
 /// Reward weights and the verifier cap (defaults and ranges documented per field; checked by
 /// `RlConfig::check`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardConfig {
+    /// Which reward is paid: `literal` (default), `potential`, `outcome` or `oracle`.
+    pub arm: RewardArm,
     /// Cap of the verifier reward (default 5; the ablation uses 1, 3 and `inf`). Range > 0,
     /// `inf` allowed (no cap).
     pub r_level: f64,
@@ -39,6 +75,13 @@ pub struct RewardConfig {
     pub success_bonus: f64,
     /// Penalty when the UAV collides (default 2). Finite and >= 0.
     pub collision_penalty: f64,
+    /// Penalty per 100 m between the UAV and the target at a failed end other than a collision
+    /// (default 2: a STOP 100 m short costs as much as a crash). Every arm but `literal`.
+    /// Finite and >= 0.
+    pub miss_penalty: f64,
+    /// Weight of the oracle arm's potential (default 5, as value progress: a whole expert path
+    /// gains 1). Finite and >= 0.
+    pub progress_weight: f64,
     /// Compare features after removing the mean expert feature (default true; see
     /// [`ExpertReferences`]). False is the literal cosine of the raw features.
     pub center_features: bool,
@@ -47,11 +90,14 @@ pub struct RewardConfig {
 impl Default for RewardConfig {
     fn default() -> Self {
         Self {
+            arm: RewardArm::Literal,
             r_level: 5.0,
             verifier_weight: 0.2,
             value_weight: 5.0,
             success_bonus: 5.0,
             collision_penalty: 2.0,
+            miss_penalty: 2.0,
+            progress_weight: 5.0,
             center_features: true,
         }
     }
@@ -60,10 +106,15 @@ impl Default for RewardConfig {
 /// The unweighted terms of one step's reward.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct RewardTerms {
+    /// The verifier's score (literal arm) or its potential difference (potential arm).
     pub verifier: f64,
     pub value: f64,
     pub success: f64,
     pub collision: f64,
+    /// Distance to the target over 100 m at a failed end (0 otherwise).
+    pub miss: f64,
+    /// The oracle potential's difference.
+    pub progress: f64,
 }
 
 impl RewardTerms {
@@ -72,6 +123,8 @@ impl RewardTerms {
             + c.value_weight * self.value
             + c.success_bonus * self.success
             - c.collision_penalty * self.collision
+            - c.miss_penalty * self.miss
+            + c.progress_weight * self.progress
     }
 }
 
@@ -104,6 +157,34 @@ pub fn reference_waypoint(expert_positions: &[[f64; 3]], position: &[f64; 3]) ->
     (nearest + 1).min(expert_positions.len().saturating_sub(1))
 }
 
+/// The forward-only reference waypoint at `position`: the waypoint after the nearest expert
+/// state, never behind `previous`.
+pub fn forward_waypoint(
+    expert_positions: &[[f64; 3]],
+    position: &[f64; 3],
+    previous: usize,
+) -> usize {
+    let last = expert_positions.len().saturating_sub(1);
+    reference_waypoint(expert_positions, position).max(previous.min(last))
+}
+
+/// The distance left along `path` from `position` through waypoint `k`: straight to it, then
+/// along the path to its end.
+pub fn distance_left(path: &[[f64; 3]], position: &[f64; 3], k: usize) -> f64 {
+    let Some(first) = path.get(k) else {
+        return 0.0;
+    };
+    distance(position, first)
+        + path[k..]
+            .windows(2)
+            .map(|w| distance(&w[0], &w[1]))
+            .sum::<f64>()
+}
+
+fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt()
+}
+
 /// What one step's reward is computed from.
 #[derive(Debug, Clone, Copy)]
 pub struct StepOutcome<'a> {
@@ -126,6 +207,7 @@ pub fn step_terms(o: &StepOutcome, gamma: f64, config: &RewardConfig) -> RewardT
         value: gamma * o.value_after - o.value_before,
         success: if success { 1.0 } else { 0.0 },
         collision: if collided { 1.0 } else { 0.0 },
+        ..RewardTerms::default()
     }
 }
 
@@ -213,14 +295,35 @@ pub fn expert_references_with(
 #[derive(Debug, Clone, Copy)]
 pub struct StepEnd<'a> {
     pub episode: &'a str,
-    /// Where the UAV was when it chose the step (the reference waypoint is picked from there).
+    /// Where the UAV was when it chose the step (the literal arm picks its reference waypoint
+    /// from there).
     pub position: [f64; 3],
-    /// V of the state the step left.
-    pub value_before: f64,
-    /// The episode ended in a terminal state (nothing follows: V after is 0).
+    /// Where the step left it.
+    pub reached: [f64; 3],
+    /// From `reached` to the target, metres.
+    pub distance: f64,
+    /// What the step carries from the state it left: V, the arm's potential and the reference
+    /// waypoint.
+    pub before: Carried,
+    /// The episode ended in a terminal state: STOP, collision, out of bounds, stuck (nothing
+    /// follows: V after is 0).
     pub terminal: bool,
+    /// The rollout ended at a time limit: the simulator's step limit or the rollout's own. A
+    /// terminal state in every arm but `literal`, which bootstraps it.
+    pub time_limit: bool,
     pub success: bool,
     pub collided: bool,
+}
+
+/// What a rollout carries from one scored state to the next.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Carried {
+    /// V of the state (frozen encoder, value head).
+    pub value: f64,
+    /// The arm's potential Phi of the state (0 in the literal and outcome arms).
+    pub potential: f64,
+    /// The forward-only reference waypoint of the state.
+    pub reference: usize,
 }
 
 /// One step as a rollout asks for its reward: how it ended and the state it reached (whose
@@ -233,12 +336,66 @@ pub struct StepInput<'a> {
     pub instruction: &'a InstructionFeatures,
 }
 
-/// A scored step: the unweighted terms, their weighted sum and V of the state reached.
+/// A scored step: the unweighted terms, their weighted sum, whether the reward treats the state
+/// reached as terminal (no bootstrap), and what the next step carries from it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Scored {
     pub terms: RewardTerms,
     pub reward: f64,
-    pub value_next: f64,
+    pub terminal: bool,
+    pub next: Carried,
+}
+
+/// The episode's first state as the rewards carry it (its V, potential and reference waypoint),
+/// given its frozen features and value; `position` is where the UAV starts.
+pub fn score_start(
+    experts: &ExpertReferences,
+    rewards: &RewardConfig,
+    episode: &str,
+    position: [f64; 3],
+    f: &[f32],
+    value: f64,
+) -> Result<Carried, LearnError> {
+    let expert = expert_of(experts, episode)?;
+    let reference = forward_waypoint(&expert.positions, &position, 0);
+    Ok(Carried {
+        value,
+        potential: potential(experts, expert, rewards, &position, reference, f),
+        reference,
+    })
+}
+
+fn expert_of<'a>(
+    experts: &'a ExpertReferences,
+    episode: &str,
+) -> Result<&'a ExpertReference, LearnError> {
+    experts
+        .episodes
+        .get(episode)
+        .ok_or_else(|| LearnError::Data(format!("no expert reference for episode {episode}")))
+}
+
+/// Phi of the arm at a state at `position` with reference waypoint `k` and frozen features `f`.
+fn potential(
+    experts: &ExpertReferences,
+    expert: &ExpertReference,
+    rewards: &RewardConfig,
+    position: &[f64; 3],
+    k: usize,
+    f: &[f32],
+) -> f64 {
+    match rewards.arm {
+        RewardArm::Literal | RewardArm::Outcome => 0.0,
+        RewardArm::Potential => verifier_reward(
+            &experts.prepare(f, rewards),
+            &experts.prepare(&expert.features[k], rewards),
+            rewards.r_level,
+        ),
+        RewardArm::Oracle => {
+            let length = distance_left(&expert.positions, &expert.positions[0], 0);
+            -distance_left(&expert.positions, position, k) / length.max(1.0)
+        }
+    }
 }
 
 /// The verifier's score of `step`, given the frozen features and value of the state reached.
@@ -250,27 +407,69 @@ pub fn score(
     f_next: &[f32],
     value_next: f64,
 ) -> Result<Scored, LearnError> {
-    let expert = experts.episodes.get(step.episode).ok_or_else(|| {
-        LearnError::Data(format!("no expert reference for episode {}", step.episode))
-    })?;
-    let waypoint = reference_waypoint(&expert.positions, &step.position);
-    let (fs, fw) = (
-        experts.prepare(f_next, rewards),
-        experts.prepare(&expert.features[waypoint], rewards),
-    );
-    let outcome = StepOutcome {
-        f_next: &fs,
-        f_waypoint: &fw,
-        value_before: step.value_before,
-        value_after: if step.terminal { 0.0 } else { value_next },
-        success: step.success,
-        collided: step.collided,
+    let expert = expert_of(experts, step.episode)?;
+    if !rewards.arm.keeps_the_optimum() {
+        let waypoint = reference_waypoint(&expert.positions, &step.position);
+        let (fs, fw) = (
+            experts.prepare(f_next, rewards),
+            experts.prepare(&expert.features[waypoint], rewards),
+        );
+        let outcome = StepOutcome {
+            f_next: &fs,
+            f_waypoint: &fw,
+            value_before: step.before.value,
+            value_after: if step.terminal { 0.0 } else { value_next },
+            success: step.success,
+            collided: step.collided,
+        };
+        let terms = step_terms(&outcome, gamma, rewards);
+        return Ok(Scored {
+            terms,
+            reward: terms.total(rewards),
+            terminal: step.terminal,
+            next: Carried {
+                value: value_next,
+                ..Carried::default()
+            },
+        });
+    }
+    let terminal = step.terminal || step.time_limit;
+    let reference = forward_waypoint(&expert.positions, &step.reached, step.before.reference);
+    let phi = potential(experts, expert, rewards, &step.reached, reference, f_next);
+    // Phi (and V) of a terminal state is 0, so the dense terms of an episode sum to -Phi(s_0)
+    // whatever the policy does: they move credit in time but cannot change the optimum.
+    let after = |x: f64| if terminal { 0.0 } else { gamma * x };
+    let shaped = after(phi) - step.before.potential;
+    let failed = terminal && !step.success && !step.collided;
+    let terms = RewardTerms {
+        verifier: if rewards.arm == RewardArm::Potential {
+            shaped
+        } else {
+            0.0
+        },
+        value: if rewards.arm == RewardArm::Potential {
+            after(value_next) - step.before.value
+        } else {
+            0.0
+        },
+        success: if step.success { 1.0 } else { 0.0 },
+        collision: if step.collided { 1.0 } else { 0.0 },
+        miss: if failed { step.distance / 100.0 } else { 0.0 },
+        progress: if rewards.arm == RewardArm::Oracle {
+            shaped
+        } else {
+            0.0
+        },
     };
-    let terms = step_terms(&outcome, gamma, rewards);
     Ok(Scored {
         terms,
         reward: terms.total(rewards),
-        value_next,
+        terminal,
+        next: Carried {
+            value: value_next,
+            potential: phi,
+            reference,
+        },
     })
 }
 
@@ -333,5 +532,171 @@ mod tests {
             2,
             "clamped at the end"
         );
+    }
+
+    /// An expert flying along x to the target at x = 40, one step per 10 m; a state's frozen
+    /// feature turns with x (so the expert's last view is the one at the target) and its value
+    /// rises from 0 to 1 along the path.
+    fn straight_expert() -> ExpertReferences {
+        let positions: Vec<[f64; 3]> = (0..5).map(|k| [10.0 * k as f64, 0.0, 5.0]).collect();
+        let features = positions.iter().map(feature).collect();
+        ExpertReferences {
+            episodes: HashMap::from([(
+                "e".to_string(),
+                ExpertReference {
+                    positions,
+                    features,
+                },
+            )]),
+            mean: vec![0.0; 2],
+        }
+    }
+
+    fn feature(p: &[f64; 3]) -> Vec<f32> {
+        let a = (p[0] / 40.0).clamp(-1.0, 2.0) * std::f64::consts::FRAC_PI_2;
+        vec![a.cos() as f32, a.sin() as f32]
+    }
+
+    fn value(p: &[f64; 3]) -> f64 {
+        (p[0] / 40.0).clamp(0.0, 1.0)
+    }
+
+    /// How a flight ends: STOP at its last position (a success when within 5 m of x = 40), or
+    /// the time limit.
+    #[derive(Clone, Copy)]
+    enum End {
+        Stop,
+        TimeLimit,
+    }
+
+    /// The discounted return of a flight from x = 0 through `reached` under `config`.
+    fn flown(config: &RewardConfig, reached: &[[f64; 3]], end: End) -> f64 {
+        let (gamma, experts) = (0.99, straight_expert());
+        let start = [0.0, 0.0, 5.0];
+        let mut before = score_start(
+            &experts,
+            config,
+            "e",
+            start,
+            &feature(&start),
+            value(&start),
+        )
+        .unwrap();
+        let (mut position, mut ret, mut discount) = (start, 0.0, 1.0);
+        for (t, p) in reached.iter().enumerate() {
+            let last = t + 1 == reached.len();
+            let distance = ((p[0] - 40.0).powi(2) + p[1].powi(2)).sqrt();
+            let stop = last && matches!(end, End::Stop);
+            let step = StepEnd {
+                episode: "e",
+                position,
+                reached: *p,
+                distance,
+                before,
+                terminal: stop,
+                time_limit: last && matches!(end, End::TimeLimit),
+                success: stop && distance <= 5.0,
+                collided: false,
+            };
+            let s = score(&experts, config, gamma, &step, &feature(p), value(p)).unwrap();
+            assert_eq!(s.terminal, stop || (last && config.arm.keeps_the_optimum()));
+            ret += discount * s.reward;
+            discount *= gamma;
+            (position, before) = (*p, s.next);
+        }
+        ret
+    }
+
+    fn arm(arm: RewardArm) -> RewardConfig {
+        // The small preset's weights (configs/small.toml).
+        RewardConfig {
+            arm,
+            verifier_weight: 0.1,
+            success_bonus: 10.0,
+            center_features: false,
+            ..RewardConfig::default()
+        }
+    }
+
+    fn line(xs: impl IntoIterator<Item = f64>) -> Vec<[f64; 3]> {
+        xs.into_iter().map(|x| [x, 0.0, 5.0]).collect()
+    }
+
+    #[test]
+    fn hovering_at_the_goal_pays_more_than_stopping_only_under_the_literal_reward() {
+        let to_goal = line([10.0, 20.0, 30.0, 40.0]);
+        let hover: Vec<_> = to_goal.iter().copied().chain(line([40.0; 56])).collect();
+        let short = line([10.0, 20.0]);
+        for a in [
+            RewardArm::Literal,
+            RewardArm::Potential,
+            RewardArm::Outcome,
+            RewardArm::Oracle,
+        ] {
+            let c = arm(a);
+            let (stop, hover, short) = (
+                flown(&c, &to_goal, End::Stop),
+                flown(&c, &hover, End::TimeLimit),
+                flown(&c, &short, End::Stop),
+            );
+            if a == RewardArm::Literal {
+                // The finding: 56 steps of the capped verifier beat the success bonus.
+                assert!(hover > stop, "{a:?}: hover {hover} vs stop {stop}");
+            } else {
+                assert!(stop > hover, "{a:?}: stop {stop} vs hover {hover}");
+                assert!(stop > short, "{a:?}: stop {stop} vs stop short {short}");
+                // 20 m short costs 0.2 x miss_penalty more than hovering at the goal.
+                assert!(hover > short, "{a:?}: hover {hover} vs stop short {short}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_time_limit_is_terminal_and_a_miss_costs_its_distance() {
+        let c = arm(RewardArm::Outcome);
+        // Outcome only: the whole return is the miss at the end, 20 m / 100 m x 2.
+        let r = flown(&c, &line([10.0, 20.0]), End::TimeLimit);
+        assert!((r - 0.99 * -0.4).abs() < 1e-12, "{r}");
+        let r = flown(&c, &line([10.0, 20.0, 30.0, 40.0]), End::Stop);
+        assert!((r - 0.99f64.powi(3) * 10.0).abs() < 1e-12, "{r}");
+    }
+
+    #[test]
+    fn the_forward_reference_never_goes_back() {
+        let path = [[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [20.0, 0.0, 0.0]];
+        assert_eq!(forward_waypoint(&path, &[1.0, 0.0, 0.0], 0), 1);
+        assert_eq!(
+            forward_waypoint(&path, &[1.0, 0.0, 0.0], 2),
+            2,
+            "flown back"
+        );
+        assert_eq!(forward_waypoint(&path, &[1.0, 0.0, 0.0], 9), 2, "clamped");
+        assert!((distance_left(&path, &[10.0, 5.0, 0.0], 1) - 5.0 - 10.0).abs() < 1e-12);
+        assert!((distance_left(&path, &[10.0, 5.0, 0.0], 2) - 125f64.sqrt()).abs() < 1e-12);
+        assert!((distance_left(&path, &[0.0, 0.0, 0.0], 0) - 20.0).abs() < 1e-12);
+    }
+
+    proptest::proptest! {
+        /// Whatever is flown, the dense terms of a potential arm sum (discounted) to minus their
+        /// potentials at the start: going back or circling cannot earn them.
+        #[test]
+        fn potential_terms_sum_to_minus_the_start_potential(
+            xs in proptest::collection::vec((-20.0f64..60.0, -20.0f64..20.0), 1..40),
+            stop in proptest::bool::ANY,
+            oracle in proptest::bool::ANY,
+        ) {
+            let c = arm(if oracle { RewardArm::Oracle } else { RewardArm::Potential });
+            let zero = RewardConfig { success_bonus: 0.0, miss_penalty: 0.0, ..c };
+            let reached: Vec<[f64; 3]> = xs.iter().map(|&(x, y)| [x, y, 5.0]).collect();
+            let r = flown(&zero, &reached, if stop { End::Stop } else { End::TimeLimit });
+            let start = [0.0, 0.0, 5.0];
+            let s0 = score_start(&straight_expert(), &zero, "e", start, &feature(&start), value(&start)).unwrap();
+            let expected = if oracle {
+                -zero.progress_weight * s0.potential
+            } else {
+                -zero.verifier_weight * s0.potential - zero.value_weight * s0.value
+            };
+            proptest::prop_assert!((r - expected).abs() < 1e-9, "{} vs {}", r, expected);
+        }
     }
 }

@@ -10,8 +10,8 @@ use openvln_nn::features::{
     InstructionFeatures, ObsFeatures, PATCH_DIM, PATCHES, STATE_DIM, TEXT_DIM,
 };
 use openvln_schemas::{
-    InstructionInputs, ObsInputs, RewardTermsWire, RolloutStepWire, RolloutSubmission, RolloutTimes,
-    SampleReply,
+    InstructionInputs, ObsInputs, RewardTermsWire, RolloutStepWire, RolloutSubmission,
+    RolloutTimes, SampleReply,
 };
 
 use crate::rollout::{Rollout, RolloutStep, RolloutTiming};
@@ -82,6 +82,8 @@ pub fn terms_to_wire(t: &RewardTerms) -> RewardTermsWire {
         value: t.value,
         success: t.success,
         collision: t.collision,
+        miss: t.miss,
+        progress: t.progress,
     }
 }
 
@@ -91,6 +93,8 @@ pub fn terms_from_wire(t: &RewardTermsWire) -> RewardTerms {
         value: t.value,
         success: t.success,
         collision: t.collision,
+        miss: t.miss,
+        progress: t.progress,
     }
 }
 

@@ -37,6 +37,8 @@ const HINTS: [Hint; 7] = [
     Hint::Descend,
     Hint::Land,
 ];
+/// The first slot of the hint one-hot in the state vector (this slot: no hint).
+const HINT_SLOT: usize = 7;
 /// odometry (3) + altitude + sin/cos heading change + step + hint one-hot (none + 7) + previous waypoint.
 pub const STATE_DIM: usize = 3 + 1 + 2 + 1 + 1 + HINTS.len() + ACTION_DIM;
 /// Where the step count sits in the state vector.
@@ -191,7 +193,7 @@ pub fn state_vector(
     let hint_slot = hint
         .and_then(|h| HINTS.iter().position(|x| *x == h))
         .map_or(0, |k| k + 1);
-    v[7 + hint_slot] = 1.0;
+    v[HINT_SLOT + hint_slot] = 1.0;
     v[STATE_DIM - ACTION_DIM..].copy_from_slice(&context.previous);
     v
 }
@@ -214,6 +216,18 @@ impl ObsFeatures {
     pub fn without_clock(&self) -> ObsFeatures {
         let mut state = self.state;
         state[STEP_SLOT] = 0.0;
+        ObsFeatures {
+            patches: self.patches.clone(),
+            state,
+        }
+    }
+
+    /// The same inputs as if the assistant had given no hint (as at L3): what hint dropout
+    /// trains on.
+    pub fn without_hint(&self) -> ObsFeatures {
+        let mut state = self.state;
+        state[HINT_SLOT..HINT_SLOT + 1 + HINTS.len()].fill(0.0);
+        state[HINT_SLOT] = 1.0;
         ObsFeatures {
             patches: self.patches.clone(),
             state,
@@ -373,6 +387,17 @@ mod tests {
         assert!((s[0] - 1.0).abs() < 1e-6 && s[1].abs() < 1e-6);
         assert_eq!(s[7..15].iter().sum::<f32>(), 1.0);
         assert_eq!(s[9], 1.0, "cruise is the second hint");
+        let none = state_vector(
+            &Pose::level([10.0, 60.0, 5.0], std::f64::consts::FRAC_PI_2),
+            3,
+            None,
+            &ctx,
+        );
+        let o = ObsFeatures {
+            patches: Vec::new(),
+            state: s,
+        };
+        assert_eq!(o.without_hint().state, none, "as if no hint was given");
     }
 
     #[test]

@@ -183,19 +183,24 @@ impl Adam {
         Ok((value, self.step(&loss.backward()?)?))
     }
 
-    /// One update from `grads`. Returns the global gradient norm before clipping.
-    ///
-    /// Nothing changes (parameters, moments, step count) when a gradient is not finite, or when
-    /// the update would make a parameter or a second moment non-finite: the error names it.
-    pub fn step(&mut self, grads: &GradStore) -> Result<f64, NnError> {
-        let c = self.config;
-        let gs: Vec<Option<&Tensor>> = self
-            .vars
+    /// The global norm of the gradient of the scalar `loss` over the optimised variables,
+    /// without a step: a diagnostic (e.g. one loss term's share of a combined loss).
+    pub fn grad_norm_of(&self, loss: &Tensor) -> Result<f64, NnError> {
+        let grads = loss.backward()?;
+        self.grad_norm(&self.grads(&grads))
+    }
+
+    fn grads<'g>(&self, grads: &'g GradStore) -> Vec<Option<&'g Tensor>> {
+        self.vars
             .iter()
             .map(|(_, v)| grads.get(v.as_tensor()))
-            .collect();
+            .collect()
+    }
+
+    /// The global norm of `gs` (one per variable); an error names a non-finite gradient.
+    fn grad_norm(&self, gs: &[Option<&Tensor>]) -> Result<f64, NnError> {
         let mut sq = 0f64;
-        for ((name, _), g) in self.vars.iter().zip(&gs) {
+        for ((name, _), g) in self.vars.iter().zip(gs) {
             let Some(g) = g else { continue };
             // In f64, so only a NaN or infinite element (never an overflowing square) is non-finite.
             let s = g
@@ -208,7 +213,17 @@ impl Adam {
             }
             sq += s;
         }
-        let norm = sq.sqrt();
+        Ok(sq.sqrt())
+    }
+
+    /// One update from `grads`. Returns the global gradient norm before clipping.
+    ///
+    /// Nothing changes (parameters, moments, step count) when a gradient is not finite, or when
+    /// the update would make a parameter or a second moment non-finite: the error names it.
+    pub fn step(&mut self, grads: &GradStore) -> Result<f64, NnError> {
+        let c = self.config;
+        let gs = self.grads(grads);
+        let norm = self.grad_norm(&gs)?;
         let scale = if c.max_grad_norm > 0.0 && norm > c.max_grad_norm {
             c.max_grad_norm / (norm + 1e-6)
         } else {

@@ -60,6 +60,29 @@ pub enum EndReason {
     PolicyError,
 }
 
+/// The rules an episode is flown and scored under.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Protocol {
+    /// Ours: STOP ends the episode; SPL over the decision-step positions.
+    #[default]
+    Openvln,
+    /// TravelUAV's closed-loop rules: a STOP beyond the success radius ends the episode only
+    /// once the UAV has come within it (before or after; success is then impossible), an episode
+    /// ends when the distance to the target has not fallen for 10 decision steps, and SPL's path
+    /// length is the dense flight log's (every physics step).
+    Traveluav,
+}
+
+/// What an episode flown under [`Protocol::Traveluav`] records beyond ours.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct TravelUavRecord {
+    /// The decision step of the first STOP beyond the success radius (none: no such STOP).
+    pub early_stop_step: Option<u32>,
+    /// Length of the dense flight log (every physics step), metres: the path length of SPL.
+    pub dense_path_length_m: f64,
+}
+
 /// TravelUAV's split of episodes by reference path length (Easy under 250 m).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
@@ -133,6 +156,9 @@ pub struct EpisodeResult {
     /// Why the policy failed, when `end_reason` is `policy_error`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// Set when the episode was flown under TravelUAV's rules (`--protocol traveluav`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub traveluav: Option<TravelUavRecord>,
 }
 
 /// What a policy is told when an episode starts. It holds no privileged data: the reference path

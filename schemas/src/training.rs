@@ -92,20 +92,60 @@ pub struct FeaturesReply {
     pub values: Vec<f32>,
 }
 
-/// One step for the verifier to score.
+/// One step for the verifier to score, or (`start`) an episode's first state to carry.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct RewardRequest {
     pub episode_id: String,
-    /// Where the UAV was when it chose the step.
+    /// Where the UAV was when it chose the step (with `start`: where it starts).
     pub position: [f64; 3],
-    /// Network inputs of the state reached.
+    /// Where the step left it.
+    pub reached: [f64; 3],
+    /// From `reached` to the target, metres.
+    pub distance: f64,
+    /// Network inputs of the state reached (with `start`: of the first state).
     pub next: ObsInputs,
     pub instruction: InstructionInputs,
-    /// V of the state the step left.
+    /// What the step carries from the state it left: V, the reward arm's potential and the
+    /// forward-only reference waypoint (as the previous reply's `*_next`).
     pub value_before: f64,
+    pub potential_before: f64,
+    pub reference_before: u32,
+    /// Ended in a terminal state (STOP, collision, out of bounds, stuck).
     pub terminal: bool,
+    /// Ended at a time limit (the simulator's step limit or the rollout's own).
+    pub time_limit: bool,
     pub success: bool,
     pub collided: bool,
+    /// No step: the reply carries the episode's first state (terms and reward 0).
+    #[serde(default)]
+    pub start: bool,
+}
+
+impl RewardRequest {
+    /// The request that carries an episode's first state, `next` at `position`.
+    pub fn start(
+        episode_id: String,
+        position: [f64; 3],
+        next: ObsInputs,
+        instruction: InstructionInputs,
+    ) -> Self {
+        Self {
+            episode_id,
+            position,
+            reached: position,
+            distance: 0.0,
+            next,
+            instruction,
+            value_before: 0.0,
+            potential_before: 0.0,
+            reference_before: 0,
+            terminal: false,
+            time_limit: false,
+            success: false,
+            collided: false,
+            start: true,
+        }
+    }
 }
 
 /// The unweighted reward terms of one step.
@@ -115,6 +155,8 @@ pub struct RewardTermsWire {
     pub value: f64,
     pub success: f64,
     pub collision: f64,
+    pub miss: f64,
+    pub progress: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -122,8 +164,13 @@ pub struct RewardReply {
     pub terms: RewardTermsWire,
     /// The terms weighted as the verifier's config says.
     pub reward: f64,
-    /// V of the state reached.
+    /// The reward treats the state reached as terminal (no bootstrap).
+    pub terminal: bool,
+    /// What the next step carries from the state reached: its V, potential and reference
+    /// waypoint.
     pub value_next: f64,
+    pub potential_next: f64,
+    pub reference_next: u32,
 }
 
 /// One step of a flown rollout.

@@ -374,6 +374,10 @@ validation_episodes = 1
 checkpoint_every = 2
 exploration_log_std = -1.0
 seed = 3
+# The reward arm whose dense terms carry potentials and a reference waypoint from step to step
+# (through the verifier service's requests and replies in a distributed run). Inline, so that
+# tests appending `[rl]` keys still append them to `[rl]`.
+rewards = { arm = "potential" }
 "#;
 
 /// `openvln train sft` and `train value` on `data` with [`TRAIN_CONFIG`]: (config, sft, value).

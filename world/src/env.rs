@@ -10,10 +10,10 @@
 use std::sync::mpsc::{Receiver, channel};
 
 use nalgebra::Vector3;
-use openvln_measures::{MeasureError, measure_episode};
+use openvln_measures::{MeasureError, Spl, measure_episode};
 use openvln_schemas::{
     Action, AssistanceLevel, EndReason, EpisodeResult, EpisodeSpec, Hint, Observation, PlanOutcome,
-    Privileged, StepInfo, UavState, Vec3,
+    Privileged, Protocol, StepInfo, TravelUavRecord, UavState, Vec3,
 };
 use rapier3d::prelude::*;
 
@@ -94,7 +94,17 @@ struct Episode {
     error: Option<String>,
     /// The ground truth of the latest observation.
     privileged: Option<Privileged>,
+    /// Distance to the target at each trajectory point, metres.
+    distances: Vec<f64>,
+    /// Metres flown over every physics step.
+    dense_length_m: f64,
+    /// [`Protocol::Traveluav`]: the step of the first STOP beyond the success radius.
+    early_stop: Option<u32>,
 }
+
+/// [`Protocol::Traveluav`]: an episode ends once the distance to the target has not fallen for
+/// this many decision steps (TravelUAV's `target_distance_increasing_for_10frames`).
+pub const TRAVELUAV_NO_PROGRESS_STEPS: usize = 10;
 
 /// Most physics steps one decision step may take. Two million is over nine hours of flight at the
 /// default 1/60 s step and 1000 s at the finest; the action, planner and airframe ranges keep
@@ -119,6 +129,22 @@ fn physics_steps(flight_s: f64, settle_s: f64, dt: f64) -> Result<(u32, u32), Si
     }
     // Both are at most the budget, which fits a u32.
     Ok((flight as u32, needed as u32))
+}
+
+/// Whether the protocol refuses a STOP chosen at `before` (TravelUAV's: one beyond the success
+/// radius, or any after such a one, while the UAV has never been within the radius). Records the
+/// first STOP beyond the radius.
+fn stop_refused(config: &SimConfig, episode: &mut Episode, before: &UavState) -> bool {
+    if config.episode.protocol != Protocol::Traveluav {
+        return false;
+    }
+    let radius = config.measures.success_radius_m;
+    let d = (before.pose.position_vector() - Vector3::from(episode.spec.target.position)).norm();
+    if d <= radius && episode.early_stop.is_none() {
+        return false;
+    }
+    episode.early_stop.get_or_insert(episode.step + 1);
+    !episode.distances.iter().any(|&d| d <= radius)
 }
 
 /// One simulated UAV in one scene at a time (scenes are generated on demand from their id).
@@ -274,6 +300,7 @@ impl Env {
         let uav = Airframe::spawn(world, &self.config.airframe, &pose);
         while self.events.try_recv().is_ok() {}
         self.uav = Some(uav);
+        let distance = (start - Vector3::from(spec.target.position)).norm();
         self.episode = Some(Episode {
             spec,
             level,
@@ -284,6 +311,9 @@ impl Env {
             collided_with: None,
             error: None,
             privileged: None,
+            distances: vec![distance],
+            dense_length_m: 0.0,
+            early_stop: None,
         });
         let state = uav.state(self.world.as_ref().expect("scene loaded"), false);
         Ok(self.observe(&state))
@@ -343,7 +373,9 @@ impl Env {
             collided_with: None,
         };
         let mut end = None;
-        if action.stop {
+        // TravelUAV flies the waypoint of a STOP it does not accept.
+        let episode = self.episode.as_mut().expect("checked above");
+        if action.stop && !stop_refused(&self.config, episode, &before) {
             end = Some(EndReason::Stop);
         } else {
             let waypoint = action.target_from(&before.pose);
@@ -431,6 +463,23 @@ impl Env {
                 end = Some(EndReason::Stuck);
             }
         }
+        episode.distances.push(info.distance_to_target_m);
+        episode.dense_length_m += info.flown_m;
+        if end.is_none() && e.protocol == Protocol::Traveluav {
+            let d = &episode.distances;
+            if episode.early_stop.is_some()
+                && info.distance_to_target_m <= self.config.measures.success_radius_m
+            {
+                // The refused STOP takes effect once the target is within reach (not a success).
+                end = Some(EndReason::Stop);
+            } else if d.len() > TRAVELUAV_NO_PROGRESS_STEPS
+                && d[d.len() - 1 - TRAVELUAV_NO_PROGRESS_STEPS..]
+                    .windows(2)
+                    .all(|w| w[1] >= w[0])
+            {
+                end = Some(EndReason::Stuck);
+            }
+        }
         if end.is_none() && episode.step >= e.max_steps {
             end = Some(EndReason::StepLimit);
         }
@@ -481,13 +530,26 @@ impl Env {
     pub fn result(&self) -> Result<EpisodeResult, SimError> {
         let ep = self.episode.as_ref().ok_or(SimError::NoEpisode)?;
         let end = ep.end.unwrap_or(EndReason::StepLimit);
-        let metrics = measure_episode(
+        let mut metrics = measure_episode(
             &self.config.measures,
             &ep.trajectory,
-            end == EndReason::Stop,
+            end == EndReason::Stop && ep.early_stop.is_none(),
             ep.spec.target.position,
             &ep.spec.reference_path,
         )?;
+        let traveluav = (self.config.episode.protocol == Protocol::Traveluav).then(|| {
+            metrics.path_length_m = ep.dense_length_m;
+            metrics.spl = Spl::compute(
+                metrics.success,
+                metrics.reference_length_m,
+                ep.dense_length_m,
+                self.config.measures.success_radius_m,
+            );
+            TravelUavRecord {
+                early_stop_step: ep.early_stop,
+                dense_path_length_m: ep.dense_length_m,
+            }
+        });
         Ok(EpisodeResult {
             episode_id: ep.spec.id.clone(),
             scene: ep.spec.scene,
@@ -499,6 +561,7 @@ impl Env {
             trajectory: ep.trajectory.clone(),
             hints: ep.hints.clone(),
             error: ep.error.clone(),
+            traveluav,
         })
     }
 
@@ -716,6 +779,92 @@ pub(crate) mod tests {
             Env::new(SimConfig::default()).unwrap().step(Action::STOP),
             Err(SimError::NoEpisode)
         ));
+    }
+
+    fn traveluav() -> SimConfig {
+        let mut c = SimConfig::default();
+        c.episode.protocol = Protocol::Traveluav;
+        c
+    }
+
+    #[test]
+    fn travel_uav_refuses_a_far_stop_until_the_target_is_within_reach() {
+        // 60 m from the target, never within the 20 m radius: ours ends at the STOP ...
+        let mut e = env(SimConfig::default());
+        e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L1)
+            .unwrap();
+        assert_eq!(
+            e.step(Action::STOP).unwrap().end_reason,
+            Some(EndReason::Stop)
+        );
+        assert_eq!(e.result().unwrap().traveluav, None);
+        // ... TravelUAV's flies on, and ends once within 20 m, without success.
+        let mut e = env(traveluav());
+        e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L1)
+            .unwrap();
+        let out = e.step(Action::STOP).unwrap();
+        assert!(!out.done, "{:?}", out.end_reason);
+        let mut ends = Vec::new();
+        for _ in 0..6 {
+            let out = e.step(Action::fly(0.0, 10.0, 0.0, 0.0)).unwrap();
+            ends.push(out.end_reason);
+            if out.done {
+                break;
+            }
+        }
+        assert_eq!(ends, [None, None, None, None, Some(EndReason::Stop)]);
+        let r = e.result().unwrap();
+        assert!(!r.metrics.success && r.metrics.oracle_success);
+        let t = r.traveluav.unwrap();
+        assert_eq!(t.early_stop_step, Some(1));
+        assert_eq!(r.metrics.path_length_m, t.dense_path_length_m);
+        // The dense log passes through every decision-step position.
+        let polyline = openvln_measures::PathLength::compute(&r.trajectory);
+        assert!(t.dense_path_length_m >= polyline - 1e-9 && polyline > 35.0);
+    }
+
+    #[test]
+    fn travel_uav_stops_a_flight_that_gets_no_closer_for_ten_steps() {
+        let fly_away = |config: SimConfig| {
+            let mut e = env(config);
+            e.reset(spec([100.0, 100.0, 10.0], 0.0), AssistanceLevel::L3)
+                .unwrap();
+            (1..=12)
+                .map(|_| e.step(Action::fly(0.0, -4.0, 0.0, 0.0)).unwrap())
+                .position(|o| o.done)
+                .map(|k| (k + 1, e.result().unwrap().end_reason))
+        };
+        assert_eq!(fly_away(traveluav()), Some((10, EndReason::Stuck)));
+        assert_eq!(fly_away(SimConfig::default()), None);
+    }
+
+    #[test]
+    fn travel_uav_scores_a_near_stop_as_ours_with_the_dense_path() {
+        let mut e = env(traveluav());
+        let mut s = spec([100.0, 130.0, 10.0], 0.0);
+        // 25 m long: SPL's shortest length is 5 m, so the flown length shows.
+        s.reference_path = vec![[100.0, 130.0, 10.0], [100.0, 155.0, 10.0]];
+        e.reset(s, AssistanceLevel::L1).unwrap();
+        e.step(Action::fly(0.0, 10.0, 0.0, 0.0)).unwrap();
+        e.step(Action::fly(0.0, 10.0, 0.0, 0.0)).unwrap();
+        assert_eq!(
+            e.step(Action::STOP).unwrap().end_reason,
+            Some(EndReason::Stop)
+        );
+        let r = e.result().unwrap();
+        let t = r.traveluav.unwrap();
+        assert!(r.metrics.success && t.early_stop_step.is_none());
+        let expected = Spl::compute(
+            true,
+            r.metrics.reference_length_m,
+            t.dense_path_length_m,
+            e.config().measures.success_radius_m,
+        );
+        assert_eq!(r.metrics.spl, expected);
+        assert!(
+            t.dense_path_length_m > 19.0 && expected < 0.3,
+            "{t:?} {expected}"
+        );
     }
 
     #[test]

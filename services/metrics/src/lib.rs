@@ -259,6 +259,7 @@ mod tests {
             trajectory: vec![],
             hints: vec![],
             error: None,
+            traveluav: None,
         }
     }
 

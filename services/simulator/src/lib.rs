@@ -19,7 +19,7 @@ use openvln_bus::{Bus, BusError, Counters, InFlight, Presence, Served, Shutdown}
 use openvln_learning::LearnError;
 use openvln_learning::rollout::{Brain, rollout_episode};
 use openvln_learning::samples::action_scale;
-use openvln_learning::verifier::{Scored, StepInput};
+use openvln_learning::verifier::{Carried, Scored, StepInput};
 use openvln_learning::wire::{
     instruction_from_wire, obs_to_wire, rollout_to_wire, row_from_wire, terms_from_wire,
 };
@@ -31,8 +31,7 @@ use openvln_schemas::{
     ScoredWaypoint, Submission, SubmitReply, Vec3, Waypoint, WireEncoding, keys,
 };
 use openvln_schemas::{
-    FeaturesReply, FeaturesRequest, InstructionInputs, RewardReply, RewardRequest, RolloutJob,
-    SampleReply, SampleRequest, codec,
+    InstructionInputs, RewardReply, RewardRequest, RolloutJob, SampleReply, SampleRequest, codec,
 };
 use openvln_world::city::{CityConfig, generate_scene};
 use openvln_world::config::SimConfig;
@@ -251,21 +250,25 @@ impl Brain for RemoteBrain<'_> {
         }
     }
 
-    fn value(&mut self, obs: &ObsFeatures, _ins: &InstructionFeatures) -> Result<f64, LearnError> {
-        let reply: FeaturesReply = self
+    fn start(
+        &mut self,
+        episode: &str,
+        position: [f64; 3],
+        obs: &ObsFeatures,
+        _ins: &InstructionFeatures,
+    ) -> Result<Carried, LearnError> {
+        let reply: RewardReply = self
             .ask(
-                keys::VALUE_FEATURES,
-                &FeaturesRequest {
-                    observations: vec![obs_to_wire(obs)],
-                    instruction: self.instruction.clone(),
-                },
+                keys::VERIFIER_REWARD,
+                &RewardRequest::start(
+                    episode.to_string(),
+                    position,
+                    obs_to_wire(obs),
+                    self.instruction.clone(),
+                ),
             )
             .map_err(LearnError::Data)?;
-        reply
-            .values
-            .first()
-            .map(|v| *v as f64)
-            .ok_or_else(|| LearnError::Data("the value service answered no value".into()))
+        Ok(carried(&reply))
     }
 
     fn reward(&mut self, step: &StepInput) -> Result<Scored, LearnError> {
@@ -289,20 +292,36 @@ impl Brain for RemoteBrain<'_> {
                 &RewardRequest {
                     episode_id: end.episode.to_string(),
                     position: end.position,
+                    reached: end.reached,
+                    distance: end.distance,
                     next: obs_to_wire(step.next),
                     instruction: self.instruction.clone(),
-                    value_before: end.value_before,
+                    value_before: end.before.value,
+                    potential_before: end.before.potential,
+                    reference_before: end.before.reference as u32,
                     terminal: end.terminal,
+                    time_limit: end.time_limit,
                     success: end.success,
                     collided: end.collided,
+                    start: false,
                 },
             )
             .map_err(LearnError::Data)?;
         Ok(Scored {
             terms: terms_from_wire(&reply.terms),
             reward: reply.reward,
-            value_next: reply.value_next,
+            terminal: reply.terminal,
+            next: carried(&reply),
         })
+    }
+}
+
+/// What the verifier's reply says the next step carries.
+fn carried(reply: &RewardReply) -> Carried {
+    Carried {
+        value: reply.value_next,
+        potential: reply.potential_next,
+        reference: reply.reference_next as usize,
     }
 }
 

@@ -20,12 +20,12 @@ use openvln_bus::{Bus, Counters, Pending, Presence, Served, Shutdown};
 use openvln_learning::LearnError;
 use openvln_learning::samples::Trajectory;
 use openvln_learning::verifier::{
-    ExpertReferences, RewardConfig, StepEnd, expert_references_with, score,
+    Carried, ExpertReferences, RewardConfig, StepEnd, expert_references_with, score, score_start,
 };
 use openvln_learning::wire::{instruction_to_wire, obs_to_wire, terms_to_wire};
 use openvln_schemas::{
     FeaturesReply, FeaturesRequest, InstructionInputs, ObsInputs, RewardReply, RewardRequest,
-    WireEncoding, keys,
+    RewardTermsWire, WireEncoding, keys,
 };
 
 pub const SERVICE: &str = "verifier";
@@ -94,31 +94,62 @@ impl Verifier {
     /// Scores one step, asking `bus`'s value service for the state reached (which checks and
     /// decodes its inputs; the verifier itself only reads how the step ended).
     pub fn reward(&self, bus: &Bus, req: RewardRequest) -> Result<RewardReply, String> {
-        if !req.position.iter().all(|v| v.is_finite()) || !req.value_before.is_finite() {
-            return Err("a reward request with a non-finite position or value".into());
+        let finite = req
+            .position
+            .iter()
+            .chain(&req.reached)
+            .chain([&req.distance, &req.value_before, &req.potential_before])
+            .all(|v| v.is_finite());
+        if !finite {
+            return Err(
+                "a reward request with a non-finite position, distance, value or potential".into(),
+            );
         }
         let (f, v) = value_features(bus, vec![req.next], req.instruction)?;
+        let (f, v) = (&f[0], v[0] as f64);
+        if req.start {
+            let c = score_start(
+                &self.experts,
+                &self.rewards,
+                &req.episode_id,
+                req.position,
+                f,
+                v,
+            )
+            .map_err(|e| e.to_string())?;
+            return Ok(RewardReply {
+                terms: RewardTermsWire::default(),
+                reward: 0.0,
+                terminal: false,
+                value_next: c.value,
+                potential_next: c.potential,
+                reference_next: c.reference as u32,
+            });
+        }
         let step = StepEnd {
             episode: &req.episode_id,
             position: req.position,
-            value_before: req.value_before,
+            reached: req.reached,
+            distance: req.distance,
+            before: Carried {
+                value: req.value_before,
+                potential: req.potential_before,
+                reference: req.reference_before as usize,
+            },
             terminal: req.terminal,
+            time_limit: req.time_limit,
             success: req.success,
             collided: req.collided,
         };
-        let s = score(
-            &self.experts,
-            &self.rewards,
-            self.gamma,
-            &step,
-            &f[0],
-            v[0] as f64,
-        )
-        .map_err(|e| e.to_string())?;
+        let s = score(&self.experts, &self.rewards, self.gamma, &step, f, v)
+            .map_err(|e| e.to_string())?;
         Ok(RewardReply {
             terms: terms_to_wire(&s.terms),
             reward: s.reward,
-            value_next: s.value_next,
+            terminal: s.terminal,
+            value_next: s.next.value,
+            potential_next: s.next.potential,
+            reference_next: s.next.reference as u32,
         })
     }
 }
@@ -145,6 +176,7 @@ impl VerifierService {
         )?);
         presence.set_detail("episodes", verifier.experts.episodes.len().to_string());
         presence.set_detail("r_level", verifier.rewards.r_level.to_string());
+        presence.set_detail("arm", format!("{:?}", verifier.rewards.arm).to_lowercase());
         let counters = presence.counters.clone();
         let (tx, rx) = channel::<Job>();
         // The handler only queues: answering asks the value service, which must not happen on

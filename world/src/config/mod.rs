@@ -28,6 +28,7 @@ mod tests;
 use std::path::Path;
 
 use openvln_measures::{MeasureConfig, MeasureError};
+use openvln_schemas::Protocol;
 use serde::{Deserialize, Serialize};
 
 pub use openvln_settings::{ConfigError, Origin, Source, load_over_defaults, load_toml_with_env};
@@ -80,6 +81,9 @@ pub struct EpisodeConfig {
     /// episodes. The fast tracer (the default backend) breaks such ties by primitive index, so
     /// its observations are independent of history either way (`learning/tests/env_history.rs`).
     pub fresh_world: bool,
+    /// The rules episodes are flown and scored under: `openvln` (default, ours) or `traveluav`
+    /// (TravelUAV's closed loop; see [`Protocol`]). `openvln eval --protocol` sets it.
+    pub protocol: Protocol,
 }
 
 impl Default for EpisodeConfig {
@@ -97,6 +101,7 @@ impl Default for EpisodeConfig {
             settle_tolerance_m: 0.3,
             ground_start_m: 1.5,
             fresh_world: false,
+            protocol: Protocol::Openvln,
         }
     }
 }
