@@ -20,6 +20,7 @@
 
 use std::collections::HashMap;
 
+use openvln_measures::{PathLength, distance};
 use openvln_nn::features::{InstructionFeatures, ObsFeatures};
 use openvln_nn::policy::PolicyModel;
 use serde::{Deserialize, Serialize};
@@ -174,15 +175,7 @@ pub fn distance_left(path: &[[f64; 3]], position: &[f64; 3], k: usize) -> f64 {
     let Some(first) = path.get(k) else {
         return 0.0;
     };
-    distance(position, first)
-        + path[k..]
-            .windows(2)
-            .map(|w| distance(&w[0], &w[1]))
-            .sum::<f64>()
-}
-
-fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
-    (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt()
+    distance(*position, *first) + PathLength::compute(&path[k..])
 }
 
 /// What one step's reward is computed from.
