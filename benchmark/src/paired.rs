@@ -214,34 +214,24 @@ pub fn markdown(a: &str, b: &str, rows: &[PairedRow]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use openvln_schemas::{EndReason, EpisodeMetrics};
+    use openvln_schemas::EpisodeMetrics;
 
     fn result(id: usize, level: AssistanceLevel, success: bool, easy: bool) -> EpisodeResult {
-        EpisodeResult {
-            episode_id: format!("e{id}"),
-            scene: 0,
-            split: Some(Split::TestSeen),
-            level,
-            steps: 1,
-            end_reason: EndReason::Stop,
-            metrics: EpisodeMetrics {
-                success,
-                oracle_success: success,
-                navigation_error_m: if success { 10.0 } else { 50.0 },
-                spl: if success { 0.5 } else { 0.0 },
-                path_length_m: 100.0,
-                reference_length_m: if easy { 100.0 } else { 300.0 },
-                difficulty: if easy {
-                    Difficulty::Easy
-                } else {
-                    Difficulty::Hard
-                },
+        let mut r = crate::results::tests::result(&format!("e{id}"));
+        r.level = level;
+        r.metrics = EpisodeMetrics {
+            success,
+            oracle_success: success,
+            navigation_error_m: if success { 10.0 } else { 50.0 },
+            spl: if success { 0.5 } else { 0.0 },
+            difficulty: if easy {
+                Difficulty::Easy
+            } else {
+                Difficulty::Hard
             },
-            trajectory: vec![[0.0; 3], [100.0, 0.0, 0.0]],
-            hints: Vec::new(),
-            error: None,
-            traveluav: None,
-        }
+            ..r.metrics
+        };
+        r
     }
 
     #[test]

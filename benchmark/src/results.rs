@@ -11,7 +11,9 @@ use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
 use openvln_measures::PathLength;
-use openvln_schemas::{AssistanceLevel, EndReason, EpisodeResult, Split, check_name, jsonl};
+use openvln_schemas::{
+    AssistanceLevel, EndReason, EpisodeResult, Protocol, Split, check_name, jsonl,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ResultFileError {
@@ -196,6 +198,16 @@ pub enum ResultLogError {
         want: (AssistanceLevel, Option<Split>),
     },
     #[error(
+        "{path}: episode {id} was flown under the {} protocol, this evaluation uses {} (--protocol); resume with the same protocol or write to another --out",
+        found.name(), want.name()
+    )]
+    ProtocolMismatch {
+        path: String,
+        id: String,
+        found: Protocol,
+        want: Protocol,
+    },
+    #[error(
         "{path}: holds a result for episode {id:?}, which is not among the episodes being evaluated"
     )]
     Unknown { path: String, id: String },
@@ -210,15 +222,16 @@ pub struct ResultLog {
 }
 
 impl ResultLog {
-    /// Opens the log for an evaluation of `episode_ids` at (`level`, `split`). With
-    /// [`Existing::Resume`], the results already there are checked against this evaluation and
-    /// kept ([`ResultLog::done`]).
+    /// Opens the log for an evaluation of `episode_ids` at (`level`, `split`) under `protocol`.
+    /// With [`Existing::Resume`], the results already there are checked against this evaluation
+    /// and kept ([`ResultLog::done`]).
     pub fn open(
         path: &Path,
         existing: Existing,
         episode_ids: &[&str],
         level: AssistanceLevel,
         split: Option<Split>,
+        protocol: Protocol,
     ) -> Result<Self, ResultLogError> {
         let name = || path.display().to_string();
         if existing == Existing::Overwrite {
@@ -248,6 +261,14 @@ impl ResultLog {
                     id: r.episode_id.clone(),
                     found: (r.level, r.split),
                     want: (level, split),
+                });
+            }
+            if r.protocol() != protocol {
+                return Err(ResultLogError::ProtocolMismatch {
+                    path: name(),
+                    id: r.episode_id.clone(),
+                    found: r.protocol(),
+                    want: protocol,
                 });
             }
             if !ids.contains(r.episode_id.as_str()) {
@@ -426,6 +447,7 @@ pub(crate) mod tests {
                 &ids,
                 AssistanceLevel::L1,
                 Some(Split::TestSeen),
+                Protocol::Openvln,
             )
         };
         let mut log = open(Existing::Refuse).unwrap();
@@ -457,6 +479,7 @@ pub(crate) mod tests {
             &ids,
             AssistanceLevel::L2,
             Some(Split::TestSeen),
+            Protocol::Openvln,
         )
         .err()
         .unwrap();
@@ -467,10 +490,22 @@ pub(crate) mod tests {
             &["e9"],
             AssistanceLevel::L1,
             Some(Split::TestSeen),
+            Protocol::Openvln,
         )
         .err()
         .unwrap();
         assert!(matches!(e, ResultLogError::Unknown { .. }), "{e}");
+        let e = ResultLog::open(
+            &path,
+            Existing::Resume,
+            &ids,
+            AssistanceLevel::L1,
+            Some(Split::TestSeen),
+            Protocol::Traveluav,
+        )
+        .err()
+        .unwrap();
+        assert!(matches!(e, ResultLogError::ProtocolMismatch { .. }), "{e}");
         assert!(open(Existing::Overwrite).unwrap().done().is_empty());
         assert_eq!(std::fs::metadata(&path).unwrap().len(), 0);
     }

@@ -70,7 +70,7 @@ pub struct EvalArgs {
     /// within it, no success then; the episode ends after 10 decision steps without getting
     /// closer; SPL over the dense flight log). Default: the config's `episode.protocol`
     /// (`openvln`).
-    #[arg(long, value_parser = protocol)]
+    #[arg(long, value_parser = str::parse::<Protocol>)]
     pub protocol: Option<Protocol>,
     /// Run the evaluation through the services on this Zenoh network (simulator workers, a
     /// policy service serving --policy, optionally metrics) instead of in-process; the files
@@ -102,14 +102,6 @@ pub struct MetricsArgs {
     /// Also write the summary rows as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
-}
-
-fn protocol(s: &str) -> Result<Protocol, String> {
-    match s {
-        "openvln" => Ok(Protocol::Openvln),
-        "traveluav" => Ok(Protocol::Traveluav),
-        _ => Err(format!("{s:?} is not a protocol (openvln or traveluav)")),
-    }
 }
 
 fn at_least_one(s: &str) -> Result<usize, String> {
@@ -242,25 +234,14 @@ pub fn run_eval_on(args: EvalArgs, via: Option<&openvln_bus::Bus>) -> Result<()>
                 file_stem(*split),
                 level_name(level)
             ));
-            let log = ResultLog::open(&file, existing, &ids, level, Some(*split))?;
-            let traveluav = config.episode.protocol == Protocol::Traveluav;
-            if let Some(r) = log
-                .done()
-                .iter()
-                .find(|r| r.traveluav.is_some() != traveluav)
-            {
-                bail!(
-                    "{}: episode {} was flown under the {} protocol, this evaluation uses {:?} (--protocol); resume with the same protocol or write to another --out",
-                    file.display(),
-                    r.episode_id,
-                    if r.traveluav.is_some() {
-                        "traveluav"
-                    } else {
-                        "openvln"
-                    },
-                    config.episode.protocol
-                );
-            }
+            let log = ResultLog::open(
+                &file,
+                existing,
+                &ids,
+                level,
+                Some(*split),
+                config.episode.protocol,
+            )?;
             jobs.push((*split, specs, level, log));
         }
     }

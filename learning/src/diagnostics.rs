@@ -3,6 +3,7 @@
 //! often it chose STOP at each distance from the target), how many successes the iteration's
 //! steps bought, and how spread out the step rewards are.
 
+use openvln_measures::distance;
 use openvln_schemas::{EndReason, EpisodeResult, Vec3};
 
 /// One rollout as the diagnostics read it.
@@ -83,11 +84,7 @@ pub fn rollout_diagnostics(rollouts: &[RolloutView], radius: f64) -> Vec<(&'stat
     let mut bands = [(0usize, 0usize); BANDS.len()];
     for r in rollouts {
         for (position, (_, stop)) in r.result.trajectory.iter().zip(&r.steps) {
-            let d = (0..3)
-                .map(|i| (position[i] - r.target[i]).powi(2))
-                .sum::<f64>()
-                .sqrt()
-                / radius.max(f64::MIN_POSITIVE);
+            let d = distance(*position, r.target) / radius.max(f64::MIN_POSITIVE);
             if let Some(k) = BANDS.iter().position(|(_, lo, hi)| (*lo..*hi).contains(&d)) {
                 bands[k].0 += 1;
                 bands[k].1 += usize::from(*stop);

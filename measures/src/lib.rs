@@ -106,6 +106,8 @@ pub enum MeasureError {
     /// `what` names the offending input, e.g. `trajectory[3]`, `reference_path[0]` or `target`.
     #[error("{what} has a non-finite coordinate: {value:?}")]
     NonFinite { what: String, value: Vec3 },
+    #[error("the flown path length {0} m is not a finite length >= 0")]
+    InvalidPathLength(f64),
     /// `field` names the offending [`MeasureConfig`] field.
     #[error("invalid measure config: {field} {reason}")]
     InvalidConfig { field: &'static str, reason: String },
@@ -127,7 +129,23 @@ pub fn measure_episode(
     target: Vec3,
     reference_path: &[Vec3],
 ) -> Result<EpisodeMetrics, MeasureError> {
+    measure_episode_flown(cfg, trajectory, None, stopped, target, reference_path)
+}
+
+/// As [`measure_episode`], with the flown path's length (and so SPL) taken from `flown_m` when
+/// given instead of the trajectory's polyline: TravelUAV's SPL takes the dense flight log.
+pub fn measure_episode_flown(
+    cfg: &MeasureConfig,
+    trajectory: &[Vec3],
+    flown_m: Option<f64>,
+    stopped: bool,
+    target: Vec3,
+    reference_path: &[Vec3],
+) -> Result<EpisodeMetrics, MeasureError> {
     cfg.validate()?;
+    if let Some(l) = flown_m.filter(|l| !(l.is_finite() && *l >= 0.0)) {
+        return Err(MeasureError::InvalidPathLength(l));
+    }
     let (Some(&final_pos), Some(&reference_end)) = (trajectory.last(), reference_path.last())
     else {
         return Err(if trajectory.is_empty() {
@@ -146,7 +164,7 @@ pub fn measure_episode(
     }
 
     let radius = cfg.success_radius_m;
-    let path_length_m = PathLength::compute(trajectory);
+    let path_length_m = flown_m.unwrap_or_else(|| PathLength::compute(trajectory));
     let reference_length_m = PathLength::compute(reference_path);
     let success = Success::compute(stopped, final_pos, target, radius);
     Ok(EpisodeMetrics {
@@ -196,6 +214,21 @@ mod tests {
         assert!((m.navigation_error_m - (100.0f64 + 100.0).sqrt()).abs() < 1e-12);
         assert!((m.spl - 0.8).abs() < 1e-12); // L = 80, P = 100
         assert_eq!(m.difficulty, Difficulty::Easy);
+    }
+
+    #[test]
+    fn a_given_flown_length_is_the_path_length_of_spl() {
+        let traj = [[0.0, 0.0, 0.0], [0.0, 0.0, 10.0], [90.0, 0.0, 10.0]];
+        let reference = [[0.0, 0.0, 0.0], [100.0, 0.0, 0.0]];
+        let cfg = MeasureConfig::default();
+        let m = measure_episode_flown(&cfg, &traj, Some(160.0), true, TARGET, &reference).unwrap();
+        assert_eq!(m.path_length_m, 160.0);
+        assert!((m.spl - 0.5).abs() < 1e-12); // L = 80, P = 160
+        let err = measure_episode_flown(&cfg, &traj, Some(f64::NAN), true, TARGET, &reference);
+        assert!(
+            matches!(err, Err(MeasureError::InvalidPathLength(_))),
+            "{err:?}"
+        );
     }
 
     #[test]

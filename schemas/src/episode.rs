@@ -74,6 +74,27 @@ pub enum Protocol {
     Traveluav,
 }
 
+impl Protocol {
+    /// The name `--protocol` and the config take.
+    pub fn name(self) -> &'static str {
+        match self {
+            Protocol::Openvln => "openvln",
+            Protocol::Traveluav => "traveluav",
+        }
+    }
+}
+
+impl std::str::FromStr for Protocol {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        [Protocol::Openvln, Protocol::Traveluav]
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("{s:?} is not a protocol (openvln or traveluav)"))
+    }
+}
+
 /// What an episode flown under [`Protocol::Traveluav`] records beyond ours.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct TravelUavRecord {
@@ -159,6 +180,16 @@ pub struct EpisodeResult {
     /// Set when the episode was flown under TravelUAV's rules (`--protocol traveluav`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub traveluav: Option<TravelUavRecord>,
+}
+
+impl EpisodeResult {
+    /// The rules the episode was flown under.
+    pub fn protocol(&self) -> Protocol {
+        match self.traveluav {
+            Some(_) => Protocol::Traveluav,
+            None => Protocol::Openvln,
+        }
+    }
 }
 
 /// What a policy is told when an episode starts. It holds no privileged data: the reference path

@@ -254,7 +254,10 @@ fn one_worker_flies_episodes_at_once_with_the_in_process_results() {
         expected,
         "three lanes of one worker give the in-process results"
     );
-    std::thread::sleep(Duration::from_millis(500));
+    // The last end announcements may still be on their way.
+    wait_for("every announcement", Duration::from_secs(10), || {
+        announced.lock().unwrap().len() >= 2 * expected.len()
+    });
     let announced = announced.lock().unwrap().clone();
     let uavs: std::collections::BTreeSet<&str> =
         announced.iter().map(|(u, _, _)| u.as_str()).collect();

@@ -10,7 +10,7 @@
 use std::sync::mpsc::{Receiver, channel};
 
 use nalgebra::Vector3;
-use openvln_measures::{MeasureError, Spl, measure_episode};
+use openvln_measures::{MeasureError, measure_episode_flown};
 use openvln_schemas::{
     Action, AssistanceLevel, EndReason, EpisodeResult, EpisodeSpec, Hint, Observation, PlanOutcome,
     Privileged, Protocol, StepInfo, TravelUavRecord, UavState, Vec3,
@@ -131,15 +131,16 @@ fn physics_steps(flight_s: f64, settle_s: f64, dt: f64) -> Result<(u32, u32), Si
     Ok((flight as u32, needed as u32))
 }
 
-/// Whether the protocol refuses a STOP chosen at `before` (TravelUAV's: one beyond the success
-/// radius, or any after such a one, while the UAV has never been within the radius). Records the
+/// Whether the protocol refuses a STOP chosen where the UAV is now (TravelUAV's: one beyond the
+/// success radius, or any after such a one, while the UAV has never been within the radius). Records the
 /// first STOP beyond the radius.
-fn stop_refused(config: &SimConfig, episode: &mut Episode, before: &UavState) -> bool {
+fn stop_refused(config: &SimConfig, episode: &mut Episode) -> bool {
     if config.episode.protocol != Protocol::Traveluav {
         return false;
     }
     let radius = config.measures.success_radius_m;
-    let d = (before.pose.position_vector() - Vector3::from(episode.spec.target.position)).norm();
+    // The distance at `before`, the trajectory's latest point.
+    let d = *episode.distances.last().expect("reset records the start");
     if d <= radius && episode.early_stop.is_none() {
         return false;
     }
@@ -375,7 +376,7 @@ impl Env {
         let mut end = None;
         // TravelUAV flies the waypoint of a STOP it does not accept.
         let episode = self.episode.as_mut().expect("checked above");
-        if action.stop && !stop_refused(&self.config, episode, &before) {
+        if action.stop && !stop_refused(&self.config, episode) {
             end = Some(EndReason::Stop);
         } else {
             let waypoint = action.target_from(&before.pose);
@@ -530,26 +531,19 @@ impl Env {
     pub fn result(&self) -> Result<EpisodeResult, SimError> {
         let ep = self.episode.as_ref().ok_or(SimError::NoEpisode)?;
         let end = ep.end.unwrap_or(EndReason::StepLimit);
-        let mut metrics = measure_episode(
+        let traveluav =
+            (self.config.episode.protocol == Protocol::Traveluav).then_some(TravelUavRecord {
+                early_stop_step: ep.early_stop,
+                dense_path_length_m: ep.dense_length_m,
+            });
+        let metrics = measure_episode_flown(
             &self.config.measures,
             &ep.trajectory,
+            traveluav.map(|t| t.dense_path_length_m),
             end == EndReason::Stop && ep.early_stop.is_none(),
             ep.spec.target.position,
             &ep.spec.reference_path,
         )?;
-        let traveluav = (self.config.episode.protocol == Protocol::Traveluav).then(|| {
-            metrics.path_length_m = ep.dense_length_m;
-            metrics.spl = Spl::compute(
-                metrics.success,
-                metrics.reference_length_m,
-                ep.dense_length_m,
-                self.config.measures.success_radius_m,
-            );
-            TravelUavRecord {
-                early_stop_step: ep.early_stop,
-                dense_path_length_m: ep.dense_length_m,
-            }
-        });
         Ok(EpisodeResult {
             episode_id: ep.spec.id.clone(),
             scene: ep.spec.scene,
@@ -854,7 +848,7 @@ pub(crate) mod tests {
         let r = e.result().unwrap();
         let t = r.traveluav.unwrap();
         assert!(r.metrics.success && t.early_stop_step.is_none());
-        let expected = Spl::compute(
+        let expected = openvln_measures::Spl::compute(
             true,
             r.metrics.reference_length_m,
             t.dense_path_length_m,

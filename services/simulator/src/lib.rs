@@ -3,10 +3,11 @@
 //! library, publishes live poses, and hands in the result. An evaluation episode asks the policy
 //! service for every action (`openvln/policy/act`); a training rollout flies the learning
 //! library's rollout pilot with a [`RemoteBrain`]: the policy's distribution from the policy
-//! service (sampled here with the episode's RNG), V of the start from the value service, and each
-//! step's reward from the verifier. A worker flies `episodes_at_once` episodes at a time, each on
-//! a lane of its own (its lease loop, its world, its UAV on the live keys), so that one lane
-//! simulates while another waits for the services. Everything but the keys lives in the libraries.
+//! service (sampled here with the episode's RNG), and from the verifier what the start carries
+//! (V, the reward arm's potential) and each step's reward. A worker flies `episodes_at_once`
+//! episodes at a time, each on a lane of its own (its lease loop, its world, its UAV on the live
+//! keys), so that one lane simulates while another waits for the services. Everything but the
+//! keys lives in the libraries.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
