@@ -18,12 +18,13 @@ use openvln_learning::samples::{action_scale, collect};
 use openvln_learning::sft::{SFT_COLUMNS, SftConfig, fit};
 use openvln_learning::synthetic::scripted_specs;
 use openvln_learning::value::ValueModel;
-use openvln_learning::verifier::{ExpertReferences, expert_references};
-use openvln_learning::wire::{instruction_to_wire, obs_to_wire};
+use openvln_learning::verifier::{ExpertReferences, Flown, StepEnd, expert_references};
+use openvln_learning::wire::{instruction_to_wire, obs_to_wire, reward_request};
+use openvln_nn::features::ObsFeatures;
 use openvln_nn::policy::PolicyModel;
 use openvln_schemas::{
-    AssistanceLevel, FeaturesReply, FeaturesRequest, RewardReply, RewardRequest, SampleReply,
-    SampleRequest, ServiceStatus, WeightsUpdate, WireEncoding, codec, keys,
+    AssistanceLevel, FeaturesReply, FeaturesRequest, RewardReply, SampleReply, SampleRequest,
+    ServiceStatus, WeightsUpdate, WireEncoding, codec, keys,
 };
 use openvln_trainer::{RemoteCollector, TrainerOptions};
 use openvln_world::bench::BenchRow;
@@ -429,19 +430,33 @@ pub fn run(
         )?;
         Ok(())
     })?;
-    // A step, not a start: the verifier scores it.
-    let reward = RewardRequest {
-        reached: [12.0, 10.0, 5.0],
-        distance: 50.0,
-        start: false,
-        ..RewardRequest::start(
-            first.result.episode_id.clone(),
-            [10.0, 10.0, 5.0],
-            obs.clone(),
-            ins.clone(),
-        )
-    };
-    let reward_ms = time(&|| {
+    // A whole rollout's rewards, as a worker asks for them once it has ended (its states, its
+    // last one twice; the positions are made up: the verifier's time does not depend on them).
+    let states: Vec<&ObsFeatures> = first
+        .steps
+        .iter()
+        .map(|s| &s.obs)
+        .chain(first.steps.last().map(|s| &s.obs))
+        .collect();
+    let ends: Vec<StepEnd> = (0..first.steps.len())
+        .map(|t| StepEnd {
+            position: [10.0 + t as f64, 10.0, 5.0],
+            reached: [11.0 + t as f64, 10.0, 5.0],
+            distance: 50.0,
+            terminal: false,
+            time_limit: t + 1 == first.steps.len(),
+            success: false,
+            collided: false,
+        })
+        .collect();
+    let reward = reward_request(&Flown {
+        episode: &first.result.episode_id,
+        start: [10.0, 10.0, 5.0],
+        observations: &states,
+        instruction: &first.instruction,
+        steps: &ends,
+    });
+    let rollout_ms = time(&|| {
         let _: RewardReply = trainer.query(
             keys::VERIFIER_REWARD,
             &reward,
@@ -460,8 +475,8 @@ pub fn run(
             value_ms,
         ),
         (
-            "verifier: reward terms, incl. its value query (openvln/verifier/reward), median",
-            reward_ms,
+            "verifier: a rollout's rewards, incl. its value query (openvln/verifier/reward), per step, median",
+            rollout_ms / ends.len().max(1) as f64,
         ),
     ] {
         rows.push(BenchRow {

@@ -3,10 +3,11 @@
 //! verifier. (The reference policy's distribution for the KL term is computed at update time, in
 //! batches.)
 //!
-//! What a rollout asks at each step (the policy's distribution, a frozen value, a step's reward)
-//! goes through a [`Brain`]: [`LocalBrain`] answers in-process, the simulator service's brain asks
-//! the policy, value and verifier services. The pilot, its sampling and its bookkeeping are the
-//! same code either way, so both give the same rollouts bit for bit.
+//! What a rollout asks (the policy's distribution at each step; the rewards of all its steps once
+//! it has ended, as nothing it flies depends on them) goes through a [`Brain`]: [`LocalBrain`]
+//! answers in-process, the simulator service's brain asks the policy and verifier services. The
+//! pilot, its sampling and its bookkeeping are the same code either way, so both give the same
+//! rollouts bit for bit.
 
 use std::ops::ControlFlow;
 use std::sync::Arc;
@@ -30,10 +31,9 @@ use rand_chacha::ChaCha8Rng;
 use crate::LearnError;
 use crate::instructions::InstructionBank;
 use crate::learned::policy_row;
-use crate::value::ValueModel;
+use crate::value::{FROZEN_CHUNK, ValueModel};
 use crate::verifier::{
-    Carried, ExpertReferences, RewardConfig, RewardTerms, Scored, StepEnd, StepInput, score,
-    score_start,
+    ExpertReferences, Flown, RewardConfig, RewardTerms, Scored, StepEnd, score_episode,
 };
 
 #[derive(Debug, Clone)]
@@ -110,8 +110,8 @@ pub fn frozen_batch(
     Ok((f.to_vec2()?, v))
 }
 
-/// What a rollout asks at each step. Implementations must answer each question as
-/// [`LocalBrain`] does for the same models (the services do).
+/// What a rollout asks. Implementations must answer each question as [`LocalBrain`] does for
+/// the same models (the services do).
 pub trait Brain {
     /// The policy's distribution at `obs` and its critic's estimate.
     fn policy(
@@ -119,17 +119,11 @@ pub trait Brain {
         obs: &ObsFeatures,
         ins: &InstructionFeatures,
     ) -> Result<(DistRow, f32), LearnError>;
-    /// What the rewards carry from the episode's first observation, taken at `position` (its V
-    /// by the frozen encoder and value head, the reward arm's potential and reference waypoint).
-    fn start(
-        &mut self,
-        episode: &str,
-        position: [f64; 3],
-        obs: &ObsFeatures,
-        ins: &InstructionFeatures,
-    ) -> Result<Carried, LearnError>;
-    /// The reward terms of one step, their weighted sum and V of the state reached.
-    fn reward(&mut self, step: &StepInput) -> Result<Scored, LearnError>;
+    /// The reward terms of every step of a rollout that has ended, their weighted sums and
+    /// whether each is terminal, in order.
+    fn rewards(&mut self, flown: &Flown) -> Result<Vec<Scored>, LearnError>;
+    /// A step took the UAV to `reached` (for those watching).
+    fn moved(&mut self, _reached: [f64; 3]) {}
 }
 
 /// The in-process brain: the models themselves.
@@ -146,33 +140,32 @@ impl Brain for LocalBrain<'_> {
         policy_row(self.models.policy, obs, ins)
     }
 
-    fn start(
-        &mut self,
-        episode: &str,
-        position: [f64; 3],
-        obs: &ObsFeatures,
-        ins: &InstructionFeatures,
-    ) -> Result<Carried, LearnError> {
+    fn rewards(&mut self, flown: &Flown) -> Result<Vec<Scored>, LearnError> {
         let m = self.models;
-        let (f, v) = frozen_batch(m.reference, m.value, &[(obs, ins)])?;
-        score_start(m.experts, &m.rewards, episode, position, &f[0], v[0] as f64)
-    }
-
-    fn reward(&mut self, step: &StepInput) -> Result<Scored, LearnError> {
-        let m = self.models;
-        let (f, v) = frozen_batch(m.reference, m.value, &[(step.next, step.instruction)])?;
-        score(
+        // In the chunks the verifier asks the value service in: a batched product may round
+        // differently from one of another size.
+        let (mut f, mut v) = (Vec::new(), Vec::new());
+        for chunk in flown.observations.chunks(FROZEN_CHUNK) {
+            let items: Vec<_> = chunk.iter().map(|o| (*o, flown.instruction)).collect();
+            let (cf, cv) = frozen_batch(m.reference, m.value, &items)?;
+            f.extend(cf);
+            v.extend(cv);
+        }
+        score_episode(
             m.experts,
             &m.rewards,
             m.gamma,
-            &step.end,
-            &f[0],
-            v[0] as f64,
+            flown.episode,
+            flown.start,
+            flown.steps,
+            &f,
+            &v,
         )
     }
 }
 
-/// Flies one episode with the stochastic policy, for at most `max_steps` decisions.
+/// Flies one episode with the stochastic policy, for at most `max_steps` decisions, then asks
+/// for the rewards of its steps.
 #[allow(clippy::too_many_arguments)]
 pub fn rollout_episode(
     env: &mut Env,
@@ -188,7 +181,6 @@ pub fn rollout_episode(
     let mut pilot = Roller {
         brain,
         scale,
-        episode: &spec.id,
         instruction: &instruction,
         max_steps,
         rng: ChaCha8Rng::seed_from_u64(seed),
@@ -197,43 +189,81 @@ pub fn rollout_episode(
             start: spec.start,
             previous: [0.0; ACTION_DIM],
         },
+        start: spec.start.position,
         now: None,
         pending: None,
         steps: Vec::new(),
-        bootstrap: 0.0,
+        ends: Vec::new(),
         timing: RolloutTiming::default(),
         started,
         clock: started,
     };
     let result = fly(env, spec.clone(), level, &mut pilot)?;
-    let mut timing = pilot.timing;
+    let Roller {
+        brain,
+        mut steps,
+        ends,
+        start,
+        now: last,
+        mut timing,
+        ..
+    } = pilot;
+    let clock = Instant::now();
+    let mut bootstrap = 0.0;
+    if let Some(last) = &last {
+        let observations: Vec<&ObsFeatures> = steps.iter().map(|s| &s.obs).chain([last]).collect();
+        let scored = brain.rewards(&Flown {
+            episode: &spec.id,
+            start,
+            observations: &observations,
+            instruction: &instruction,
+            steps: &ends,
+        })?;
+        if scored.len() != steps.len() {
+            return Err(LearnError::Data(format!(
+                "{} rewards for the {} steps of {}",
+                scored.len(),
+                steps.len(),
+                spec.id
+            )));
+        }
+        for (step, s) in steps.iter_mut().zip(scored) {
+            (step.terms, step.reward, step.terminal) = (s.terms, s.reward, s.terminal);
+        }
+        if steps.last().is_some_and(|s| !s.terminal) {
+            bootstrap = brain.policy(last, &instruction)?.1;
+        }
+    }
+    timing.inference += clock.elapsed().as_secs_f64();
     timing.total = started.elapsed().as_secs_f64();
     Ok(Rollout {
-        steps: pilot.steps,
-        bootstrap: pilot.bootstrap,
+        steps,
+        bootstrap,
         instruction,
         result,
         timing,
     })
 }
 
-/// The pilot behind [`rollout_episode`]: samples each action from the policy and scores each
-/// step with the verifier's reward terms.
+/// The pilot behind [`rollout_episode`]: samples each action from the policy and records how
+/// each step ended.
 struct Roller<'a> {
     brain: &'a mut dyn Brain,
     scale: ActionScale,
-    episode: &'a str,
     instruction: &'a InstructionFeatures,
     max_steps: usize,
     rng: ChaCha8Rng,
     context: EpisodeContext,
-    /// The current observation's features and what the rewards carry from it.
-    now: Option<(ObsFeatures, Carried)>,
+    /// Where the UAV started.
+    start: [f64; 3],
+    /// The current observation's features (after the last step: of the state it reached).
+    now: Option<ObsFeatures>,
     /// What was chosen at the current observation: the sample, its log-prob and critic estimate,
-    /// and where the UAV was (the verifier picks its reference waypoint from there).
+    /// and where the UAV was (the literal arm picks its reference waypoint from there).
     pending: Option<(ActionSample, f32, f32, [f64; 3])>,
+    /// The steps so far, their rewards still to come, and how each ended.
     steps: Vec<RolloutStep>,
-    bootstrap: f32,
+    ends: Vec<StepEnd>,
     timing: RolloutTiming,
     /// When the rollout began (`reset` follows) and when the latest step began.
     started: Instant,
@@ -256,21 +286,13 @@ impl Pilot for Roller<'_> {
     fn start(&mut self, _env: &Env, obs: &Observation) -> Result<(), LearnError> {
         self.timing.simulation += self.started.elapsed().as_secs_f64();
         self.context.start = obs.state.pose;
-        let features = self.features(obs)?;
-        let clock = Instant::now();
-        let carried = self.brain.start(
-            self.episode,
-            obs.state.pose.position,
-            &features,
-            self.instruction,
-        )?;
-        self.timing.inference += clock.elapsed().as_secs_f64();
-        self.now = Some((features, carried));
+        self.start = obs.state.pose.position;
+        self.now = Some(self.features(obs)?);
         Ok(())
     }
 
     fn act(&mut self, env: &Env, obs: &Observation) -> Result<Decision, LearnError> {
-        let (features, _) = self.now.as_ref().expect("start or the last step set it");
+        let features = self.now.as_ref().expect("start or the last step set it");
         let clock = Instant::now();
         let (row, critic) = self.brain.policy(features, self.instruction)?;
         self.timing.inference += clock.elapsed().as_secs_f64();
@@ -290,46 +312,37 @@ impl Pilot for Roller<'_> {
 
     fn stepped(&mut self, env: &Env, out: &EnvOutcome) -> Result<ControlFlow<()>, LearnError> {
         self.timing.simulation += self.clock.elapsed().as_secs_f64();
-        let (features, before) = self.now.take().expect("start or the last step set it");
+        let features = self.now.take().expect("start or the last step set it");
         let (sample, log_prob, critic, position) = self.pending.take().expect("act set it");
-        let next = self.features(&out.observation)?;
+        self.now = Some(self.features(&out.observation)?);
+        let reached = out.observation.state.pose.position;
+        self.brain.moved(reached);
         let step_limit = out.end_reason == Some(EndReason::StepLimit);
         let cut = !out.done && self.steps.len() + 1 >= self.max_steps;
-        let success = out.done && env.result()?.metrics.success;
-        let clock = Instant::now();
-        let scored = self.brain.reward(&StepInput {
-            end: StepEnd {
-                episode: self.episode,
-                position,
-                reached: out.observation.state.pose.position,
-                distance: out.info.distance_to_target_m,
-                before,
-                terminal: out.done && !step_limit,
-                time_limit: step_limit || cut,
-                success,
-                collided: out.collided,
-            },
-            next: &next,
-            instruction: self.instruction,
-        })?;
-        self.timing.inference += clock.elapsed().as_secs_f64();
+        self.ends.push(StepEnd {
+            position,
+            reached,
+            distance: out.info.distance_to_target_m,
+            terminal: out.done && !step_limit,
+            time_limit: step_limit || cut,
+            success: out.done && env.result()?.metrics.success,
+            collided: out.collided,
+        });
         self.steps.push(RolloutStep {
             obs: features,
             log_prob,
             sample,
             critic,
-            reward: scored.reward,
-            terms: scored.terms,
-            terminal: scored.terminal,
+            // Scored once the rollout has ended.
+            terms: RewardTerms::default(),
+            reward: 0.0,
+            terminal: false,
         });
-        if out.done || cut {
-            if !scored.terminal {
-                self.bootstrap = self.brain.policy(&next, self.instruction)?.1;
-            }
-            return Ok(ControlFlow::Break(()));
-        }
-        self.now = Some((next, scored.next));
-        Ok(ControlFlow::Continue(()))
+        Ok(if out.done || cut {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        })
     }
 }
 

@@ -172,6 +172,11 @@ impl ValueModel {
     }
 }
 
+/// Observations per forward pass of the frozen encoder wherever a sequence of them is encoded
+/// (expert trajectories, a rollout's states): a batched product may round differently from one
+/// of another size, so every caller, in-process or through the value service, uses the same.
+pub const FROZEN_CHUNK: usize = 64;
+
 /// Frozen-encoder features of every step of a trajectory, `[T, D]` (no gradient), computed from
 /// the clock-free inputs (`ObsFeatures::without_clock`).
 pub fn trajectory_features(
@@ -180,7 +185,7 @@ pub fn trajectory_features(
     device: &Device,
 ) -> Result<Tensor, LearnError> {
     let mut parts = Vec::new();
-    for chunk in t.steps.chunks(64) {
+    for chunk in t.steps.chunks(FROZEN_CHUNK) {
         let inputs: Vec<_> = chunk.iter().map(|s| s.obs.without_clock()).collect();
         let items: Vec<_> = inputs.iter().map(|o| (o, t.instruction.as_ref())).collect();
         parts.push(

@@ -286,8 +286,7 @@ pub fn expert_references_with(
 
 /// How a step ended, as the verifier scores it.
 #[derive(Debug, Clone, Copy)]
-pub struct StepEnd<'a> {
-    pub episode: &'a str,
+pub struct StepEnd {
     /// Where the UAV was when it chose the step (the literal arm picks its reference waypoint
     /// from there).
     pub position: [f64; 3],
@@ -295,9 +294,6 @@ pub struct StepEnd<'a> {
     pub reached: [f64; 3],
     /// From `reached` to the target, metres.
     pub distance: f64,
-    /// What the step carries from the state it left: V, the arm's potential and the reference
-    /// waypoint.
-    pub before: Carried,
     /// The episode ended in a terminal state: STOP, collision, out of bounds, stuck (nothing
     /// follows: V after is 0).
     pub terminal: bool,
@@ -319,29 +315,79 @@ pub struct Carried {
     pub reference: usize,
 }
 
-/// One step as a rollout asks for its reward: how it ended and the state it reached (whose
-/// frozen features and value the verifier needs).
+/// A flown rollout as its rewards are asked for, once it has ended (nothing it flies depends on
+/// them): how each step ended and the network inputs of every state.
 #[derive(Debug, Clone, Copy)]
-pub struct StepInput<'a> {
-    pub end: StepEnd<'a>,
-    /// Network inputs of the state reached.
-    pub next: &'a ObsFeatures,
+pub struct Flown<'a> {
+    pub episode: &'a str,
+    /// Where the UAV started.
+    pub start: [f64; 3],
+    /// The first state, then the state each step reached: `steps.len() + 1`.
+    pub observations: &'a [&'a ObsFeatures],
     pub instruction: &'a InstructionFeatures,
+    pub steps: &'a [StepEnd],
 }
 
-/// A scored step: the unweighted terms, their weighted sum, whether the reward treats the state
-/// reached as terminal (no bootstrap), and what the next step carries from it.
+/// A scored step: the unweighted terms, their weighted sum, and whether the reward treats the
+/// state reached as terminal (no bootstrap).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Scored {
     pub terms: RewardTerms,
     pub reward: f64,
     pub terminal: bool,
-    pub next: Carried,
+}
+
+/// Every step of a rollout of `episode` from `start`, scored in order, given the frozen features
+/// and values of its states (`features[0]` of the first, `features[t + 1]` of the state step `t`
+/// reached): each step carries V, the potential and the reference waypoint from the one before.
+#[allow(clippy::too_many_arguments)]
+pub fn score_episode(
+    experts: &ExpertReferences,
+    rewards: &RewardConfig,
+    gamma: f64,
+    episode: &str,
+    start: [f64; 3],
+    steps: &[StepEnd],
+    features: &[Vec<f32>],
+    values: &[f32],
+) -> Result<Vec<Scored>, LearnError> {
+    if features.len() != steps.len() + 1 || values.len() != features.len() {
+        return Err(LearnError::Data(format!(
+            "episode {episode}: {} features and {} values for {} steps (one more of each wanted)",
+            features.len(),
+            values.len(),
+            steps.len()
+        )));
+    }
+    let mut before = score_start(
+        experts,
+        rewards,
+        episode,
+        start,
+        &features[0],
+        values[0] as f64,
+    )?;
+    let mut scored = Vec::with_capacity(steps.len());
+    for (t, step) in steps.iter().enumerate() {
+        let (s, next) = score(
+            experts,
+            rewards,
+            gamma,
+            episode,
+            &before,
+            step,
+            &features[t + 1],
+            values[t + 1] as f64,
+        )?;
+        before = next;
+        scored.push(s);
+    }
+    Ok(scored)
 }
 
 /// The episode's first state as the rewards carry it (its V, potential and reference waypoint),
 /// given its frozen features and value; `position` is where the UAV starts.
-pub fn score_start(
+fn score_start(
     experts: &ExpertReferences,
     rewards: &RewardConfig,
     episode: &str,
@@ -391,16 +437,21 @@ fn potential(
     }
 }
 
-/// The verifier's score of `step`, given the frozen features and value of the state reached.
-pub fn score(
+/// The verifier's score of `step` of `episode`, which carries `before` from the state it left,
+/// given the frozen features and value of the state reached, and what the state reached
+/// carries.
+#[allow(clippy::too_many_arguments)]
+fn score(
     experts: &ExpertReferences,
     rewards: &RewardConfig,
     gamma: f64,
+    episode: &str,
+    before: &Carried,
     step: &StepEnd,
     f_next: &[f32],
     value_next: f64,
-) -> Result<Scored, LearnError> {
-    let expert = expert_of(experts, step.episode)?;
+) -> Result<(Scored, Carried), LearnError> {
+    let expert = expert_of(experts, episode)?;
     if !rewards.arm.keeps_the_optimum() {
         let waypoint = reference_waypoint(&expert.positions, &step.position);
         let (fs, fw) = (
@@ -410,29 +461,30 @@ pub fn score(
         let outcome = StepOutcome {
             f_next: &fs,
             f_waypoint: &fw,
-            value_before: step.before.value,
+            value_before: before.value,
             value_after: if step.terminal { 0.0 } else { value_next },
             success: step.success,
             collided: step.collided,
         };
         let terms = step_terms(&outcome, gamma, rewards);
-        return Ok(Scored {
+        let scored = Scored {
             terms,
             reward: terms.total(rewards),
             terminal: step.terminal,
-            next: Carried {
-                value: value_next,
-                ..Carried::default()
-            },
-        });
+        };
+        let next = Carried {
+            value: value_next,
+            ..Carried::default()
+        };
+        return Ok((scored, next));
     }
     let terminal = step.terminal || step.time_limit;
-    let reference = forward_waypoint(&expert.positions, &step.reached, step.before.reference);
+    let reference = forward_waypoint(&expert.positions, &step.reached, before.reference);
     let phi = potential(experts, expert, rewards, &step.reached, reference, f_next);
     // Phi (and V) of a terminal state is 0, so the dense terms of an episode sum to -Phi(s_0)
     // whatever the policy does: they move credit in time but cannot change the optimum.
     let after = |x: f64| if terminal { 0.0 } else { gamma * x };
-    let shaped = after(phi) - step.before.potential;
+    let shaped = after(phi) - before.potential;
     let failed = terminal && !step.success && !step.collided;
     let terms = RewardTerms {
         verifier: if rewards.arm == RewardArm::Potential {
@@ -441,7 +493,7 @@ pub fn score(
             0.0
         },
         value: if rewards.arm == RewardArm::Potential {
-            after(value_next) - step.before.value
+            after(value_next) - before.value
         } else {
             0.0
         },
@@ -454,16 +506,17 @@ pub fn score(
             0.0
         },
     };
-    Ok(Scored {
+    let scored = Scored {
         terms,
         reward: terms.total(rewards),
         terminal,
-        next: Carried {
-            value: value_next,
-            potential: phi,
-            reference,
-        },
-    })
+    };
+    let next = Carried {
+        value: value_next,
+        potential: phi,
+        reference,
+    };
+    Ok((scored, next))
 }
 
 #[cfg(test)]
@@ -566,38 +619,70 @@ mod tests {
     fn flown(config: &RewardConfig, reached: &[[f64; 3]], end: End) -> f64 {
         let (gamma, experts) = (0.99, straight_expert());
         let start = [0.0, 0.0, 5.0];
-        let mut before = score_start(
-            &experts,
-            config,
-            "e",
-            start,
-            &feature(&start),
-            value(&start),
+        let mut position = start;
+        let steps: Vec<StepEnd> = reached
+            .iter()
+            .enumerate()
+            .map(|(t, p)| {
+                let last = t + 1 == reached.len();
+                let distance = ((p[0] - 40.0).powi(2) + p[1].powi(2)).sqrt();
+                let stop = last && matches!(end, End::Stop);
+                let step = StepEnd {
+                    position,
+                    reached: *p,
+                    distance,
+                    terminal: stop,
+                    time_limit: last && matches!(end, End::TimeLimit),
+                    success: stop && distance <= 5.0,
+                    collided: false,
+                };
+                position = *p;
+                step
+            })
+            .collect();
+        let states: Vec<[f64; 3]> = std::iter::once(start)
+            .chain(reached.iter().copied())
+            .collect();
+        let features: Vec<Vec<f32>> = states.iter().map(feature).collect();
+        let values: Vec<f32> = states.iter().map(|p| value(p) as f32).collect();
+        let scored = score_episode(
+            &experts, config, gamma, "e", start, &steps, &features, &values,
         )
         .unwrap();
-        let (mut position, mut ret, mut discount) = (start, 0.0, 1.0);
-        for (t, p) in reached.iter().enumerate() {
-            let last = t + 1 == reached.len();
-            let distance = ((p[0] - 40.0).powi(2) + p[1].powi(2)).sqrt();
-            let stop = last && matches!(end, End::Stop);
-            let step = StepEnd {
-                episode: "e",
-                position,
-                reached: *p,
-                distance,
-                before,
-                terminal: stop,
-                time_limit: last && matches!(end, End::TimeLimit),
-                success: stop && distance <= 5.0,
-                collided: false,
-            };
-            let s = score(&experts, config, gamma, &step, &feature(p), value(p)).unwrap();
-            assert_eq!(s.terminal, stop || (last && config.arm.keeps_the_optimum()));
+        let (mut ret, mut discount) = (0.0, 1.0);
+        for (step, s) in steps.iter().zip(&scored) {
+            let last = step.terminal || step.time_limit;
+            assert_eq!(
+                s.terminal,
+                step.terminal || (last && config.arm.keeps_the_optimum())
+            );
             ret += discount * s.reward;
             discount *= gamma;
-            (position, before) = (*p, s.next);
         }
         ret
+    }
+
+    #[test]
+    fn an_episode_needs_one_state_more_than_steps() {
+        let c = arm(RewardArm::Potential);
+        let e = score_episode(&straight_expert(), &c, 0.99, "e", [0.0; 3], &[], &[], &[]);
+        assert!(
+            e.unwrap_err()
+                .to_string()
+                .contains("0 features and 0 values for 0 steps")
+        );
+        let start = [0.0, 0.0, 5.0];
+        let none = score_episode(
+            &straight_expert(),
+            &c,
+            0.99,
+            "e",
+            start,
+            &[],
+            &[feature(&start)],
+            &[0.0],
+        );
+        assert!(none.unwrap().is_empty());
     }
 
     fn arm(arm: RewardArm) -> RewardConfig {

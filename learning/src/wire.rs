@@ -4,18 +4,19 @@
 
 use std::sync::Arc;
 
-use openvln_nn::action::ACTION_DIM;
+use openvln_nn::action::{ACTION_DIM, ActionScale};
 use openvln_nn::distribution::{ActionSample, DistRow};
 use openvln_nn::features::{
     InstructionFeatures, ObsFeatures, PATCH_DIM, PATCHES, STATE_DIM, TEXT_DIM,
 };
+use openvln_nn::policy::{PolicyConfig, PolicyModel};
 use openvln_schemas::{
-    InstructionInputs, ObsInputs, RewardTermsWire, RolloutStepWire, RolloutSubmission,
-    RolloutTimes, SampleReply,
+    InstructionInputs, ObsInputs, RewardReply, RewardRequest, RewardTermsWire, RolloutStepWire,
+    RolloutSubmission, RolloutTimes, SampleReply, ScoredWire, StepEndWire, WeightsUpdate,
 };
 
 use crate::rollout::{Rollout, RolloutStep, RolloutTiming};
-use crate::verifier::RewardTerms;
+use crate::verifier::{Flown, RewardTerms, Scored, StepEnd};
 
 pub fn obs_to_wire(o: &ObsFeatures) -> ObsInputs {
     ObsInputs {
@@ -96,6 +97,128 @@ pub fn terms_from_wire(t: &RewardTermsWire) -> RewardTerms {
         miss: t.miss,
         progress: t.progress,
     }
+}
+
+/// The policy a trainer's weights update describes (on the device in-process runs use),
+/// refused unless it was trained for the action bounds `scale` (those a rollout flies in) and
+/// its bytes are every weight of its architecture.
+pub fn policy_from_update(w: &WeightsUpdate, scale: &ActionScale) -> Result<PolicyModel, String> {
+    let ours = serde_json::to_value(scale).expect("scales serialise");
+    if w.action_scale.as_ref() != Some(&ours) {
+        return Err(format!(
+            "policy weights {} of run {} are for action bounds {}, not this simulator's {ours}",
+            w.version,
+            w.run,
+            w.action_scale
+                .as_ref()
+                .map_or("(none)".to_string(), |s| s.to_string())
+        ));
+    }
+    let what = format!("policy weights {} of run {}", w.version, w.run);
+    let config: PolicyConfig = serde_json::from_value(w.architecture.clone())
+        .map_err(|e| format!("{what}: architecture {}: {e}", w.architecture))?;
+    let model = PolicyModel::new(config, 0, &openvln_nn::default_device())
+        .map_err(|e| format!("{what}: {e}"))?;
+    openvln_nn::checkpoint::load_weights_bytes(&w.safetensors, &model.varmap, &what)
+        .map_err(|e| e.to_string())?;
+    Ok(model)
+}
+
+/// The verifier's request for the rewards of `flown`.
+pub fn reward_request(flown: &Flown) -> RewardRequest {
+    RewardRequest {
+        episode_id: flown.episode.to_string(),
+        start: flown.start,
+        observations: flown.observations.iter().map(|o| obs_to_wire(o)).collect(),
+        instruction: instruction_to_wire(flown.instruction),
+        steps: flown
+            .steps
+            .iter()
+            .map(|s| StepEndWire {
+                position: s.position,
+                reached: s.reached,
+                distance: s.distance,
+                terminal: s.terminal,
+                time_limit: s.time_limit,
+                success: s.success,
+                collided: s.collided,
+            })
+            .collect(),
+    }
+}
+
+/// How the steps of a reward request ended, refused unless it has one state more than steps and
+/// every position and distance is finite (its inputs are checked where they are decoded).
+pub fn step_ends_from_wire(req: &RewardRequest) -> Result<Vec<StepEnd>, String> {
+    if req.observations.len() != req.steps.len() + 1 {
+        return Err(format!(
+            "a reward request of {} states for {} steps (one more wanted)",
+            req.observations.len(),
+            req.steps.len()
+        ));
+    }
+    if !req.start.iter().all(|v| v.is_finite()) {
+        return Err("a reward request with a non-finite start".into());
+    }
+    req.steps
+        .iter()
+        .enumerate()
+        .map(|(t, s)| {
+            let finite = s
+                .position
+                .iter()
+                .chain(&s.reached)
+                .chain([&s.distance])
+                .all(|v| v.is_finite());
+            if !finite {
+                return Err(format!(
+                    "step {t} of a reward request has a non-finite position or distance"
+                ));
+            }
+            Ok(StepEnd {
+                position: s.position,
+                reached: s.reached,
+                distance: s.distance,
+                terminal: s.terminal,
+                time_limit: s.time_limit,
+                success: s.success,
+                collided: s.collided,
+            })
+        })
+        .collect()
+}
+
+pub fn rewards_to_wire(scored: &[Scored]) -> RewardReply {
+    RewardReply {
+        steps: scored
+            .iter()
+            .map(|s| ScoredWire {
+                terms: terms_to_wire(&s.terms),
+                reward: s.reward,
+                terminal: s.terminal,
+            })
+            .collect(),
+    }
+}
+
+/// The scored steps of a verifier's reply for `steps` steps, refused when it scored another
+/// number of them.
+pub fn rewards_from_wire(reply: &RewardReply, steps: usize) -> Result<Vec<Scored>, String> {
+    if reply.steps.len() != steps {
+        return Err(format!(
+            "the verifier scored {} steps of a rollout of {steps}",
+            reply.steps.len()
+        ));
+    }
+    Ok(reply
+        .steps
+        .iter()
+        .map(|s| Scored {
+            terms: terms_from_wire(&s.terms),
+            reward: s.reward,
+            terminal: s.terminal,
+        })
+        .collect())
 }
 
 pub fn row_to_wire(version: u64, row: &DistRow, critic: f32) -> SampleReply {
@@ -225,5 +348,92 @@ mod tests {
         let mut bad = instruction_to_wire(&t.instruction);
         bad.tokens.pop();
         assert!(instruction_from_wire(&bad).unwrap_err().contains("tokens"));
+    }
+
+    #[test]
+    fn reward_requests_round_trip_and_bad_ones_are_refused() {
+        let t = &synthetic_trajectories(1, 2, 3)[0];
+        let (a, b) = (&t.steps[0].obs, &t.steps[1].obs);
+        let end = StepEnd {
+            position: [1.0, 2.0, 3.0],
+            reached: [2.0, 2.0, 3.0],
+            distance: 40.0,
+            terminal: true,
+            time_limit: false,
+            success: false,
+            collided: true,
+        };
+        let observations = [a, b];
+        let flown = Flown {
+            episode: "e",
+            start: [1.0, 2.0, 3.0],
+            observations: &observations,
+            instruction: &t.instruction,
+            steps: &[end],
+        };
+        let req = reward_request(&flown);
+        let ends = step_ends_from_wire(&req).unwrap();
+        assert_eq!(format!("{ends:?}"), format!("{:?}", [end]));
+        let mut short = req.clone();
+        short.observations.pop();
+        assert!(
+            step_ends_from_wire(&short)
+                .unwrap_err()
+                .contains("1 states for 1 steps")
+        );
+        let mut nan = req.clone();
+        nan.steps[0].distance = f64::NAN;
+        assert!(step_ends_from_wire(&nan).unwrap_err().contains("step 0"));
+        let scored = [Scored {
+            terms: RewardTerms {
+                collision: 1.0,
+                ..RewardTerms::default()
+            },
+            reward: -1.0,
+            terminal: true,
+        }];
+        let reply = rewards_to_wire(&scored);
+        assert_eq!(rewards_from_wire(&reply, 1).unwrap(), scored);
+        assert!(
+            rewards_from_wire(&reply, 2)
+                .unwrap_err()
+                .contains("scored 1 steps of a rollout of 2")
+        );
+    }
+
+    #[test]
+    fn a_policy_comes_back_from_its_update_and_other_bounds_are_refused() {
+        let t = &synthetic_trajectories(1, 2, 3)[0];
+        let device = openvln_nn::default_device();
+        let trained = PolicyModel::new(PolicyConfig::default(), 7, &device).unwrap();
+        let scale = ActionScale::default();
+        let update = WeightsUpdate {
+            run: "r".into(),
+            version: 3,
+            architecture: serde_json::to_value(trained.config).unwrap(),
+            action_scale: Some(serde_json::to_value(scale).unwrap()),
+            safetensors: openvln_nn::checkpoint::weights_bytes(&trained.varmap).unwrap(),
+        };
+        let loaded = policy_from_update(&update, &scale).unwrap();
+        let (obs, ins) = (&t.steps[0].obs, t.instruction.as_ref());
+        let (a, b) = (
+            crate::learned::policy_row(&trained, obs, ins).unwrap(),
+            crate::learned::policy_row(&loaded, obs, ins).unwrap(),
+        );
+        assert_eq!(a, b, "the same bits");
+        let wider = ActionScale {
+            horizontal_m: 20.0,
+            ..scale
+        };
+        let e = policy_from_update(&update, &wider).err().unwrap();
+        assert!(e.contains("action bounds"), "{e}");
+        let mut cut = update.clone();
+        cut.safetensors.truncate(cut.safetensors.len() / 2);
+        let e = policy_from_update(&cut, &scale).err().unwrap();
+        assert!(e.contains("policy weights 3 of run r"), "{e}");
+        let mut other = update;
+        other.architecture = serde_json::json!({ "no_such_field": 1 });
+        let e = policy_from_update(&other, &scale).err().unwrap();
+        assert!(e.contains("architecture"), "{e}");
     }
 }

@@ -12,11 +12,12 @@
 //! | `openvln/policy/act` | `ActRequest` (worker, episode, `EpisodeStart` on the first step, `Observation`) -> `ActReply` (action, log-prob, weights version, or error) | CBOR, camera buffers as byte strings | policy service (queryable; Rust or `examples/python_policy`) | simulator workers |
 //! | `openvln/policy/weights` | `WeightsAnnouncement` (version, checkpoint path on a shared file system) | JSON | by hand, tests | policy services |
 //! | `openvln/policy/weights/update` | `WeightsUpdate` (run, version, architecture, action bounds, safetensors bytes) | CBOR | trainer (before each iteration) | policy services (reload, or refuse another architecture) |
-//! | `openvln/policy/sample` | `SampleRequest` (version, network inputs, instruction features) -> `SampleReply` (`Row`: mean, log-std, stop logit, critic; `Stale`) | CBOR | policy service (checkpoint policies) | simulator workers flying rollouts |
-//! | `openvln/value/features` | `FeaturesRequest` (observations of one instruction) -> `FeaturesReply` (frozen features, V) | CBOR | value service | simulator workers (V of a rollout's start), verifier |
+//! | `openvln/policy/sample` | `SampleRequest` (version, network inputs, instruction features) -> `SampleReply` (`Row`: mean, log-std, stop logit, critic; `Stale`) | CBOR | policy service (checkpoint policies) | simulator workers flying rollouts with `worker.rollout_policy = "service"` |
+//! | `openvln/value/features` | `FeaturesRequest` (observations of one instruction) -> `FeaturesReply` (frozen features, V) | CBOR | value service | verifier |
 //! | `openvln/value/weights/update` | `WeightsUpdate` (the value head) | CBOR | trainer, tests | value services |
-//! | `openvln/verifier/reward` | `RewardRequest` (episode, positions, state reached, what the state left carries, outcome; or an episode's start) -> `RewardReply` (terms, weighted reward, terminal, what the state reached carries) | CBOR | verifier (holds the expert references) | simulator workers flying rollouts |
+//! | `openvln/verifier/reward` | `RewardRequest` (a flown rollout: episode, start, the network inputs of every state, how each step ended) -> `RewardReply` (per step: terms, weighted reward, terminal) | CBOR | verifier (holds the expert references) | simulator workers, once per rollout |
 //! | `openvln/train/{job}/lease`, `openvln/train/{job}/submit` | as the eval lease and submit; the `Assignment` carries a `RolloutJob`, the hand-in is a `RolloutSubmission` (CBOR) | JSON / CBOR | trainer (one `{job}` per run and iteration) | simulator workers ask `openvln/*/*/lease` |
+//! | `openvln/train/{job}/weights` | `WeightsRequest` (version) -> `WeightsUpdate` (the policy weights the job's rollouts fly) | JSON / CBOR | trainer (while the job runs) | simulator workers sampling rollouts themselves (`worker.rollout_policy = "local"`), once per job |
 //! | `openvln/train/{run}/checkpoint/{stage}` | `CheckpointRequest` -> `CheckpointFiles` (a checkpoint directory's weights and sidecar; `{stage}` = `sft` or `value`) | CBOR | `openvln train all --connect`, once its SFT and value stages are done | policy and value services started with `--from-run` |
 //! | `openvln/train/{run}/curves` | `CurvePoint` (one row per iteration) | JSON | trainer | metrics service, recorder |
 //! | `openvln/metrics/curves/{run}` | `[CurvePoint]` (the run's curves so far) | JSON | metrics service | curl via REST, `openvln metrics get`, dashboards |
@@ -86,6 +87,11 @@ pub fn train_lease(job: &str) -> String {
 /// Where a worker hands in a rollout of a training job.
 pub fn train_submit(job: &str) -> String {
     format!("{ROOT}/train/{job}/submit")
+}
+
+/// The policy weights a training job's rollouts fly, for workers that sample them themselves.
+pub fn train_weights(job: &str) -> String {
+    format!("{ROOT}/train/{job}/weights")
 }
 
 /// A training run's curves, one put per iteration.
@@ -201,6 +207,7 @@ mod tests {
             VERIFIER_REWARD.to_string(),
             train_lease("run-1-it3"),
             train_submit("run-1-it3"),
+            train_weights("run-1-it3"),
             train_curves("run-1"),
             metrics_curves("run-1"),
         ] {

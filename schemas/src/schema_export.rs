@@ -45,6 +45,7 @@ pub fn json_schemas() -> Vec<(&'static str, Schema)> {
         ("rollout_submission", schema_for!(RolloutSubmission)),
         ("rollout_times", schema_for!(RolloutTimes)),
         ("weights_update", schema_for!(WeightsUpdate)),
+        ("weights_request", schema_for!(WeightsRequest)),
         ("curve_point", schema_for!(CurvePoint)),
         ("checkpoint_request", schema_for!(CheckpointRequest)),
         ("checkpoint_files", schema_for!(CheckpointFiles)),

@@ -92,60 +92,36 @@ pub struct FeaturesReply {
     pub values: Vec<f32>,
 }
 
-/// One step for the verifier to score, or (`start`) an episode's first state to carry.
+/// A flown rollout for the verifier to score, every step at once (asked once the rollout has
+/// ended: nothing it flies depends on its rewards). The verifier carries the state from step to
+/// step (V, the reward arm's potential, the forward-only reference waypoint) itself.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct RewardRequest {
     pub episode_id: String,
-    /// Where the UAV was when it chose the step (with `start`: where it starts).
+    /// Where the UAV started (its first observation's position).
+    pub start: [f64; 3],
+    /// Network inputs of the first state, then of the state each step reached:
+    /// `steps.len() + 1` of them.
+    pub observations: Vec<ObsInputs>,
+    pub instruction: InstructionInputs,
+    pub steps: Vec<StepEndWire>,
+}
+
+/// How one step of a rollout ended.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct StepEndWire {
+    /// Where the UAV was when it chose the step.
     pub position: [f64; 3],
     /// Where the step left it.
     pub reached: [f64; 3],
     /// From `reached` to the target, metres.
     pub distance: f64,
-    /// Network inputs of the state reached (with `start`: of the first state).
-    pub next: ObsInputs,
-    pub instruction: InstructionInputs,
-    /// What the step carries from the state it left: V, the reward arm's potential and the
-    /// forward-only reference waypoint (as the previous reply's `*_next`).
-    pub value_before: f64,
-    pub potential_before: f64,
-    pub reference_before: u32,
     /// Ended in a terminal state (STOP, collision, out of bounds, stuck).
     pub terminal: bool,
     /// Ended at a time limit (the simulator's step limit or the rollout's own).
     pub time_limit: bool,
     pub success: bool,
     pub collided: bool,
-    /// No step: the reply carries the episode's first state (terms and reward 0).
-    #[serde(default)]
-    pub start: bool,
-}
-
-impl RewardRequest {
-    /// The request that carries an episode's first state, `next` at `position`.
-    pub fn start(
-        episode_id: String,
-        position: [f64; 3],
-        next: ObsInputs,
-        instruction: InstructionInputs,
-    ) -> Self {
-        Self {
-            episode_id,
-            position,
-            reached: position,
-            distance: 0.0,
-            next,
-            instruction,
-            value_before: 0.0,
-            potential_before: 0.0,
-            reference_before: 0,
-            terminal: false,
-            time_limit: false,
-            success: false,
-            collided: false,
-            start: true,
-        }
-    }
 }
 
 /// The unweighted reward terms of one step.
@@ -159,18 +135,20 @@ pub struct RewardTermsWire {
     pub progress: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct RewardReply {
+/// The verifier's score of one step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ScoredWire {
     pub terms: RewardTermsWire,
     /// The terms weighted as the verifier's config says.
     pub reward: f64,
     /// The reward treats the state reached as terminal (no bootstrap).
     pub terminal: bool,
-    /// What the next step carries from the state reached: its V, potential and reference
-    /// waypoint.
-    pub value_next: f64,
-    pub potential_next: f64,
-    pub reference_next: u32,
+}
+
+/// Every step of a [`RewardRequest`] scored, in order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RewardReply {
+    pub steps: Vec<ScoredWire>,
 }
 
 /// One step of a flown rollout.
@@ -231,6 +209,13 @@ pub struct WeightsUpdate {
     #[serde(with = "serde_bytes")]
     #[schemars(with = "Vec<u8>")]
     pub safetensors: Vec<u8>,
+}
+
+/// A worker that samples rollouts itself asks for the policy weights of its training job.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct WeightsRequest {
+    /// The version the job's rollouts fly (its `RolloutJob`'s); another is refused.
+    pub version: u64,
 }
 
 /// A request for one stage's checkpoint of a training run (no fields: the key names it).

@@ -122,6 +122,24 @@ fn in_process_embedded_and_distributed_training_agree() {
     run_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert_same(&t.local, &up, "openvln up train rl");
 
+    // The workers sample from the policy service at every step instead of from the job's weights
+    // fetched once (`worker.rollout_policy`): the same bytes.
+    let up_service = t.dir.join("up-service");
+    let mut args = vec!["up".to_string(), "train".into(), "rl".into()];
+    args.extend(t.rl_args(&up_service));
+    args.extend(["--workers".into(), "2".into(), "--no-dashboard".into()]);
+    succeeded(
+        openvln()
+            .args(&args)
+            .env("OPENVLN_WORKER__ROLLOUT_POLICY", "service"),
+        "openvln up train rl, rollout_policy = service",
+    );
+    assert_same(
+        &t.local,
+        &up_service,
+        "openvln up train rl (policy service)",
+    );
+
     let stack = t.stack("logs", 2);
     let dist = t.dir.join("dist");
     let mut args = vec!["train".to_string(), "rl".into()];

@@ -22,7 +22,7 @@ pub struct Args {
     /// scaled compose service differ.
     #[arg(long)]
     pub id: Option<String>,
-    /// Worker config (TOML: pose_hz, frames_hz, idle_ms, pace_hz, episodes_at_once); OPENVLN_WORKER__* variables override it.
+    /// Worker config (TOML: pose_hz, frames_hz, idle_ms, pace_hz, episodes_at_once, rollout_policy); OPENVLN_WORKER__* variables override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
 }

@@ -2,12 +2,14 @@
 //! (leases, see `openvln_coordinator`), flies each with the one episode loop of the world
 //! library, publishes live poses, and hands in the result. An evaluation episode asks the policy
 //! service for every action (`openvln/policy/act`); a training rollout flies the learning
-//! library's rollout pilot with a [`RemoteBrain`]: the policy's distribution from the policy
-//! service (sampled here with the episode's RNG), and from the verifier what the start carries
-//! (V, the reward arm's potential) and each step's reward. A worker flies `episodes_at_once`
-//! episodes at a time, each on a lane of its own (its lease loop, its world, its UAV on the live
-//! keys), so that one lane simulates while another waits for the services. Everything but the
-//! keys lives in the libraries.
+//! library's rollout pilot with a [`RemoteBrain`]: the policy's distribution at each step from
+//! the job's weights, fetched from the trainer once per job (`rollout_policy = "local"`, the
+//! default: a step needs no round trip) or from the policy service (`"service"`), sampled here
+//! with the episode's RNG; the rewards of all its steps from the verifier in one request once it
+//! has ended. A worker flies `episodes_at_once` episodes at a time, each on a lane of its own
+//! (its lease loop, its world, its UAV on the live keys), so that one lane simulates while
+//! another waits for the services; a lane hands in its last result while it flies the next.
+//! Everything but the keys lives in the libraries.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -16,23 +18,28 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use openvln_benchmark::eval::run_episode;
 use openvln_benchmark::policy::{Policy, PolicyError};
-use openvln_bus::{Bus, BusError, Counters, InFlight, Presence, Served, Shutdown};
+use openvln_bus::{Bus, BusError, Counters, Presence, Served, Shutdown};
 use openvln_learning::LearnError;
+use openvln_learning::learned::policy_row;
 use openvln_learning::rollout::{Brain, rollout_episode};
 use openvln_learning::samples::action_scale;
-use openvln_learning::verifier::{Carried, Scored, StepInput};
+use openvln_learning::verifier::{Flown, Scored};
 use openvln_learning::wire::{
-    instruction_from_wire, obs_to_wire, rollout_to_wire, row_from_wire, terms_from_wire,
+    instruction_from_wire, obs_to_wire, policy_from_update, reward_request, rewards_from_wire,
+    rollout_to_wire, row_from_wire,
 };
+use openvln_nn::action::ActionScale;
 use openvln_nn::distribution::DistRow;
 use openvln_nn::features::{InstructionFeatures, ObsFeatures};
+use openvln_nn::policy::PolicyModel;
 use openvln_schemas::{
     ActReply, Action, Assignment, EpisodeResult, EpisodeStart, LeaseReply, LeaseRequest,
     LiveEpisode, LiveFrames, LivePose, Observation, Pose, SceneGeometry, SceneRequest,
     ScoredWaypoint, Submission, SubmitReply, Vec3, Waypoint, WireEncoding, keys,
 };
 use openvln_schemas::{
-    InstructionInputs, RewardReply, RewardRequest, RolloutJob, SampleReply, SampleRequest, codec,
+    InstructionInputs, RewardReply, RolloutJob, SampleReply, SampleRequest, WeightsRequest,
+    WeightsUpdate,
 };
 use openvln_world::city::{CityConfig, generate_scene};
 use openvln_world::config::SimConfig;
@@ -58,9 +65,22 @@ pub struct WorkerConfig {
     /// flight on the dashboard at a human pace (0 to 1000; 0 = as fast as it can). Default: 0.
     pub pace_hz: f64,
     /// Episodes this worker flies at once, each under its own lease and in its own world (1 to
-    /// 64): while one waits for the policy, value and verifier services, another simulates.
-    /// Default: 2.
+    /// 64): while one waits for the services, another simulates. Default: 2.
     pub episodes_at_once: u32,
+    /// Where a training rollout's policy runs: `local` (the worker fetches each training job's
+    /// weights from the trainer once and samples every step itself: no round trip per step) or
+    /// `service` (asks the policy service at every step, e.g. one on a machine with an
+    /// accelerator). The rollouts are the same bits either way. Default: `local`.
+    pub rollout_policy: RolloutPolicy,
+}
+
+/// Where a training rollout's policy runs (see [`WorkerConfig::rollout_policy`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RolloutPolicy {
+    #[default]
+    Local,
+    Service,
 }
 
 impl WorkerConfig {
@@ -84,6 +104,7 @@ impl Default for WorkerConfig {
             idle_ms: 200,
             pace_hz: 0.0,
             episodes_at_once: 2,
+            rollout_policy: RolloutPolicy::Local,
         }
     }
 }
@@ -179,15 +200,14 @@ impl Policy for RemotePolicy<'_> {
 /// How long a rollout waits for the policy service to hold the weights version it flies.
 const STALE_WAIT: Duration = Duration::from_secs(60);
 
-/// A rollout's questions, asked of the policy, value and verifier services.
+/// A rollout's questions, asked of the verifier service and of the policy service or (`local`)
+/// the job's policy in this process.
 pub struct RemoteBrain<'a> {
     bus: &'a Bus,
     version: u64,
+    local: Option<Arc<PolicyModel>>,
     instruction: InstructionInputs,
     lost: &'a AtomicBool,
-    /// The policy's answer for the state a step reached, asked together with that step's reward
-    /// (the two are independent), so a step waits for one round trip, not two.
-    ahead: Option<(ObsFeatures, InFlight)>,
     /// What dashboards see of the rollout.
     live: LiveView,
     assignment: &'a Assignment,
@@ -209,31 +229,25 @@ impl RemoteBrain<'_> {
     }
 }
 
-impl RemoteBrain<'_> {
-    fn sample_request(&self, obs: &ObsFeatures) -> SampleRequest {
-        SampleRequest {
-            version: self.version,
-            obs: obs_to_wire(obs),
-            instruction: self.instruction.clone(),
-        }
-    }
-}
-
 impl Brain for RemoteBrain<'_> {
     fn policy(
         &mut self,
         obs: &ObsFeatures,
-        _ins: &InstructionFeatures,
+        ins: &InstructionFeatures,
     ) -> Result<(DistRow, f32), LearnError> {
-        let req = self.sample_request(obs);
+        if let Some(model) = &self.local {
+            return policy_row(model, obs, ins);
+        }
+        let req = SampleRequest {
+            version: self.version,
+            obs: obs_to_wire(obs),
+            instruction: self.instruction.clone(),
+        };
         let since = Instant::now();
-        let mut ahead = self.ahead.take().filter(|(o, _)| o == obs).map(|(_, q)| q);
         loop {
-            let reply: SampleReply = match ahead.take() {
-                Some(q) => q.wait(WireEncoding::Cbor).map_err(|e| e.to_string()),
-                None => self.ask(keys::POLICY_SAMPLE, &req),
-            }
-            .map_err(LearnError::Data)?;
+            let reply: SampleReply = self
+                .ask(keys::POLICY_SAMPLE, &req)
+                .map_err(LearnError::Data)?;
             match row_from_wire(&reply).map_err(LearnError::Data)? {
                 Some((_, row, critic)) => return Ok((row, critic)),
                 // The trainer's new weights are on their way to the policy service.
@@ -251,78 +265,15 @@ impl Brain for RemoteBrain<'_> {
         }
     }
 
-    fn start(
-        &mut self,
-        episode: &str,
-        position: [f64; 3],
-        obs: &ObsFeatures,
-        _ins: &InstructionFeatures,
-    ) -> Result<Carried, LearnError> {
+    fn rewards(&mut self, flown: &Flown) -> Result<Vec<Scored>, LearnError> {
         let reply: RewardReply = self
-            .ask(
-                keys::VERIFIER_REWARD,
-                &RewardRequest::start(
-                    episode.to_string(),
-                    position,
-                    obs_to_wire(obs),
-                    self.instruction.clone(),
-                ),
-            )
+            .ask(keys::VERIFIER_REWARD, &reward_request(flown))
             .map_err(LearnError::Data)?;
-        Ok(carried(&reply))
+        rewards_from_wire(&reply, flown.steps.len()).map_err(LearnError::Data)
     }
 
-    fn reward(&mut self, step: &StepInput) -> Result<Scored, LearnError> {
-        // Nothing follows a terminal step; otherwise the next decision (or the bootstrap) asks
-        // the policy about `step.next`.
-        self.ahead = None;
-        let end = &step.end;
-        self.live
-            .rollout_step(self.bus, self.assignment, end.position);
-        if !end.terminal && !self.lost.load(Ordering::SeqCst) {
-            let payload = codec::encode(&self.sample_request(step.next), WireEncoding::Cbor);
-            self.ahead = self
-                .bus
-                .query_start(keys::POLICY_SAMPLE, payload, WireEncoding::Cbor)
-                .ok()
-                .map(|q| (step.next.clone(), q));
-        }
-        let reply: RewardReply = self
-            .ask(
-                keys::VERIFIER_REWARD,
-                &RewardRequest {
-                    episode_id: end.episode.to_string(),
-                    position: end.position,
-                    reached: end.reached,
-                    distance: end.distance,
-                    next: obs_to_wire(step.next),
-                    instruction: self.instruction.clone(),
-                    value_before: end.before.value,
-                    potential_before: end.before.potential,
-                    reference_before: end.before.reference as u32,
-                    terminal: end.terminal,
-                    time_limit: end.time_limit,
-                    success: end.success,
-                    collided: end.collided,
-                    start: false,
-                },
-            )
-            .map_err(LearnError::Data)?;
-        Ok(Scored {
-            terms: terms_from_wire(&reply.terms),
-            reward: reply.reward,
-            terminal: reply.terminal,
-            next: carried(&reply),
-        })
-    }
-}
-
-/// What the verifier's reply says the next step carries.
-fn carried(reply: &RewardReply) -> Carried {
-    Carried {
-        value: reply.value_next,
-        potential: reply.potential_next,
-        reference: reply.reference_next as usize,
+    fn moved(&mut self, reached: [f64; 3]) {
+        self.live.rollout_step(self.bus, self.assignment, reached);
     }
 }
 
@@ -399,7 +350,7 @@ impl LiveView {
         }
     }
 
-    /// A rollout's step, seen from where it was chosen (rollouts carry positions only: the
+    /// Where a rollout's step took the UAV (rollouts carry positions only: the
     /// heading shown is the direction of travel).
     fn rollout_step(&mut self, bus: &Bus, a: &Assignment, position: Vec3) {
         let (step, yaw) = match self.last {
@@ -501,6 +452,8 @@ pub struct Worker {
     _scenes: Served,
     /// One UAV on the live keys per episode flown at once.
     uavs: Vec<LiveUav>,
+    /// The policy of the last training job flown with `rollout_policy = "local"`, by job.
+    policy: Mutex<Option<(String, Arc<PolicyModel>)>>,
 }
 
 /// A lane's UAV on the live keys, and the episode it flies (or flew last), answered on
@@ -608,11 +561,49 @@ impl Worker {
             city,
             _scenes: scenes,
             uavs,
+            policy: Mutex::new(None),
         })
     }
 
     pub fn counters(&self) -> Arc<Counters> {
         self.presence.counters.clone()
+    }
+
+    /// The policy a training job's rollouts fly, fetched from its trainer once per job (the
+    /// lanes share it; a lane asking while another fetches waits for that fetch).
+    fn job_policy(
+        &self,
+        a: &Assignment,
+        job: &RolloutJob,
+        scale: &ActionScale,
+    ) -> Result<Arc<PolicyModel>, String> {
+        let mut cached = self.policy.lock().expect("policy cache lock");
+        if let Some((run, model)) = cached.as_ref()
+            && *run == a.run
+        {
+            return Ok(model.clone());
+        }
+        let update: WeightsUpdate = self
+            .bus
+            .query(
+                &keys::train_weights(&a.run),
+                &WeightsRequest {
+                    version: job.version,
+                },
+                WireEncoding::Json,
+                WireEncoding::Cbor,
+            )
+            .map_err(|e| format!("the weights of job {}: {e}", a.run))?;
+        if update.version != job.version {
+            return Err(format!(
+                "job {} flies weights version {}, its trainer sent {}",
+                a.run, job.version, update.version
+            ));
+        }
+        let model = Arc::new(policy_from_update(&update, scale)?);
+        self.presence.counters.add("weights_fetched", 1);
+        *cached = Some((a.run.clone(), model.clone()));
+        Ok(model)
     }
 
     /// Asks for work and flies it until `shutdown`, `episodes_at_once` episodes at a time; an
@@ -631,6 +622,7 @@ impl Worker {
                                 worker,
                                 uav,
                                 env: None,
+                                handing_in: None,
                             }
                             .run(shutdown)
                         })
@@ -652,6 +644,8 @@ struct Lane<'w> {
     uav: &'w LiveUav,
     /// The world of the last assignment's config (rebuilt when a run brings another config).
     env: Option<(String, Env)>,
+    /// The last episode's hand-in, if it is still on its way.
+    handing_in: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Lane<'_> {
@@ -690,6 +684,7 @@ impl Lane<'_> {
                 }
             }
         }
+        self.finish_handing_in();
         Ok(())
     }
 
@@ -715,14 +710,27 @@ impl Lane<'_> {
             })
         };
         let (bus, id) = (self.worker.bus.clone(), self.worker.id.clone());
-        let uav = self.uav;
+        let (uav, worker) = (self.uav, self.worker);
         let live = LiveView::of(&self.worker.config, uav);
         let pace = Rate::of_hz(self.worker.config.pace_hz);
         let rollout = a.rollout.clone();
         let outcome = (|| -> Result<Option<(Vec<u8>, WireEncoding, u64)>> {
             let env = self.env_for(&a.sim_config)?;
             if let Some(job) = rollout {
-                return fly_rollout(env, &bus, &id, &a, &job, &lost, live);
+                let local = match worker.config.rollout_policy {
+                    RolloutPolicy::Service => None,
+                    RolloutPolicy::Local => {
+                        let scale = action_scale(&env.config().episode);
+                        match worker.job_policy(&a, &job, &scale) {
+                            Ok(model) => Some(model),
+                            Err(why) => {
+                                tracing::warn!("rollout of {} handed back: {why}", a.episode.id);
+                                return Ok(None);
+                            }
+                        }
+                    }
+                };
+                return fly_rollout(env, &bus, &id, &a, &job, local, &lost, live);
             }
             let mut policy = RemotePolicy {
                 bus: &bus,
@@ -756,52 +764,83 @@ impl Lane<'_> {
             )))
         })();
         finished.store(true, Ordering::SeqCst);
+        renewer.thread().unpark();
         let _ = renewer.join();
         let Some((payload, encoding, steps)) = outcome? else {
             self.worker.presence.counters.add("handed_back", 1);
             return Ok(());
         };
-        let submit = a.submit_key();
-        // The coordinator may be briefly unreachable: try a few times, then let the lease expire
-        // (the episode is flown again elsewhere; nothing is counted twice).
-        for attempt in 0..5 {
-            match self.worker.bus.query_encoded::<SubmitReply>(
-                &submit,
-                payload.clone(),
-                encoding,
-                WireEncoding::Json,
-            ) {
-                Ok(reply) => {
-                    let counter = match reply {
-                        SubmitReply::Accepted => "episodes",
-                        SubmitReply::Duplicate => "duplicates",
-                        SubmitReply::Unknown => "unknown",
-                    };
-                    self.worker.presence.counters.add(counter, 1);
-                    if reply == SubmitReply::Accepted {
-                        self.worker.presence.counters.add("steps", steps);
-                    }
-                    return Ok(());
-                }
-                Err(e) => {
-                    tracing::warn!("handing in {} (attempt {}): {e}", a.episode.id, attempt + 1);
-                    std::thread::sleep(Duration::from_millis(100 << attempt));
-                }
-            }
-        }
-        self.worker.presence.counters.add("handed_back", 1);
+        // Handed in while the lane flies its next episode (one hand-in at a time per lane).
+        self.finish_handing_in();
+        let (bus, counters) = (
+            self.worker.bus.clone(),
+            self.worker.presence.counters.clone(),
+        );
+        self.handing_in = Some(std::thread::spawn(move || {
+            hand_in(&bus, &counters, &a, payload, encoding, steps)
+        }));
         Ok(())
+    }
+
+    fn finish_handing_in(&mut self) {
+        if let Some(h) = self.handing_in.take()
+            && h.join().is_err()
+        {
+            tracing::error!("a hand-in thread panicked");
+        }
     }
 }
 
-/// Flies a training rollout; the encoded `RolloutSubmission` (None: handed back, the services
-/// could not be reached or the lease was lost).
+/// Hands in the result of `a`. The coordinator may be briefly unreachable: try a few times, then
+/// let the lease expire (the episode is flown again elsewhere; nothing is counted twice).
+fn hand_in(
+    bus: &Bus,
+    counters: &Counters,
+    a: &Assignment,
+    payload: Vec<u8>,
+    encoding: WireEncoding,
+    steps: u64,
+) {
+    let submit = a.submit_key();
+    for attempt in 0..5 {
+        match bus.query_encoded::<SubmitReply>(
+            &submit,
+            payload.clone(),
+            encoding,
+            WireEncoding::Json,
+        ) {
+            Ok(reply) => {
+                let counter = match reply {
+                    SubmitReply::Accepted => "episodes",
+                    SubmitReply::Duplicate => "duplicates",
+                    SubmitReply::Unknown => "unknown",
+                };
+                counters.add(counter, 1);
+                if reply == SubmitReply::Accepted {
+                    counters.add("steps", steps);
+                }
+                return;
+            }
+            Err(e) => {
+                tracing::warn!("handing in {} (attempt {}): {e}", a.episode.id, attempt + 1);
+                std::thread::sleep(Duration::from_millis(100 << attempt));
+            }
+        }
+    }
+    counters.add("handed_back", 1);
+}
+
+/// Flies a training rollout (sampled from `local` if given, else from the policy service); the
+/// encoded `RolloutSubmission` (None: handed back, the services could not be reached or the
+/// lease was lost).
+#[allow(clippy::too_many_arguments)]
 fn fly_rollout(
     env: &mut Env,
     bus: &Bus,
     worker: &str,
     a: &Assignment,
     job: &RolloutJob,
+    local: Option<Arc<PolicyModel>>,
     lost: &AtomicBool,
     live: LiveView,
 ) -> Result<Option<(Vec<u8>, WireEncoding, u64)>> {
@@ -812,9 +851,9 @@ fn fly_rollout(
     let mut brain = RemoteBrain {
         bus,
         version: job.version,
+        local,
         instruction: job.instruction.clone(),
         lost,
-        ahead: None,
         live,
         assignment: a,
     };
@@ -862,7 +901,11 @@ fn renew_until(
     };
     let mut last = Instant::now();
     while !finished.load(Ordering::SeqCst) {
-        std::thread::sleep(Duration::from_millis(10).min(every));
+        // Unparked when the episode ends, so the lane does not wait out a sleep.
+        std::thread::park_timeout(every.saturating_sub(last.elapsed()));
+        if finished.load(Ordering::SeqCst) {
+            return;
+        }
         if last.elapsed() < every {
             continue;
         }

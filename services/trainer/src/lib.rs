@@ -7,7 +7,9 @@
 //! thread before the first batch of a version, `openvln_learning::ahead`). Then it hands the
 //! iteration's episodes out under leases on `openvln/train/{run}-it{iteration}/...` (the one
 //! coordinator loop, `openvln_coordinator`), each assignment carrying the rollout's seed, step
-//! limit, weights version and instruction features, and accepts each episode's rollout once,
+//! limit, weights version and instruction features (the weights themselves are served on
+//! `openvln/train/{job}/weights` to workers that sample rollouts themselves), and accepts each
+//! episode's rollout once,
 //! from whichever worker delivers it first. Curves go to `openvln/train/{run}/curves` for the
 //! metrics service. The updates, checkpoints and curves files are the library's, so a run
 //! through services is the in-process run. The checkpoints it starts from are handed out to
@@ -31,7 +33,7 @@ use openvln_nn::features::InstructionFeatures;
 use openvln_nn::policy::PolicyModel;
 use openvln_schemas::{
     Assignment, AssistanceLevel, CurvePoint, EpisodeSpec, RolloutJob, RolloutSubmission,
-    ServiceStatus, WeightsUpdate, WireEncoding, keys,
+    ServiceStatus, WeightsRequest, WeightsUpdate, WireEncoding, keys,
 };
 
 pub use checkpoints::serve_checkpoints;
@@ -129,6 +131,8 @@ pub struct RemoteCollector<'a> {
     presence: Presence,
     /// Seconds from publishing weights until every policy service held them, per version.
     broadcast_seconds: std::sync::Mutex<Vec<f64>>,
+    /// The latest versions published, served to the workers of the jobs that fly them.
+    published: std::sync::Mutex<Vec<Arc<WeightsUpdate>>>,
 }
 
 impl<'a> RemoteCollector<'a> {
@@ -142,6 +146,7 @@ impl<'a> RemoteCollector<'a> {
             data,
             presence,
             broadcast_seconds: Default::default(),
+            published: Default::default(),
         })
     }
 
@@ -233,6 +238,13 @@ impl Collector for RemoteCollector<'_> {
         }
         let s = since.elapsed().as_secs_f64();
         self.broadcast_seconds.lock().expect("not poisoned").push(s);
+        {
+            // Asynchronous collection flies at most a few versions behind the newest.
+            let mut published = self.published.lock().expect("not poisoned");
+            published.push(Arc::new(update));
+            let old = published.len().saturating_sub(8);
+            published.drain(..old);
+        }
         self.presence
             .set_detail("weights_version", version.to_string());
         tracing::info!(
@@ -267,6 +279,38 @@ impl Collector for RemoteCollector<'_> {
             idle_timeout: self.options.idle_timeout,
             scenes: batch.episodes.iter().map(|e| e.scene).collect(),
         };
+        let update = self
+            .published
+            .lock()
+            .expect("not poisoned")
+            .iter()
+            .find(|u| u.version == batch.version)
+            .cloned()
+            .ok_or_else(|| {
+                LearnError::Data(format!(
+                    "iteration {}: weights version {} were never published",
+                    batch.iteration, batch.version
+                ))
+            })?;
+        // For workers that sample the rollouts themselves (`worker.rollout_policy = "local"`).
+        let _weights = self
+            .bus
+            .serve(
+                &keys::train_weights(&job),
+                WireEncoding::Json,
+                WireEncoding::Cbor,
+                move |req: WeightsRequest| {
+                    if req.version == update.version {
+                        Ok(update.as_ref().clone())
+                    } else {
+                        Err(format!(
+                            "this job flies weights version {}, not {}",
+                            update.version, req.version
+                        ))
+                    }
+                },
+            )
+            .map_err(|e| LearnError::Data(e.to_string()))?;
         let work = Arc::new(RolloutWork {
             job,
             specs: batch.episodes.to_vec(),

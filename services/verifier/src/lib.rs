@@ -1,12 +1,12 @@
-//! The reward verifier service: answers `openvln/verifier/reward` with the reward terms of one
-//! rollout step, weighted as the training config's `[rl.rewards]` says.
+//! The reward verifier service: answers `openvln/verifier/reward` with the reward terms of every
+//! step of a flown rollout, weighted as the training config's `[rl.rewards]` says.
 //!
 //! It holds the expert references (positions and frozen features of every expert step of the
 //! training episodes): it flies the expert trajectories itself on the world library and asks the
 //! value service for their frozen features, so nothing is shared through memory with the trainer
-//! or the value service. For each step it asks the value service for the features and V of the
-//! state reached and scores them with `openvln_learning::verifier::score`, the function the
-//! in-process run uses.
+//! or the value service. For each rollout it asks the value service for the features and V of its
+//! states (in the chunks the in-process run encodes them in) and scores them with
+//! `openvln_learning::verifier::score_episode`, the function the in-process run uses.
 
 pub mod cli;
 
@@ -19,13 +19,16 @@ use anyhow::Result;
 use openvln_bus::{Bus, Counters, Pending, Presence, Served, Shutdown};
 use openvln_learning::LearnError;
 use openvln_learning::samples::Trajectory;
+use openvln_learning::value::FROZEN_CHUNK;
 use openvln_learning::verifier::{
-    Carried, ExpertReferences, RewardConfig, StepEnd, expert_references_with, score, score_start,
+    ExpertReferences, RewardConfig, expert_references_with, score_episode,
 };
-use openvln_learning::wire::{instruction_to_wire, obs_to_wire, terms_to_wire};
+use openvln_learning::wire::{
+    instruction_to_wire, obs_to_wire, rewards_to_wire, step_ends_from_wire,
+};
 use openvln_schemas::{
     FeaturesReply, FeaturesRequest, InstructionInputs, ObsInputs, RewardReply, RewardRequest,
-    RewardTermsWire, WireEncoding, keys,
+    WireEncoding, keys,
 };
 
 pub const SERVICE: &str = "verifier";
@@ -63,7 +66,7 @@ pub fn value_features(
 }
 
 /// The expert references of `trajectories`, their features from the value service (in the
-/// chunks of 64 steps the in-process encoder uses, so the features are the same bits).
+/// chunks the in-process encoder uses, so the features are the same bits).
 // The learning library's error type, as its `expert_references_with` asks of the closure.
 #[allow(clippy::result_large_err)]
 pub fn expert_references_of(
@@ -72,7 +75,7 @@ pub fn expert_references_of(
 ) -> Result<ExpertReferences, LearnError> {
     expert_references_with(trajectories, |t| {
         let mut rows = Vec::with_capacity(t.steps.len());
-        for chunk in t.steps.chunks(64) {
+        for chunk in t.steps.chunks(FROZEN_CHUNK) {
             let obs = chunk.iter().map(|s| obs_to_wire(&s.obs)).collect();
             let (f, _) = value_features(bus, obs, instruction_to_wire(&t.instruction))
                 .map_err(|e| LearnError::Data(format!("expert {}: {e}", t.spec.id)))?;
@@ -91,66 +94,28 @@ pub struct Verifier {
 }
 
 impl Verifier {
-    /// Scores one step, asking `bus`'s value service for the state reached (which checks and
-    /// decodes its inputs; the verifier itself only reads how the step ended).
-    pub fn reward(&self, bus: &Bus, req: RewardRequest) -> Result<RewardReply, String> {
-        let finite = req
-            .position
-            .iter()
-            .chain(&req.reached)
-            .chain([&req.distance, &req.value_before, &req.potential_before])
-            .all(|v| v.is_finite());
-        if !finite {
-            return Err(
-                "a reward request with a non-finite position, distance, value or potential".into(),
-            );
+    /// Scores every step of a rollout, asking `bus`'s value service for its states (which checks
+    /// and decodes their inputs; the verifier itself only reads how each step ended).
+    pub fn rewards(&self, bus: &Bus, req: RewardRequest) -> Result<RewardReply, String> {
+        let steps = step_ends_from_wire(&req)?;
+        let (mut features, mut values) = (Vec::new(), Vec::new());
+        for chunk in req.observations.chunks(FROZEN_CHUNK) {
+            let (f, v) = value_features(bus, chunk.to_vec(), req.instruction.clone())?;
+            features.extend(f);
+            values.extend(v);
         }
-        let (f, v) = value_features(bus, vec![req.next], req.instruction)?;
-        let (f, v) = (&f[0], v[0] as f64);
-        if req.start {
-            let c = score_start(
-                &self.experts,
-                &self.rewards,
-                &req.episode_id,
-                req.position,
-                f,
-                v,
-            )
-            .map_err(|e| e.to_string())?;
-            return Ok(RewardReply {
-                terms: RewardTermsWire::default(),
-                reward: 0.0,
-                terminal: false,
-                value_next: c.value,
-                potential_next: c.potential,
-                reference_next: c.reference as u32,
-            });
-        }
-        let step = StepEnd {
-            episode: &req.episode_id,
-            position: req.position,
-            reached: req.reached,
-            distance: req.distance,
-            before: Carried {
-                value: req.value_before,
-                potential: req.potential_before,
-                reference: req.reference_before as usize,
-            },
-            terminal: req.terminal,
-            time_limit: req.time_limit,
-            success: req.success,
-            collided: req.collided,
-        };
-        let s = score(&self.experts, &self.rewards, self.gamma, &step, f, v)
-            .map_err(|e| e.to_string())?;
-        Ok(RewardReply {
-            terms: terms_to_wire(&s.terms),
-            reward: s.reward,
-            terminal: s.terminal,
-            value_next: s.next.value,
-            potential_next: s.next.potential,
-            reference_next: s.next.reference as u32,
-        })
+        let scored = score_episode(
+            &self.experts,
+            &self.rewards,
+            self.gamma,
+            &req.episode_id,
+            req.start,
+            &steps,
+            &features,
+            &values,
+        )
+        .map_err(|e| e.to_string())?;
+        Ok(rewards_to_wire(&scored))
     }
 }
 
@@ -251,10 +216,17 @@ fn score_until(
             .expect("verifier queue")
             .recv_timeout(Duration::from_millis(50));
         let Ok((req, pending)) = job else { continue };
-        let answer = verifier.reward(bus, req);
-        counters.add(if answer.is_ok() { "steps" } else { "refused" }, 1);
-        if let Err(e) = &answer {
-            tracing::warn!("reward request refused: {e}");
+        let steps = req.steps.len() as u64;
+        let answer = verifier.rewards(bus, req);
+        match &answer {
+            Ok(_) => {
+                counters.add("rollouts", 1);
+                counters.add("steps", steps);
+            }
+            Err(e) => {
+                counters.add("refused", 1);
+                tracing::warn!("reward request refused: {e}");
+            }
         }
         pending.reply(answer);
     }
