@@ -85,8 +85,9 @@ pub fn check_result(r: &EpisodeResult) -> Result<(), String> {
         ));
     }
     let flown = PathLength::compute(&r.trajectory);
+    let tolerance = 1e-6 * flown.max(1.0);
     match &r.traveluav {
-        None if (flown - m.path_length_m).abs() > 1e-6 * flown.max(1.0) => {
+        None if (flown - m.path_length_m).abs() > tolerance => {
             return Err(format!(
                 "path_length_m is {} but the trajectory is {flown} m long",
                 m.path_length_m
@@ -96,7 +97,7 @@ pub fn check_result(r: &EpisodeResult) -> Result<(), String> {
         // position, so it is never shorter than their polyline.
         Some(t)
             if m.path_length_m != t.dense_path_length_m
-                || t.dense_path_length_m < flown - 1e-6 * flown.max(1.0) =>
+                || t.dense_path_length_m < flown - tolerance =>
         {
             return Err(format!(
                 "path_length_m is {} but TravelUAV's dense flight log is {} m long and the decision-step positions {flown} m",

@@ -418,8 +418,8 @@ pub fn run(
         Ok(())
     })?;
     let features = FeaturesRequest {
-        observations: vec![obs.clone()],
-        instruction: ins.clone(),
+        observations: vec![obs],
+        instruction: ins,
     };
     let value_ms = time(&|| {
         let _: FeaturesReply = trainer.query(
@@ -440,7 +440,6 @@ pub fn run(
         .collect();
     let ends: Vec<StepEnd> = (0..first.steps.len())
         .map(|t| StepEnd {
-            position: [10.0 + t as f64, 10.0, 5.0],
             reached: [11.0 + t as f64, 10.0, 5.0],
             distance: 50.0,
             terminal: false,

@@ -441,9 +441,7 @@ pub fn update(
             let grad_norm =
                 optimise(adam, &loss, if critic_only { "critic" } else { "ppo" }, at)?.grad_norm;
             // Diagnostics: approx KL(old || new) = E[(r - 1) - log r] (Schulman's k3).
-            let approx_kl = ((log_ratio.exp()? - 1.0)? - &log_ratio)?
-                .mean_all()?
-                .to_scalar::<f32>()? as f64;
+            let approx_kl = s(&((log_ratio.exp()? - 1.0)? - &log_ratio)?.mean_all()?)?;
             stats.policy_loss += s(&policy_loss)?;
             stats.kl_ref += s(&kl_ref)?;
             stats.approx_kl += approx_kl;

@@ -258,9 +258,8 @@ struct Roller<'a> {
     start: [f64; 3],
     /// The current observation's features (after the last step: of the state it reached).
     now: Option<ObsFeatures>,
-    /// What was chosen at the current observation: the sample, its log-prob and critic estimate,
-    /// and where the UAV was (the literal arm picks its reference waypoint from there).
-    pending: Option<(ActionSample, f32, f32, [f64; 3])>,
+    /// What was chosen at the current observation: the sample, its log-prob and critic estimate.
+    pending: Option<(ActionSample, f32, f32)>,
     /// The steps so far, their rewards still to come, and how each ended.
     steps: Vec<RolloutStep>,
     ends: Vec<StepEnd>,
@@ -291,7 +290,7 @@ impl Pilot for Roller<'_> {
         Ok(())
     }
 
-    fn act(&mut self, env: &Env, obs: &Observation) -> Result<Decision, LearnError> {
+    fn act(&mut self, env: &Env, _obs: &Observation) -> Result<Decision, LearnError> {
         let features = self.now.as_ref().expect("start or the last step set it");
         let clock = Instant::now();
         let (row, critic) = self.brain.policy(features, self.instruction)?;
@@ -301,8 +300,7 @@ impl Pilot for Roller<'_> {
             self.scale.action(&sample.u, sample.stop),
             &env.config().episode,
         )?;
-        let position = obs.state.pose.position;
-        self.pending = Some((sample, row.log_prob(&sample) as f32, critic, position));
+        self.pending = Some((sample, row.log_prob(&sample) as f32, critic));
         if !action.stop {
             self.context.previous = self.scale.normalise(&action);
         }
@@ -313,14 +311,13 @@ impl Pilot for Roller<'_> {
     fn stepped(&mut self, env: &Env, out: &EnvOutcome) -> Result<ControlFlow<()>, LearnError> {
         self.timing.simulation += self.clock.elapsed().as_secs_f64();
         let features = self.now.take().expect("start or the last step set it");
-        let (sample, log_prob, critic, position) = self.pending.take().expect("act set it");
+        let (sample, log_prob, critic) = self.pending.take().expect("act set it");
         self.now = Some(self.features(&out.observation)?);
         let reached = out.observation.state.pose.position;
         self.brain.moved(reached);
         let step_limit = out.end_reason == Some(EndReason::StepLimit);
         let cut = !out.done && self.steps.len() + 1 >= self.max_steps;
         self.ends.push(StepEnd {
-            position,
             reached,
             distance: out.info.distance_to_target_m,
             terminal: out.done && !step_limit,

@@ -284,25 +284,7 @@ pub fn expert_references_with(
     Ok(ExpertReferences { episodes, mean })
 }
 
-/// How a step ended, as the verifier scores it.
-#[derive(Debug, Clone, Copy)]
-pub struct StepEnd {
-    /// Where the UAV was when it chose the step (the literal arm picks its reference waypoint
-    /// from there).
-    pub position: [f64; 3],
-    /// Where the step left it.
-    pub reached: [f64; 3],
-    /// From `reached` to the target, metres.
-    pub distance: f64,
-    /// The episode ended in a terminal state: STOP, collision, out of bounds, stuck (nothing
-    /// follows: V after is 0).
-    pub terminal: bool,
-    /// The rollout ended at a time limit: the simulator's step limit or the rollout's own. A
-    /// terminal state in every arm but `literal`, which bootstraps it.
-    pub time_limit: bool,
-    pub success: bool,
-    pub collided: bool,
-}
+pub use openvln_schemas::StepEnd;
 
 /// What a rollout carries from one scored state to the next.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -359,164 +341,137 @@ pub fn score_episode(
             steps.len()
         )));
     }
-    let mut before = score_start(
+    let expert = experts
+        .episodes
+        .get(episode)
+        .ok_or_else(|| LearnError::Data(format!("no expert reference for episode {episode}")))?;
+    let scorer = Scorer {
         experts,
         rewards,
-        episode,
-        start,
-        &features[0],
-        values[0] as f64,
-    )?;
+        gamma,
+        expert,
+        length: PathLength::compute(&expert.positions),
+    };
+    let mut before = scorer.start(start, &features[0], values[0] as f64);
+    let mut from = start;
     let mut scored = Vec::with_capacity(steps.len());
     for (t, step) in steps.iter().enumerate() {
-        let (s, next) = score(
-            experts,
-            rewards,
-            gamma,
-            episode,
-            &before,
-            step,
-            &features[t + 1],
-            values[t + 1] as f64,
-        )?;
-        before = next;
+        let (s, next) = scorer.step(&before, from, step, &features[t + 1], values[t + 1] as f64);
+        (before, from) = (next, step.reached);
         scored.push(s);
     }
     Ok(scored)
 }
 
-/// The episode's first state as the rewards carry it (its V, potential and reference waypoint),
-/// given its frozen features and value; `position` is where the UAV starts.
-fn score_start(
-    experts: &ExpertReferences,
-    rewards: &RewardConfig,
-    episode: &str,
-    position: [f64; 3],
-    f: &[f32],
-    value: f64,
-) -> Result<Carried, LearnError> {
-    let expert = expert_of(experts, episode)?;
-    let reference = forward_waypoint(&expert.positions, &position, 0);
-    Ok(Carried {
-        value,
-        potential: potential(experts, expert, rewards, &position, reference, f),
-        reference,
-    })
-}
-
-fn expert_of<'a>(
+/// What one episode's steps are scored against: its expert reference (and that path's length).
+struct Scorer<'a> {
     experts: &'a ExpertReferences,
-    episode: &str,
-) -> Result<&'a ExpertReference, LearnError> {
-    experts
-        .episodes
-        .get(episode)
-        .ok_or_else(|| LearnError::Data(format!("no expert reference for episode {episode}")))
+    rewards: &'a RewardConfig,
+    gamma: f64,
+    expert: &'a ExpertReference,
+    length: f64,
 }
 
-/// Phi of the arm at a state at `position` with reference waypoint `k` and frozen features `f`.
-fn potential(
-    experts: &ExpertReferences,
-    expert: &ExpertReference,
-    rewards: &RewardConfig,
-    position: &[f64; 3],
-    k: usize,
-    f: &[f32],
-) -> f64 {
-    match rewards.arm {
-        RewardArm::Literal | RewardArm::Outcome => 0.0,
-        RewardArm::Potential => verifier_reward(
-            &experts.prepare(f, rewards),
-            &experts.prepare(&expert.features[k], rewards),
-            rewards.r_level,
-        ),
-        RewardArm::Oracle => {
-            let length = distance_left(&expert.positions, &expert.positions[0], 0);
-            -distance_left(&expert.positions, position, k) / length.max(1.0)
+impl Scorer<'_> {
+    /// The episode's first state as the rewards carry it (its V, potential and reference
+    /// waypoint), given its frozen features and value; `position` is where the UAV starts.
+    fn start(&self, position: [f64; 3], f: &[f32], value: f64) -> Carried {
+        let reference = forward_waypoint(&self.expert.positions, &position, 0);
+        Carried {
+            value,
+            potential: self.potential(&position, reference, f),
+            reference,
         }
     }
-}
 
-/// The verifier's score of `step` of `episode`, which carries `before` from the state it left,
-/// given the frozen features and value of the state reached, and what the state reached
-/// carries.
-#[allow(clippy::too_many_arguments)]
-fn score(
-    experts: &ExpertReferences,
-    rewards: &RewardConfig,
-    gamma: f64,
-    episode: &str,
-    before: &Carried,
-    step: &StepEnd,
-    f_next: &[f32],
-    value_next: f64,
-) -> Result<(Scored, Carried), LearnError> {
-    let expert = expert_of(experts, episode)?;
-    if !rewards.arm.keeps_the_optimum() {
-        let waypoint = reference_waypoint(&expert.positions, &step.position);
-        let (fs, fw) = (
-            experts.prepare(f_next, rewards),
-            experts.prepare(&expert.features[waypoint], rewards),
-        );
-        let outcome = StepOutcome {
-            f_next: &fs,
-            f_waypoint: &fw,
-            value_before: before.value,
-            value_after: if step.terminal { 0.0 } else { value_next },
-            success: step.success,
-            collided: step.collided,
+    /// Phi of the arm at a state at `position` with reference waypoint `k` and frozen features
+    /// `f`.
+    fn potential(&self, position: &[f64; 3], k: usize, f: &[f32]) -> f64 {
+        let (experts, expert, rewards) = (self.experts, self.expert, self.rewards);
+        match rewards.arm {
+            RewardArm::Literal | RewardArm::Outcome => 0.0,
+            RewardArm::Potential => verifier_reward(
+                &experts.prepare(f, rewards),
+                &experts.prepare(&expert.features[k], rewards),
+                rewards.r_level,
+            ),
+            RewardArm::Oracle => {
+                -distance_left(&expert.positions, position, k) / self.length.max(1.0)
+            }
+        }
+    }
+
+    /// The score of `step`, chosen at `from` and carrying `before` from the state it left, given
+    /// the frozen features and value of the state reached, and what the state reached carries.
+    fn step(
+        &self,
+        before: &Carried,
+        from: [f64; 3],
+        step: &StepEnd,
+        f_next: &[f32],
+        value_next: f64,
+    ) -> (Scored, Carried) {
+        let (experts, expert, rewards, gamma) =
+            (self.experts, self.expert, self.rewards, self.gamma);
+        if !rewards.arm.keeps_the_optimum() {
+            let waypoint = reference_waypoint(&expert.positions, &from);
+            let (fs, fw) = (
+                experts.prepare(f_next, rewards),
+                experts.prepare(&expert.features[waypoint], rewards),
+            );
+            let outcome = StepOutcome {
+                f_next: &fs,
+                f_waypoint: &fw,
+                value_before: before.value,
+                value_after: if step.terminal { 0.0 } else { value_next },
+                success: step.success,
+                collided: step.collided,
+            };
+            let terms = step_terms(&outcome, gamma, rewards);
+            let scored = Scored {
+                terms,
+                reward: terms.total(rewards),
+                terminal: step.terminal,
+            };
+            let next = Carried {
+                value: value_next,
+                ..Carried::default()
+            };
+            return (scored, next);
+        }
+        let terminal = step.terminal || step.time_limit;
+        let reference = forward_waypoint(&expert.positions, &step.reached, before.reference);
+        let phi = self.potential(&step.reached, reference, f_next);
+        // Phi (and V) of a terminal state is 0, so the dense terms of an episode sum to -Phi(s_0)
+        // whatever the policy does: they move credit in time but cannot change the optimum.
+        let after = |x: f64| if terminal { 0.0 } else { gamma * x };
+        let shaped = after(phi) - before.potential;
+        let failed = terminal && !step.success && !step.collided;
+        let (verifier, value, progress) = match rewards.arm {
+            RewardArm::Potential => (shaped, after(value_next) - before.value, 0.0),
+            RewardArm::Oracle => (0.0, 0.0, shaped),
+            RewardArm::Literal | RewardArm::Outcome => (0.0, 0.0, 0.0),
         };
-        let terms = step_terms(&outcome, gamma, rewards);
+        let terms = RewardTerms {
+            verifier,
+            value,
+            success: if step.success { 1.0 } else { 0.0 },
+            collision: if step.collided { 1.0 } else { 0.0 },
+            miss: if failed { step.distance / 100.0 } else { 0.0 },
+            progress,
+        };
         let scored = Scored {
             terms,
             reward: terms.total(rewards),
-            terminal: step.terminal,
+            terminal,
         };
         let next = Carried {
             value: value_next,
-            ..Carried::default()
+            potential: phi,
+            reference,
         };
-        return Ok((scored, next));
+        (scored, next)
     }
-    let terminal = step.terminal || step.time_limit;
-    let reference = forward_waypoint(&expert.positions, &step.reached, before.reference);
-    let phi = potential(experts, expert, rewards, &step.reached, reference, f_next);
-    // Phi (and V) of a terminal state is 0, so the dense terms of an episode sum to -Phi(s_0)
-    // whatever the policy does: they move credit in time but cannot change the optimum.
-    let after = |x: f64| if terminal { 0.0 } else { gamma * x };
-    let shaped = after(phi) - before.potential;
-    let failed = terminal && !step.success && !step.collided;
-    let terms = RewardTerms {
-        verifier: if rewards.arm == RewardArm::Potential {
-            shaped
-        } else {
-            0.0
-        },
-        value: if rewards.arm == RewardArm::Potential {
-            after(value_next) - before.value
-        } else {
-            0.0
-        },
-        success: if step.success { 1.0 } else { 0.0 },
-        collision: if step.collided { 1.0 } else { 0.0 },
-        miss: if failed { step.distance / 100.0 } else { 0.0 },
-        progress: if rewards.arm == RewardArm::Oracle {
-            shaped
-        } else {
-            0.0
-        },
-    };
-    let scored = Scored {
-        terms,
-        reward: terms.total(rewards),
-        terminal,
-    };
-    let next = Carried {
-        value: value_next,
-        potential: phi,
-        reference,
-    };
-    Ok((scored, next))
 }
 
 #[cfg(test)]
@@ -619,25 +574,21 @@ mod tests {
     fn flown(config: &RewardConfig, reached: &[[f64; 3]], end: End) -> f64 {
         let (gamma, experts) = (0.99, straight_expert());
         let start = [0.0, 0.0, 5.0];
-        let mut position = start;
         let steps: Vec<StepEnd> = reached
             .iter()
             .enumerate()
             .map(|(t, p)| {
                 let last = t + 1 == reached.len();
-                let distance = ((p[0] - 40.0).powi(2) + p[1].powi(2)).sqrt();
+                let distance = distance(*p, [40.0, 0.0, 5.0]);
                 let stop = last && matches!(end, End::Stop);
-                let step = StepEnd {
-                    position,
+                StepEnd {
                     reached: *p,
                     distance,
                     terminal: stop,
                     time_limit: last && matches!(end, End::TimeLimit),
                     success: stop && distance <= 5.0,
                     collided: false,
-                };
-                position = *p;
-                step
+                }
             })
             .collect();
         let states: Vec<[f64; 3]> = std::iter::once(start)
@@ -768,7 +719,16 @@ mod tests {
             let reached: Vec<[f64; 3]> = xs.iter().map(|&(x, y)| [x, y, 5.0]).collect();
             let r = flown(&zero, &reached, if stop { End::Stop } else { End::TimeLimit });
             let start = [0.0, 0.0, 5.0];
-            let s0 = score_start(&straight_expert(), &zero, "e", start, &feature(&start), value(&start)).unwrap();
+            let experts = straight_expert();
+            let expert = &experts.episodes["e"];
+            let scorer = Scorer {
+                experts: &experts,
+                rewards: &zero,
+                gamma: 0.99,
+                expert,
+                length: PathLength::compute(&expert.positions),
+            };
+            let s0 = scorer.start(start, &feature(&start), value(&start));
             let expected = if oracle {
                 -zero.progress_weight * s0.potential
             } else {

@@ -12,11 +12,11 @@ use openvln_nn::features::{
 use openvln_nn::policy::{PolicyConfig, PolicyModel};
 use openvln_schemas::{
     InstructionInputs, ObsInputs, RewardReply, RewardRequest, RewardTermsWire, RolloutStepWire,
-    RolloutSubmission, RolloutTimes, SampleReply, ScoredWire, StepEndWire, WeightsUpdate,
+    RolloutSubmission, RolloutTimes, SampleReply, ScoredWire, WeightsUpdate,
 };
 
 use crate::rollout::{Rollout, RolloutStep, RolloutTiming};
-use crate::verifier::{Flown, RewardTerms, Scored, StepEnd};
+use crate::verifier::{Flown, RewardTerms, Scored};
 
 pub fn obs_to_wire(o: &ObsFeatures) -> ObsInputs {
     ObsInputs {
@@ -131,25 +131,13 @@ pub fn reward_request(flown: &Flown) -> RewardRequest {
         start: flown.start,
         observations: flown.observations.iter().map(|o| obs_to_wire(o)).collect(),
         instruction: instruction_to_wire(flown.instruction),
-        steps: flown
-            .steps
-            .iter()
-            .map(|s| StepEndWire {
-                position: s.position,
-                reached: s.reached,
-                distance: s.distance,
-                terminal: s.terminal,
-                time_limit: s.time_limit,
-                success: s.success,
-                collided: s.collided,
-            })
-            .collect(),
+        steps: flown.steps.to_vec(),
     }
 }
 
-/// How the steps of a reward request ended, refused unless it has one state more than steps and
-/// every position and distance is finite (its inputs are checked where they are decoded).
-pub fn step_ends_from_wire(req: &RewardRequest) -> Result<Vec<StepEnd>, String> {
+/// Refuses a reward request unless it has one state more than steps and every position and
+/// distance is finite (its inputs are checked where they are decoded).
+pub fn check_reward_request(req: &RewardRequest) -> Result<(), String> {
     if req.observations.len() != req.steps.len() + 1 {
         return Err(format!(
             "a reward request of {} states for {} steps (one more wanted)",
@@ -160,32 +148,15 @@ pub fn step_ends_from_wire(req: &RewardRequest) -> Result<Vec<StepEnd>, String> 
     if !req.start.iter().all(|v| v.is_finite()) {
         return Err("a reward request with a non-finite start".into());
     }
-    req.steps
-        .iter()
-        .enumerate()
-        .map(|(t, s)| {
-            let finite = s
-                .position
-                .iter()
-                .chain(&s.reached)
-                .chain([&s.distance])
-                .all(|v| v.is_finite());
-            if !finite {
-                return Err(format!(
-                    "step {t} of a reward request has a non-finite position or distance"
-                ));
-            }
-            Ok(StepEnd {
-                position: s.position,
-                reached: s.reached,
-                distance: s.distance,
-                terminal: s.terminal,
-                time_limit: s.time_limit,
-                success: s.success,
-                collided: s.collided,
-            })
-        })
-        .collect()
+    for (t, s) in req.steps.iter().enumerate() {
+        let finite = s.reached.iter().chain([&s.distance]).all(|v| v.is_finite());
+        if !finite {
+            return Err(format!(
+                "step {t} of a reward request has a non-finite position or distance"
+            ));
+        }
+    }
+    Ok(())
 }
 
 pub fn rewards_to_wire(scored: &[Scored]) -> RewardReply {
@@ -331,6 +302,7 @@ pub fn rollout_from_wire(
 mod tests {
     use super::*;
     use crate::synthetic::synthetic_trajectories;
+    use openvln_schemas::StepEnd;
 
     #[test]
     fn inputs_round_trip_and_wrong_sizes_are_refused() {
@@ -355,7 +327,6 @@ mod tests {
         let t = &synthetic_trajectories(1, 2, 3)[0];
         let (a, b) = (&t.steps[0].obs, &t.steps[1].obs);
         let end = StepEnd {
-            position: [1.0, 2.0, 3.0],
             reached: [2.0, 2.0, 3.0],
             distance: 40.0,
             terminal: true,
@@ -372,18 +343,18 @@ mod tests {
             steps: &[end],
         };
         let req = reward_request(&flown);
-        let ends = step_ends_from_wire(&req).unwrap();
-        assert_eq!(format!("{ends:?}"), format!("{:?}", [end]));
+        check_reward_request(&req).unwrap();
+        assert_eq!(req.steps, [end]);
         let mut short = req.clone();
         short.observations.pop();
         assert!(
-            step_ends_from_wire(&short)
+            check_reward_request(&short)
                 .unwrap_err()
                 .contains("1 states for 1 steps")
         );
         let mut nan = req.clone();
         nan.steps[0].distance = f64::NAN;
-        assert!(step_ends_from_wire(&nan).unwrap_err().contains("step 0"));
+        assert!(check_reward_request(&nan).unwrap_err().contains("step 0"));
         let scored = [Scored {
             terms: RewardTerms {
                 collision: 1.0,

@@ -38,7 +38,7 @@ const HINTS: [Hint; 7] = [
     Hint::Land,
 ];
 /// The first slot of the hint one-hot in the state vector (this slot: no hint).
-const HINT_SLOT: usize = 7;
+const HINT_SLOT: usize = STEP_SLOT + 1;
 /// odometry (3) + altitude + sin/cos heading change + step + hint one-hot (none + 7) + previous waypoint.
 pub const STATE_DIM: usize = 3 + 1 + 2 + 1 + 1 + HINTS.len() + ACTION_DIM;
 /// Where the step count sits in the state vector.

@@ -104,21 +104,22 @@ pub struct RewardRequest {
     /// `steps.len() + 1` of them.
     pub observations: Vec<ObsInputs>,
     pub instruction: InstructionInputs,
-    pub steps: Vec<StepEndWire>,
+    pub steps: Vec<StepEnd>,
 }
 
-/// How one step of a rollout ended.
+/// How one step of a rollout ended, as the verifier scores it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct StepEndWire {
-    /// Where the UAV was when it chose the step.
-    pub position: [f64; 3],
-    /// Where the step left it.
+pub struct StepEnd {
+    /// Where the step left the UAV (the next step is chosen there; the first is chosen at the
+    /// request's `start`).
     pub reached: [f64; 3],
     /// From `reached` to the target, metres.
     pub distance: f64,
-    /// Ended in a terminal state (STOP, collision, out of bounds, stuck).
+    /// Ended in a terminal state (STOP, collision, out of bounds, stuck: nothing follows, V after
+    /// is 0).
     pub terminal: bool,
-    /// Ended at a time limit (the simulator's step limit or the rollout's own).
+    /// Ended at a time limit (the simulator's step limit or the rollout's own): a terminal state
+    /// in every reward arm but `literal`, which bootstraps it.
     pub time_limit: bool,
     pub success: bool,
     pub collided: bool,

@@ -115,22 +115,22 @@ impl Setup {
 #[test]
 fn in_process_embedded_and_distributed_training_agree() {
     let t = setup("train-equivalence");
+    let up_args = |out: &Path| {
+        let mut args = vec!["up".to_string(), "train".into(), "rl".into()];
+        args.extend(t.rl_args(out));
+        args.extend(["--workers".into(), "2".into(), "--no-dashboard".into()]);
+        args
+    };
     let up = t.dir.join("up");
-    let mut args = vec!["up".to_string(), "train".into(), "rl".into()];
-    args.extend(t.rl_args(&up));
-    args.extend(["--workers".into(), "2".into(), "--no-dashboard".into()]);
-    run_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    succeeded(openvln().args(up_args(&up)), "openvln up train rl");
     assert_same(&t.local, &up, "openvln up train rl");
 
     // The workers sample from the policy service at every step instead of from the job's weights
     // fetched once (`worker.rollout_policy`): the same bytes.
     let up_service = t.dir.join("up-service");
-    let mut args = vec!["up".to_string(), "train".into(), "rl".into()];
-    args.extend(t.rl_args(&up_service));
-    args.extend(["--workers".into(), "2".into(), "--no-dashboard".into()]);
     succeeded(
         openvln()
-            .args(&args)
+            .args(up_args(&up_service))
             .env("OPENVLN_WORKER__ROLLOUT_POLICY", "service"),
         "openvln up train rl, rollout_policy = service",
     );

@@ -104,7 +104,7 @@ struct Episode {
 
 /// [`Protocol::Traveluav`]: an episode ends once the distance to the target has not fallen for
 /// this many decision steps (TravelUAV's `target_distance_increasing_for_10frames`).
-pub const TRAVELUAV_NO_PROGRESS_STEPS: usize = 10;
+const TRAVELUAV_NO_PROGRESS_STEPS: usize = 10;
 
 /// Most physics steps one decision step may take. Two million is over nine hours of flight at the
 /// default 1/60 s step and 1000 s at the finest; the action, planner and airframe ranges keep

@@ -24,7 +24,7 @@ use openvln_learning::verifier::{
     ExpertReferences, RewardConfig, expert_references_with, score_episode,
 };
 use openvln_learning::wire::{
-    instruction_to_wire, obs_to_wire, rewards_to_wire, step_ends_from_wire,
+    check_reward_request, instruction_to_wire, obs_to_wire, rewards_to_wire,
 };
 use openvln_schemas::{
     FeaturesReply, FeaturesRequest, InstructionInputs, ObsInputs, RewardReply, RewardRequest,
@@ -33,40 +33,43 @@ use openvln_schemas::{
 
 pub const SERVICE: &str = "verifier";
 
-/// Frozen features (`[n, dim]`) and values of `observations`, from the value service.
+/// Frozen features (`[n, dim]`) and values of `observations`, from the value service, asked in
+/// the chunks the in-process run encodes them in (a batched product may round differently from
+/// one of another size, so the features are the same bits).
 pub fn value_features(
     bus: &Bus,
-    observations: Vec<ObsInputs>,
-    instruction: InstructionInputs,
+    observations: &[ObsInputs],
+    instruction: &InstructionInputs,
 ) -> Result<(Vec<Vec<f32>>, Vec<f32>), String> {
-    let n = observations.len();
-    let reply: FeaturesReply = bus
-        .query(
-            keys::VALUE_FEATURES,
-            &FeaturesRequest {
-                observations,
-                instruction,
-            },
-            WireEncoding::Cbor,
-            WireEncoding::Cbor,
-        )
-        .map_err(|e| e.to_string())?;
-    let dim = reply.dim as usize;
-    if dim == 0 || reply.features.len() != n * dim || reply.values.len() != n {
-        return Err(format!(
-            "the value service answered {} feature values of width {dim} and {} values for {n} observations",
-            reply.features.len(),
-            reply.values.len()
-        ));
+    let (mut features, mut values) = (Vec::new(), Vec::new());
+    for chunk in observations.chunks(FROZEN_CHUNK) {
+        let n = chunk.len();
+        let reply: FeaturesReply = bus
+            .query(
+                keys::VALUE_FEATURES,
+                &FeaturesRequest {
+                    observations: chunk.to_vec(),
+                    instruction: instruction.clone(),
+                },
+                WireEncoding::Cbor,
+                WireEncoding::Cbor,
+            )
+            .map_err(|e| e.to_string())?;
+        let dim = reply.dim as usize;
+        if dim == 0 || reply.features.len() != n * dim || reply.values.len() != n {
+            return Err(format!(
+                "the value service answered {} feature values of width {dim} and {} values for {n} observations",
+                reply.features.len(),
+                reply.values.len()
+            ));
+        }
+        features.extend(reply.features.chunks(dim).map(|c| c.to_vec()));
+        values.extend(reply.values);
     }
-    Ok((
-        reply.features.chunks(dim).map(|c| c.to_vec()).collect(),
-        reply.values,
-    ))
+    Ok((features, values))
 }
 
-/// The expert references of `trajectories`, their features from the value service (in the
-/// chunks the in-process encoder uses, so the features are the same bits).
+/// The expert references of `trajectories`, their features from the value service.
 // The learning library's error type, as its `expert_references_with` asks of the closure.
 #[allow(clippy::result_large_err)]
 pub fn expert_references_of(
@@ -74,14 +77,10 @@ pub fn expert_references_of(
     trajectories: &[Trajectory],
 ) -> Result<ExpertReferences, LearnError> {
     expert_references_with(trajectories, |t| {
-        let mut rows = Vec::with_capacity(t.steps.len());
-        for chunk in t.steps.chunks(FROZEN_CHUNK) {
-            let obs = chunk.iter().map(|s| obs_to_wire(&s.obs)).collect();
-            let (f, _) = value_features(bus, obs, instruction_to_wire(&t.instruction))
-                .map_err(|e| LearnError::Data(format!("expert {}: {e}", t.spec.id)))?;
-            rows.extend(f);
-        }
-        Ok(rows)
+        let obs: Vec<_> = t.steps.iter().map(|s| obs_to_wire(&s.obs)).collect();
+        value_features(bus, &obs, &instruction_to_wire(&t.instruction))
+            .map(|(f, _)| f)
+            .map_err(|e| LearnError::Data(format!("expert {}: {e}", t.spec.id)))
     })
 }
 
@@ -97,20 +96,15 @@ impl Verifier {
     /// Scores every step of a rollout, asking `bus`'s value service for its states (which checks
     /// and decodes their inputs; the verifier itself only reads how each step ended).
     pub fn rewards(&self, bus: &Bus, req: RewardRequest) -> Result<RewardReply, String> {
-        let steps = step_ends_from_wire(&req)?;
-        let (mut features, mut values) = (Vec::new(), Vec::new());
-        for chunk in req.observations.chunks(FROZEN_CHUNK) {
-            let (f, v) = value_features(bus, chunk.to_vec(), req.instruction.clone())?;
-            features.extend(f);
-            values.extend(v);
-        }
+        check_reward_request(&req)?;
+        let (features, values) = value_features(bus, &req.observations, &req.instruction)?;
         let scored = score_episode(
             &self.experts,
             &self.rewards,
             self.gamma,
             &req.episode_id,
             req.start,
-            &steps,
+            &req.steps,
             &features,
             &values,
         )
