@@ -4,9 +4,14 @@
 //! accepted once per episode, from whichever lease delivers it first, so no episode is lost or
 //! counted twice whatever the order of deaths, restarts and late deliveries.
 //!
+//! A result counts only under a lease its worker was granted: lease numbers are unpredictable
+//! (a keyed hash, keyed afresh in every book), so a worker cannot hand in under a lease it was not
+//! given, and a lease names its worker, so one worker cannot hand in under another's.
+//!
 //! Pure state: the coordinator maps Zenoh queries onto these calls, with the clock passed in.
 
 use std::collections::HashMap;
+use std::hash::BuildHasher;
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -39,6 +44,8 @@ pub enum Accept {
     Duplicate,
     /// No lease of this book has that number.
     Unknown,
+    /// The lease was granted to another worker.
+    Forged,
 }
 
 /// Episodes `0..n` with their scenes (a worker is given an episode of the scene it flew last
@@ -48,9 +55,11 @@ pub struct LeaseBook {
     states: Vec<State>,
     scenes: Vec<u32>,
     ttl: Duration,
-    next_lease: u64,
-    /// Lease number -> episode index, for every lease ever granted.
-    leases: HashMap<u64, usize>,
+    /// Counts the leases granted; hashed with `lease_keys` into the next lease number.
+    granted: u64,
+    lease_keys: std::collections::hash_map::RandomState,
+    /// Lease number -> episode index and worker, for every lease ever granted.
+    leases: HashMap<u64, (usize, String)>,
     last_scene: HashMap<String, u32>,
     done: usize,
     /// Leases taken back from workers that vanished or went silent.
@@ -63,7 +72,8 @@ impl LeaseBook {
             states: vec![State::Open; scenes.len()],
             scenes,
             ttl,
-            next_lease: 1,
+            granted: 0,
+            lease_keys: std::collections::hash_map::RandomState::new(),
             leases: HashMap::new(),
             last_scene: HashMap::new(),
             done: 0,
@@ -116,9 +126,14 @@ impl LeaseBook {
         let Some(index) = preferred.or_else(|| (0..self.states.len()).find(open)) else {
             return Grant::Wait;
         };
-        let lease = self.next_lease;
-        self.next_lease += 1;
-        self.leases.insert(lease, index);
+        let lease = loop {
+            self.granted += 1;
+            let lease = self.lease_keys.hash_one(self.granted);
+            if !self.leases.contains_key(&lease) {
+                break lease;
+            }
+        };
+        self.leases.insert(lease, (index, worker.to_string()));
         self.last_scene
             .insert(worker.to_string(), self.scenes[index]);
         self.states[index] = State::Leased {
@@ -133,7 +148,7 @@ impl LeaseBook {
     /// or its episode is done).
     pub fn renew(&mut self, worker: &str, lease: u64, now: Instant) -> bool {
         self.expire(now);
-        let Some(&index) = self.leases.get(&lease) else {
+        let Some(&(index, _)) = self.leases.get(&lease) else {
             return false;
         };
         match &mut self.states[index] {
@@ -163,12 +178,17 @@ impl LeaseBook {
         n
     }
 
-    /// A result delivered under `lease`. It counts if its episode has none yet, even when the
-    /// lease had expired meanwhile (the result is as valid as the one a second worker would fly).
-    pub fn accept(&mut self, lease: u64) -> Accept {
-        let Some(&index) = self.leases.get(&lease) else {
+    /// A result `worker` delivered under `lease`. It counts if the lease was granted to
+    /// `worker` and its episode has no result yet, even when the lease had expired meanwhile (the
+    /// result is as valid as the one a second worker would fly).
+    pub fn accept(&mut self, lease: u64, worker: &str) -> Accept {
+        let Some((index, holder)) = self.leases.get(&lease) else {
             return Accept::Unknown;
         };
+        if holder != worker {
+            return Accept::Forged;
+        }
+        let index = *index;
         if self.states[index] == State::Done {
             return Accept::Duplicate;
         }
@@ -179,7 +199,7 @@ impl LeaseBook {
 
     /// The episode a lease was granted for.
     pub fn episode_of(&self, lease: u64) -> Option<usize> {
-        self.leases.get(&lease).copied()
+        self.leases.get(&lease).map(|(index, _)| *index)
     }
 }
 
@@ -217,18 +237,25 @@ mod tests {
         assert_eq!(index, a);
         assert!(!book.renew("w1", la, t0 + Duration::from_secs(11)), "lost");
         // w1's late result still counts once; w3's is then a duplicate.
-        assert_eq!(book.accept(la), Accept::Accepted { index: a });
-        assert_eq!(book.accept(l3), Accept::Duplicate);
+        assert_eq!(
+            book.accept(la, "w3"),
+            Accept::Forged,
+            "w1's lease, not w3's"
+        );
+        assert_eq!(book.accept(la, "w1"), Accept::Accepted { index: a });
+        assert_eq!(book.accept(l3, "w3"), Accept::Duplicate);
         // w2 vanishes: its episode reopens at once.
         assert_eq!(book.worker_gone("w2"), 1);
         let Grant::Granted { index, lease } = book.grant("w3", t0 + Duration::from_secs(12)) else {
             panic!()
         };
         assert_eq!(index, b);
-        assert_eq!(book.accept(lease), Accept::Accepted { index: b });
+        assert_eq!(book.accept(lease, "w3"), Accept::Accepted { index: b });
         assert!(book.is_done());
         assert_eq!(book.grant("w3", t0), Grant::Done);
-        assert_eq!(book.accept(999), Accept::Unknown);
+        assert_eq!(book.accept(lease ^ 1, "w3"), Accept::Unknown);
+        // Lease numbers say nothing about the next one.
+        assert!(![la + 1, la.wrapping_sub(1)].contains(&lb), "{la} {lb}");
     }
 
     #[test]
@@ -238,7 +265,7 @@ mod tests {
         let Grant::Granted { index: a, lease } = book.grant("w", t0) else {
             panic!()
         };
-        book.accept(lease);
+        book.accept(lease, "w");
         let Grant::Granted { index: b, .. } = book.grant("w", t0) else {
             panic!()
         };
@@ -252,6 +279,8 @@ mod tests {
         Renew(u8),
         Vanish(u8),
         Tick(u8),
+        /// Worker `.0` hands in under a lease of worker `.1`.
+        Forge(u8, u8),
     }
 
     fn op() -> impl Strategy<Value = Op> {
@@ -261,12 +290,13 @@ mod tests {
             (0..4u8).prop_map(Op::Renew),
             (0..4u8).prop_map(Op::Vanish),
             (0..20u8).prop_map(Op::Tick),
+            (0..4u8, 0..4u8).prop_map(|(a, b)| Op::Forge(a, b)),
         ]
     }
 
     proptest! {
-        /// Whatever workers do, each episode is accepted exactly once, and once every worker
-        /// keeps asking and delivering, the run finishes.
+        /// Whatever workers do, each episode is accepted exactly once, never under another
+        /// worker's lease, and once every worker keeps asking and delivering, the run finishes.
         #[test]
         fn every_episode_is_accepted_exactly_once(ops in proptest::collection::vec(op(), 0..200), n in 1..8usize) {
             let t0 = Instant::now();
@@ -274,8 +304,8 @@ mod tests {
             let mut book = LeaseBook::new((0..n as u32).map(|i| i % 3).collect(), Duration::from_secs(5));
             let mut held: HashMap<u8, Vec<u64>> = HashMap::new();
             let mut accepted = vec![0u32; n];
-            let deliver = |book: &mut LeaseBook, lease: u64, accepted: &mut Vec<u32>| {
-                if let Accept::Accepted { index } = book.accept(lease) {
+            let deliver = |book: &mut LeaseBook, lease: u64, worker: &str, accepted: &mut Vec<u32>| {
+                if let Accept::Accepted { index } = book.accept(lease, worker) {
                     accepted[index] += 1;
                 }
             };
@@ -285,7 +315,15 @@ mod tests {
                         held.entry(w).or_default().push(lease);
                     },
                     Op::Deliver(w) => if let Some(lease) = held.get_mut(&w).and_then(|v| v.pop()) {
-                        deliver(&mut book, lease, &mut accepted);
+                        deliver(&mut book, lease, &format!("w{w}"), &mut accepted);
+                    },
+                    Op::Forge(w, victim) => if let Some(&lease) = held.get(&victim).and_then(|v| v.last()) {
+                        let got = book.accept(lease, &format!("w{w}"));
+                        prop_assert!(w == victim || got == Accept::Forged, "{got:?}");
+                        if let Accept::Accepted { index } = got {
+                            accepted[index] += 1;
+                            held.get_mut(&victim).map(|v| v.pop());
+                        }
                     },
                     Op::Renew(w) => for lease in held.get(&w).cloned().unwrap_or_default() {
                         book.renew(&format!("w{w}"), lease, now);
@@ -301,7 +339,7 @@ mod tests {
             for _ in 0..=2 * n {
                 now += Duration::from_secs(6);
                 match book.grant("faithful", now) {
-                    Grant::Granted { lease, .. } => deliver(&mut book, lease, &mut accepted),
+                    Grant::Granted { lease, .. } => deliver(&mut book, lease, "faithful", &mut accepted),
                     Grant::Done => break,
                     Grant::Wait => {}
                 }

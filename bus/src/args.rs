@@ -11,8 +11,10 @@ pub struct BusArgs {
     /// Connect to this Zenoh router (or peer) as a client, e.g. tcp/10.0.0.1:7447.
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Option<String>,
-    /// Session config (TOML: mode, connect, listen, multicast_scouting, query_timeout_ms);
-    /// OPENVLN_BUS__* environment variables override it, --connect overrides both.
+    /// Session config (TOML: mode, connect, listen, multicast_scouting, query_timeout_ms,
+    /// user, password_file, [tls] root_ca, certificate, private_key, mutual); OPENVLN_BUS__*
+    /// environment variables override it, --connect overrides both; the password may also come
+    /// from OPENVLN_BUS_PASSWORD.
     #[arg(long, value_name = "FILE")]
     pub bus_config: Option<PathBuf>,
 }

@@ -1,12 +1,26 @@
 //! How a service opens its session: TOML (`[bus]`-less, top-level keys) with `OPENVLN_BUS__*`
-//! environment overrides and `--connect` on the command line.
+//! environment overrides and `--connect` on the command line; the log-in and TLS files of a
+//! secured deployment (see `deploy/acl.toml` and `scripts/make-certs`).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use openvln_settings::{ConfigError, load_over_defaults};
 use serde::{Deserialize, Serialize};
 
 pub const ENV_PREFIX: &str = "OPENVLN_BUS__";
+/// The environment variable that holds the password of [`BusConfig::user`] (beats
+/// `password_file`). Deliberately outside `OPENVLN_BUS__*`: a password is never a config value.
+pub const PASSWORD_ENV: &str = "OPENVLN_BUS_PASSWORD";
+
+/// A password: kept out of `Debug` output, so it never reaches a log.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Password(String);
+
+impl std::fmt::Debug for Password {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Password(<redacted>)")
+    }
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -34,6 +48,97 @@ pub struct BusConfig {
     pub multicast_scouting: bool,
     /// How long a query waits for its replies, ms (1 to 600000). Default: 10000.
     pub query_timeout_ms: u64,
+    /// The identity to log in to the router with (Zenoh user/password authentication; the
+    /// router's ACL names what each identity may say). Default: none, no log-in.
+    pub user: Option<String>,
+    /// A file whose first line is `user`'s password (`scripts/make-credentials` writes one per
+    /// identity). Default: none. [`PASSWORD_ENV`] in the environment beats it.
+    pub password_file: Option<PathBuf>,
+    /// TLS for `tls/HOST:PORT` endpoints. Default: off.
+    pub tls: TlsFiles,
+    /// Read from [`PASSWORD_ENV`] or `password_file` when the config is loaded.
+    #[serde(skip)]
+    password: Option<Password>,
+}
+
+/// The PEM files of TLS links (`tls/HOST:PORT` endpoints); `scripts/make-certs` makes a test CA
+/// and certificates.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TlsFiles {
+    /// The CA that signed the other side's certificate (a client checks the router's against
+    /// it; with `mutual` the router checks the client's). Default: none.
+    pub root_ca: Option<PathBuf>,
+    /// This side's certificate: a listener's, and a client's under `mutual`. Default: none.
+    pub certificate: Option<PathBuf>,
+    /// The private key of `certificate`. Default: none.
+    pub private_key: Option<PathBuf>,
+    /// Mutual TLS: both ends show a certificate signed by `root_ca`. Default: false.
+    pub mutual: bool,
+}
+
+impl TlsFiles {
+    /// Whether any TLS file is given.
+    pub fn is_set(&self) -> bool {
+        self.root_ca.is_some() || self.certificate.is_some() || self.private_key.is_some()
+    }
+
+    /// Checks that the files exist and go together, for endpoints `listen` and `connect`.
+    pub fn validate(&self, listen: &[String], connect: &[String]) -> Result<(), String> {
+        let tls = |e: &&String| e.starts_with("tls/");
+        for (name, file) in [
+            ("root_ca", &self.root_ca),
+            ("certificate", &self.certificate),
+            ("private_key", &self.private_key),
+        ] {
+            if let Some(f) = file
+                && !f.is_file()
+            {
+                return Err(format!("tls.{name}: no such file {}", f.display()));
+            }
+        }
+        if self.certificate.is_some() != self.private_key.is_some() {
+            return Err("tls.certificate and tls.private_key go together: give both".into());
+        }
+        if let Some(e) = connect.iter().find(tls)
+            && self.root_ca.is_none()
+        {
+            return Err(format!(
+                "connect endpoint {e} is TLS: tls.root_ca must name the CA that signed the router's certificate"
+            ));
+        }
+        if let Some(e) = listen.iter().find(tls)
+            && self.certificate.is_none()
+        {
+            return Err(format!(
+                "listen endpoint {e} is TLS: tls.certificate and tls.private_key must name this side's certificate"
+            ));
+        }
+        if self.mutual && (self.certificate.is_none() || self.root_ca.is_none()) {
+            return Err("tls.mutual needs tls.root_ca, tls.certificate and tls.private_key".into());
+        }
+        Ok(())
+    }
+
+    /// Writes the files into zenoh's `transport/link/tls` settings.
+    pub fn apply(&self, c: &mut zenoh::Config) -> Result<(), String> {
+        let path =
+            |p: &Path| serde_json::to_string(&p.to_string_lossy()).expect("strings serialise");
+        let mut set = |key: &str, value: String| {
+            c.insert_json5(&format!("transport/link/tls/{key}"), &value)
+                .map_err(|e| format!("zenoh config transport/link/tls/{key}: {e}"))
+        };
+        if let Some(ca) = &self.root_ca {
+            set("root_ca_certificate", path(ca))?;
+        }
+        if let (Some(cert), Some(key)) = (&self.certificate, &self.private_key) {
+            set("listen_certificate", path(cert))?;
+            set("listen_private_key", path(key))?;
+            set("connect_certificate", path(cert))?;
+            set("connect_private_key", path(key))?;
+        }
+        set("enable_mtls", self.mutual.to_string())
+    }
 }
 
 impl Default for BusConfig {
@@ -44,6 +149,10 @@ impl Default for BusConfig {
             listen: vec!["tcp/127.0.0.1:0".into()],
             multicast_scouting: false,
             query_timeout_ms: 10_000,
+            user: None,
+            password_file: None,
+            tls: TlsFiles::default(),
+            password: None,
         }
     }
 }
@@ -58,14 +167,42 @@ impl BusConfig {
         path: Option<&Path>,
         env: impl IntoIterator<Item = (String, String)>,
     ) -> Result<Self, ConfigError> {
-        let (config, origin) = load_over_defaults(&Self::default(), path, ENV_PREFIX, env)?;
+        let env: Vec<(String, String)> = env.into_iter().collect();
+        let (mut config, origin) =
+            load_over_defaults(&Self::default(), path, ENV_PREFIX, env.iter().cloned())?;
+        let invalid = |field: &str, message: String| ConfigError::Invalid {
+            origin: origin.of(field),
+            message,
+        };
+        if let Some((_, pw)) = env.iter().find(|(k, _)| k == PASSWORD_ENV) {
+            config.password = Some(Password(pw.clone()));
+        } else if let Some(file) = &config.password_file {
+            let text = std::fs::read_to_string(file).map_err(|e| {
+                invalid(
+                    "password_file",
+                    format!("cannot read password_file {}: {e}", file.display()),
+                )
+            })?;
+            let pw = text.lines().next().unwrap_or_default().trim();
+            if pw.is_empty() {
+                return Err(invalid(
+                    "password_file",
+                    format!("password_file {} is empty", file.display()),
+                ));
+            }
+            config.password = Some(Password(pw.to_string()));
+        }
         config
             .validate()
-            .map_err(|(field, message)| ConfigError::Invalid {
-                origin: origin.of(field),
-                message,
-            })?;
+            .map_err(|(field, message)| invalid(field, message))?;
         Ok(config)
+    }
+
+    /// Logs in as `user` with `password` (tests, and programs that hold the secret already).
+    pub fn with_login(mut self, user: &str, password: &str) -> Self {
+        self.user = Some(user.to_string());
+        self.password = Some(Password(password.to_string()));
+        self
     }
 
     /// A client of the router (or peer) at `endpoint`: what `--connect` means.
@@ -112,7 +249,24 @@ impl BusConfig {
                 "a client needs at least one connect endpoint".into(),
             ));
         }
-        Ok(())
+        match (&self.user, &self.password) {
+            (Some(user), None) => {
+                return Err((
+                    "user",
+                    format!("user {user} has no password: set {PASSWORD_ENV} or password_file"),
+                ));
+            }
+            (None, Some(_)) => {
+                return Err((
+                    "password_file",
+                    "a password without a user: set user too".into(),
+                ));
+            }
+            _ => {}
+        }
+        self.tls
+            .validate(&self.listen, &self.connect)
+            .map_err(|m| ("tls", m))
     }
 
     pub(crate) fn to_zenoh(&self) -> Result<zenoh::Config, String> {
@@ -142,6 +296,16 @@ impl BusConfig {
         // A peer that cannot connect at start keeps retrying in the background instead of
         // failing: services may start before the router.
         set(&mut c, "connect/exit_on_failure", "false".into())?;
+        if let (Some(user), Some(Password(pw))) = (&self.user, &self.password) {
+            let quoted = |s: &str| serde_json::to_string(s).expect("strings serialise");
+            set(&mut c, "transport/auth/usrpwd/user", quoted(user))?;
+            // Not through `set`: its error message would carry the password.
+            c.insert_json5("transport/auth/usrpwd/password", &quoted(pw))
+                .map_err(|_| "zenoh config transport/auth/usrpwd/password refused".to_string())?;
+        }
+        if self.tls.is_set() {
+            self.tls.apply(&mut c)?;
+        }
         Ok(c)
     }
 }
@@ -185,5 +349,91 @@ mod tests {
         let e =
             BusConfig::load_with_env(None, env(&[("OPENVLN_BUS__MODE", "router")])).unwrap_err();
         assert!(e.to_string().contains("OPENVLN_BUS__MODE"), "{e}");
+    }
+
+    #[test]
+    fn a_password_comes_from_the_environment_or_a_file_and_never_shows() {
+        let dir = std::env::temp_dir().join(format!("openvln-bus-pw-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("trainer.password");
+        std::fs::write(&file, "s3cret-from-file\n").unwrap();
+        let file_s = file.to_str().unwrap();
+        let from_file = BusConfig::load_with_env(
+            None,
+            env(&[
+                ("OPENVLN_BUS__USER", "trainer"),
+                ("OPENVLN_BUS__PASSWORD_FILE", file_s),
+            ]),
+        )
+        .unwrap();
+        assert_eq!(
+            from_file.password,
+            Some(Password("s3cret-from-file".into()))
+        );
+        let from_env = BusConfig::load_with_env(
+            None,
+            env(&[
+                ("OPENVLN_BUS__USER", "trainer"),
+                ("OPENVLN_BUS__PASSWORD_FILE", file_s),
+                (PASSWORD_ENV, "s3cret-from-env"),
+            ]),
+        )
+        .unwrap();
+        assert_eq!(from_env.password, Some(Password("s3cret-from-env".into())));
+        for c in [&from_file, &from_env] {
+            let shown = format!("{c:?}");
+            assert!(
+                !shown.contains("s3cret") && shown.contains("trainer"),
+                "{shown}"
+            );
+            let zenoh = c.to_zenoh().unwrap();
+            assert_eq!(
+                zenoh.get_json("transport/auth/usrpwd/user").unwrap(),
+                "\"trainer\""
+            );
+        }
+        let e = BusConfig::load_with_env(None, env(&[("OPENVLN_BUS__USER", "trainer")]))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("OPENVLN_BUS__USER") && e.contains(PASSWORD_ENV),
+            "{e}"
+        );
+        let e = BusConfig::load_with_env(
+            None,
+            env(&[
+                ("OPENVLN_BUS__USER", "trainer"),
+                ("OPENVLN_BUS__PASSWORD_FILE", "/nonexistent/pw"),
+            ]),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("/nonexistent/pw"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn tls_endpoints_need_their_files() {
+        let e = BusConfig::load_with_env(
+            None,
+            env(&[
+                ("OPENVLN_BUS__MODE", "client"),
+                ("OPENVLN_BUS__CONNECT", "[\"tls/10.0.0.1:7447\"]"),
+            ]),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("tls.root_ca"), "{e}");
+        let e = BusConfig::load_with_env(
+            None,
+            env(&[("OPENVLN_BUS__TLS__ROOT_CA", "/nonexistent/ca.pem")]),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("/nonexistent/ca.pem"), "{e}");
+        let e = BusConfig::load_with_env(None, env(&[("OPENVLN_BUS__TLS__MUTUAL", "true")]))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("tls.mutual"), "{e}");
     }
 }

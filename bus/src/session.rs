@@ -67,6 +67,23 @@ pub struct Served(#[allow(dead_code)] Box<dyn Send + Sync>);
 pub struct Pending {
     query: Query,
     encoding: WireEncoding,
+    /// The key the reply goes out on (see [`reply_key`]).
+    reply_key: zenoh::key_expr::KeyExpr<'static>,
+}
+
+/// A reply goes out on the queryable's own key when the query was a wildcard (`openvln/*/*/lease`
+/// answered by `openvln/train/run-3/lease`): the asker learns who answered, and the router's
+/// access control checks the reply against the keys the answerer may reply on.
+fn reply_key(
+    declared: &zenoh::key_expr::KeyExpr<'static>,
+    asked: &zenoh::key_expr::KeyExpr<'_>,
+) -> zenoh::key_expr::KeyExpr<'static> {
+    let wild = |k: &str| k.contains('*') || k.contains('$');
+    if wild(asked.as_str()) && !wild(declared.as_str()) {
+        declared.clone()
+    } else {
+        asked.clone().into_owned()
+    }
 }
 
 impl Pending {
@@ -75,7 +92,7 @@ impl Pending {
     }
 
     pub fn reply<T: Serialize>(self, answer: Result<T, String>) {
-        let key = self.query.key_expr().clone();
+        let key = self.reply_key.clone();
         let sent = match answer {
             Ok(v) => self
                 .query
@@ -169,14 +186,31 @@ impl Bus {
             message,
         };
         let zc = config.to_zenoh().map_err(open_error)?;
-        let session = zenoh::open(zc)
-            .wait()
-            .map_err(|e| open_error(e.to_string()))?;
+        let session = zenoh::open(zc).wait().map_err(|e| {
+            // A refused log-in or TLS handshake reads as "unable to connect" too.
+            let hint = match config.mode {
+                crate::Mode::Client => {
+                    " (is the router up? a router that asks for a log-in or TLS refuses a session without the right user, password or certificates)"
+                }
+                crate::Mode::Peer => "",
+            };
+            open_error(format!("{e}{hint}"))
+        })?;
         Ok(Self {
             session,
             rejects: Arc::default(),
             timeout: Duration::from_millis(config.query_timeout_ms),
         })
+    }
+
+    /// The Zenoh ids of the routers this session is connected to now.
+    pub fn routers(&self) -> Vec<String> {
+        self.session
+            .info()
+            .routers_zid()
+            .wait()
+            .map(|z| z.to_string())
+            .collect()
     }
 
     /// Closes the session: its tokens disappear and its queryables stop answering at once.
@@ -324,6 +358,8 @@ impl Bus {
         F: Fn(Req, Pending) + Send + Sync + 'static,
     {
         let (declared, rejects) = (key.to_string(), self.rejects.clone());
+        let own_key =
+            zenoh::key_expr::KeyExpr::try_from(key.to_string()).map_err(|e| zenoh_error(key, e))?;
         let q = self
             .session
             .declare_queryable(key)
@@ -338,13 +374,17 @@ impl Bus {
                     }),
                 };
                 match decoded {
-                    Ok(r) => handler(
-                        r,
-                        Pending {
-                            query,
-                            encoding: rep,
-                        },
-                    ),
+                    Ok(r) => {
+                        let reply_key = reply_key(&own_key, query.key_expr());
+                        handler(
+                            r,
+                            Pending {
+                                query,
+                                encoding: rep,
+                                reply_key,
+                            },
+                        )
+                    }
                     Err(e) => {
                         rejects.count(&declared, &key, &e.to_string());
                         let _ = query.reply_err(format!("{key}: {e}")).wait();
@@ -357,18 +397,20 @@ impl Bus {
     }
 
     /// A queryable for readers (status, metrics): no request payload; `handler` gets the query's
-    /// key expression and returns JSON replies, each on its own key (None: the queried key).
+    /// key expression and returns JSON replies, each on its own key (None: as [`reply_key`]).
     pub fn serve_json<F>(&self, key: &str, handler: F) -> Result<Served, BusError>
     where
         F: Fn(&str) -> Vec<(Option<String>, Vec<u8>)> + Send + Sync + 'static,
     {
+        let own_key =
+            zenoh::key_expr::KeyExpr::try_from(key.to_string()).map_err(|e| zenoh_error(key, e))?;
         let q = self
             .session
             .declare_queryable(key)
             .callback(move |query: Query| {
                 let asked = query.key_expr().clone();
                 for (k, bytes) in handler(asked.as_str()) {
-                    let k = k.unwrap_or_else(|| asked.to_string());
+                    let k = k.unwrap_or_else(|| reply_key(&own_key, &asked).to_string());
                     // Zenoh refuses a reply outside the queried key expression.
                     match zenoh::key_expr::KeyExpr::try_from(k.as_str()) {
                         Ok(ke) if ke.intersects(&asked) => {}

@@ -37,6 +37,7 @@ pub fn loopback_router() -> Result<(openvln_router::Router, String)> {
     let router = openvln_router::start(openvln_router::RouterOptions {
         listen: vec![endpoint.clone()],
         rest_port: None,
+        ..Default::default()
     })?;
     Ok((router, endpoint))
 }

@@ -52,7 +52,7 @@ enum Command {
     #[command(subcommand)]
     Up(stack::UpCommand),
     /// A Zenoh router with the REST plugin (curl http://HOST:PORT/openvln/metrics/**).
-    Router(stack::RouterArgs),
+    Router(openvln_router::RouterArgs),
     /// Publish a recording (`openvln serve recorder`) back onto the bus, at its own pace or faster.
     Replay(replay::ReplayArgs),
     /// Draw training curves (curves.csv of one or more runs) as PNG plots and an index.md.
@@ -69,14 +69,8 @@ enum Command {
 /// RUST_BACKTRACE set) and no colour codes unless stderr is a terminal.
 fn main() -> std::process::ExitCode {
     openvln_learning::threads::settle_thread_counts();
-    use std::io::IsTerminal;
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::stderr().is_terminal())
-        .init();
+    // `openvln router` and the embedded stack run a router: its ACL refusals are logged too.
+    openvln_router::init_logging("info");
     let matches = allow_negative_numbers(Cli::command()).get_matches();
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     match run(cli) {

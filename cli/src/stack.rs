@@ -175,6 +175,7 @@ impl Embedded {
         let router = openvln_router::start(openvln_router::RouterOptions {
             listen: vec![endpoint.clone()],
             rest_port: Some(rest),
+            ..Default::default()
         })
         .with_context(|| format!("a router on {endpoint} with REST on port {rest}"))?;
         println!("REST API: curl http://127.0.0.1:{rest}/openvln/metrics/**");
@@ -459,20 +460,6 @@ pub fn metrics_get(a: MetricsGetArgs) -> Result<()> {
     Ok(())
 }
 
-#[derive(Args)]
-pub struct RouterArgs {
-    /// Zenoh endpoint to listen on; repeat for several. `tcp/0.0.0.0:7447` serves other hosts.
-    #[arg(long, value_name = "ENDPOINT", default_value = openvln_router::DEFAULT_LISTEN)]
-    pub listen: Vec<String>,
-    /// HTTP port of the REST API (GET /openvln/metrics/** ...); 0 turns REST off.
-    #[arg(long, value_name = "PORT", default_value_t = openvln_router::DEFAULT_REST_PORT)]
-    pub rest_port: u16,
-}
-
-pub fn router(a: RouterArgs) -> Result<()> {
-    let options = openvln_router::RouterOptions {
-        listen: a.listen,
-        rest_port: (a.rest_port != 0).then_some(a.rest_port),
-    };
-    Ok(openvln_router::run(options)?)
+pub fn router(a: openvln_router::RouterArgs) -> Result<()> {
+    Ok(openvln_router::run(a.options()?)?)
 }

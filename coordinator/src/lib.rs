@@ -59,12 +59,15 @@ struct Book<A> {
     accepted: Vec<(usize, String, A)>,
 }
 
-/// What a queue saw.
+/// What a queue saw. The coordinator's status (`openvln/coordinator/{job}/status`) counts the
+/// same, with `refused` split into `refused_unknown_lease` (a lease never granted),
+/// `refused_wrong_item` (refused by [`Work::check`]: another episode, level or rollout than the
+/// lease's) and `refused_forged` (a lease granted to another worker).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct QueueStats {
     /// Leases taken back from workers that left or went silent.
     pub reclaimed: u64,
-    /// Submissions refused by [`Work::check`].
+    /// Submissions refused: forged, replayed under an unknown lease, or of another item.
     pub refused: u64,
     /// Second results of an item, dropped.
     pub duplicates: u64,
@@ -125,32 +128,40 @@ pub fn coordinate<W: Work>(
             WireEncoding::Json,
             move |sub: W::Submission| {
                 let lease = W::lease_of(&sub);
-                let Some(index) = state.lock().expect("lease book").book.episode_of(lease) else {
+                let refuse = |counter: &str, why: String| {
+                    tracing::warn!("submission under lease {lease} refused: {why}");
                     counters.add("refused", 1);
-                    return Ok(SubmitReply::Unknown);
+                    counters.add(counter, 1);
+                    Ok(SubmitReply::Unknown)
+                };
+                let Some(index) = state.lock().expect("lease book").book.episode_of(lease) else {
+                    return refuse("refused_unknown_lease", "no such lease".into());
                 };
                 // Checked outside the lock: converting a rollout takes a while.
                 let (worker, accepted) = match work.check(index, sub) {
                     Ok(v) => v,
-                    Err(why) => {
-                        tracing::warn!("submission under lease {lease} refused: {why}");
-                        counters.add("refused", 1);
-                        return Ok(SubmitReply::Unknown);
-                    }
+                    Err(why) => return refuse("refused_wrong_item", why),
                 };
                 let mut s = state.lock().expect("lease book");
-                Ok(match s.book.accept(lease) {
+                match s.book.accept(lease, &worker) {
                     Accept::Accepted { index } => {
                         s.accepted.push((index, worker, accepted));
                         let _ = wake.send(());
-                        SubmitReply::Accepted
+                        Ok(SubmitReply::Accepted)
                     }
                     Accept::Duplicate => {
                         counters.add("duplicates", 1);
-                        SubmitReply::Duplicate
+                        Ok(SubmitReply::Duplicate)
                     }
-                    Accept::Unknown => SubmitReply::Unknown,
-                })
+                    Accept::Forged => {
+                        drop(s);
+                        refuse(
+                            "refused_forged",
+                            format!("{worker} hands in under another worker's lease"),
+                        )
+                    }
+                    Accept::Unknown => refuse("refused_unknown_lease", "no such lease".into()),
+                }
             },
         )?
     };

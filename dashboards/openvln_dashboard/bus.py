@@ -4,6 +4,7 @@ puts, declares a queryable or a liveliness token, so it changes nothing on the b
 Zenoh's callbacks only update this state under a lock; the drawing loop reads it."""
 
 import json
+import os
 import sys
 import threading
 import time
@@ -28,11 +29,34 @@ def log(msg):
     print(f"openvln-dashboard: {msg}", file=sys.stderr, flush=True)
 
 
-def session_config(connect):
+def session_config(connect, env=os.environ):
+    """A client session of `connect`, logged in and on TLS as the Rust services are, from the
+    same environment: OPENVLN_BUS__USER with OPENVLN_BUS_PASSWORD or OPENVLN_BUS__PASSWORD_FILE,
+    and OPENVLN_BUS__TLS__{ROOT_CA,CERTIFICATE,PRIVATE_KEY,MUTUAL} (see deploy/acl.toml)."""
     config = zenoh.Config()
     config.insert_json5("mode", '"client"')
     config.insert_json5("connect/endpoints", json.dumps(connect))
     config.insert_json5("scouting/multicast/enabled", "false")
+    user = env.get("OPENVLN_BUS__USER")
+    if user:
+        password = env.get("OPENVLN_BUS_PASSWORD")
+        if password is None:
+            path = env.get("OPENVLN_BUS__PASSWORD_FILE")
+            if not path:
+                raise SystemExit(f"openvln-dashboard: user {user} has no password: set "
+                                 "OPENVLN_BUS_PASSWORD or OPENVLN_BUS__PASSWORD_FILE")
+            with open(path, encoding="utf-8") as f:
+                password = f.readline().strip()
+        config.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+        config.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
+    tls = {"ROOT_CA": "root_ca_certificate", "CERTIFICATE": "connect_certificate",
+           "PRIVATE_KEY": "connect_private_key"}
+    for name, key in tls.items():
+        path = env.get(f"OPENVLN_BUS__TLS__{name}")
+        if path:
+            config.insert_json5(f"transport/link/tls/{key}", json.dumps(path))
+    if env.get("OPENVLN_BUS__TLS__MUTUAL", "").lower() == "true":
+        config.insert_json5("transport/link/tls/enable_mtls", "true")
     return config
 
 

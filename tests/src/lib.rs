@@ -490,3 +490,106 @@ pub fn validate_mcap(file: &Path, truncated_ok: bool) -> serde_json::Value {
     );
     serde_json::from_slice(&out.stdout).unwrap()
 }
+
+/// The secrets of a secured stack, made by the project's scripts in a test's scratch directory:
+/// a password per identity of `deploy/acl.toml` and the router's dictionary
+/// (`scripts/make-credentials`), and with [`Secrets::with_certs`] a test CA and certificates
+/// (`scripts/make-certs`).
+pub struct Secrets {
+    pub dir: PathBuf,
+    pub certs: Option<PathBuf>,
+}
+
+impl Secrets {
+    pub fn make(dir: &Path) -> Secrets {
+        succeeded(
+            Command::new(repo().join("scripts/make-credentials")).arg(dir),
+            "scripts/make-credentials",
+        );
+        Secrets {
+            dir: dir.to_path_buf(),
+            certs: None,
+        }
+    }
+
+    /// Adds a CA, the router's certificate for `router_sans` (`IP:10.0.0.1,...`) and one client
+    /// certificate every host shows under mutual TLS.
+    pub fn with_certs(mut self, router_sans: &str) -> Secrets {
+        let certs = self.dir.join("certs");
+        succeeded(
+            Command::new(repo().join("scripts/make-certs")).args([
+                s(&certs),
+                format!("router={router_sans}"),
+                "host=DNS:host".to_string(),
+            ]),
+            "scripts/make-certs",
+        );
+        self.certs = Some(certs);
+        self
+    }
+
+    pub fn acl_table(&self) -> PathBuf {
+        repo().join("deploy/acl.toml")
+    }
+
+    pub fn dictionary(&self) -> PathBuf {
+        self.dir.join("router.credentials")
+    }
+
+    pub fn password(&self, identity: &str) -> String {
+        let p = std::fs::read_to_string(self.dir.join(format!("{identity}.password"))).unwrap();
+        p.trim().to_string()
+    }
+
+    /// The router's flags: access control, the dictionary, and with certificates mutual TLS.
+    pub fn router_args(&self) -> Vec<String> {
+        let mut a = vec![
+            "--acl".to_string(),
+            s(&self.acl_table()),
+            "--credentials".to_string(),
+            s(&self.dictionary()),
+        ];
+        if let Some(c) = &self.certs {
+            a.extend([
+                "--tls-certificate".to_string(),
+                s(&c.join("router.pem")),
+                "--tls-private-key".to_string(),
+                s(&c.join("router.key")),
+                "--tls-root-ca".to_string(),
+                s(&c.join("ca.pem")),
+                "--tls-mutual".to_string(),
+            ]);
+        }
+        a
+    }
+
+    /// The environment a service logging in as `identity` runs with (the password by file).
+    pub fn env(&self, identity: &str) -> Vec<(String, String)> {
+        let mut e = vec![
+            ("OPENVLN_BUS__USER".to_string(), identity.to_string()),
+            (
+                "OPENVLN_BUS__PASSWORD_FILE".to_string(),
+                s(&self.dir.join(format!("{identity}.password"))),
+            ),
+        ];
+        if let Some(c) = &self.certs {
+            for (k, f) in [
+                ("ROOT_CA", "ca.pem"),
+                ("CERTIFICATE", "host.pem"),
+                ("PRIVATE_KEY", "host.key"),
+            ] {
+                e.push((format!("OPENVLN_BUS__TLS__{k}"), s(&c.join(f))));
+            }
+            e.push(("OPENVLN_BUS__TLS__MUTUAL".into(), "true".into()));
+        }
+        e
+    }
+
+    /// A client session of `endpoint` logged in as `identity` (no TLS).
+    pub fn client(&self, endpoint: &str, identity: &str) -> openvln_bus::Bus {
+        let config = openvln_bus::BusConfig::default()
+            .client_of(endpoint)
+            .with_login(identity, &self.password(identity));
+        openvln_bus::Bus::open(&config).unwrap()
+    }
+}

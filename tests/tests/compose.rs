@@ -1,6 +1,7 @@
 //! The docker compose stack (deploy/) on the machine's real Docker engine: images built by
-//! deploy/build-images (a debootstrap base, nothing pulled), `up` with two simulators, a short
-//! `train all` through the containers, the metrics through the router's REST port, one
+//! deploy/build-images (a debootstrap base, nothing pulled), `up` with two simulators and the
+//! reverse proxy (`--profile proxy`), a short `train all` through the containers, the metrics
+//! through the proxy (TLS, basic authentication; REST itself on the router's loopback), one
 //! simulator container killed while training goes on, and `down` leaving nothing behind.
 //! Skipped, saying so, where no Docker engine runs.
 
@@ -27,7 +28,10 @@ struct Project {
 impl Project {
     fn compose(&self, args: &[&str]) -> Output {
         let mut c = Command::new("docker-compose");
-        c.args(["-p", &self.name, "-f"]).arg(&self.file).args(args);
+        c.args(["-p", &self.name, "-f"])
+            .arg(&self.file)
+            .args(["--profile", "proxy"])
+            .args(args);
         for (k, v) in &self.env {
             c.env(k, v);
         }
@@ -98,12 +102,46 @@ impl Drop for Project {
     }
 }
 
-fn curl(url: &str) -> Option<serde_json::Value> {
-    let out = Command::new("curl")
-        .args(["-sf", "--max-time", "5", url])
-        .output()
-        .ok()?;
-    serde_json::from_slice(&out.stdout).ok()
+/// The reverse proxy of the stack: its port, CA and the viewer's password.
+struct Proxy {
+    port: u16,
+    ca: PathBuf,
+    password: String,
+}
+
+impl Proxy {
+    /// `curl` through the proxy with `credentials` (`user:password`, or none): the HTTP status
+    /// and the body.
+    fn request(&self, method: &str, path: &str, credentials: Option<&str>) -> (u16, Vec<u8>) {
+        let mut c = Command::new("curl");
+        c.args(["-s", "--max-time", "5", "-X", method, "--cacert"])
+            .arg(&self.ca)
+            .args(["-w", "\n%{http_code}"]);
+        if let Some(user) = credentials {
+            c.args(["-u", user]);
+        }
+        let out = c
+            .arg(format!("https://localhost:{}{path}", self.port))
+            .output()
+            .unwrap();
+        let mut body = out.stdout;
+        let split = body.iter().rposition(|&b| b == b'\n').unwrap_or(0);
+        let code = String::from_utf8_lossy(&body[split..])
+            .trim()
+            .parse()
+            .unwrap_or(0);
+        body.truncate(split);
+        (code, body)
+    }
+
+    /// A GET as the viewer, as JSON.
+    fn get(&self, path: &str) -> Option<serde_json::Value> {
+        let (code, body) = self.request("GET", path, Some(&format!("viewer:{}", self.password)));
+        if code != 200 {
+            return None;
+        }
+        serde_json::from_slice(&body).ok()
+    }
 }
 
 #[test]
@@ -137,6 +175,16 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
     std::fs::create_dir_all(&checkpoints).unwrap();
     std::fs::create_dir_all(&recordings).unwrap();
     let (rest, dashboard) = (free_port(), free_port());
+    let secrets = dir.join("proxy-secrets");
+    let made = succeeded(
+        Command::new(repo().join("scripts/make-proxy-secrets")).arg(&secrets),
+        "scripts/make-proxy-secrets",
+    );
+    let proxy = Proxy {
+        port: free_port(),
+        ca: secrets.join("ca.pem"),
+        password: String::from_utf8_lossy(&made.stdout).trim().to_string(),
+    };
     let p = Project {
         name: format!("openvlntest{}", std::process::id()),
         env: vec![
@@ -147,6 +195,10 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
             ("OPENVLN_REST_PORT".into(), rest.to_string()),
             ("OPENVLN_ZENOH_PORT".into(), free_port().to_string()),
             ("OPENVLN_DASHBOARD_PORT".into(), dashboard.to_string()),
+            ("OPENVLN_REST_IP".into(), "127.0.0.1".into()),
+            ("OPENVLN_PROXY_BIND".into(), "127.0.0.1".into()),
+            ("OPENVLN_PROXY_PORT".into(), proxy.port.to_string()),
+            ("OPENVLN_PROXY_SECRETS".into(), s(&secrets)),
         ],
         file: repo().join("deploy/docker-compose.yml"),
     };
@@ -154,8 +206,8 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
     p.compose_ok(&["up", "-d", "--scale", "simulator=2"]);
     eprintln!("stack up in {:.1} s", t.elapsed().as_secs_f64());
 
-    // Training proceeds: curves arrive through the router's REST port.
-    let curves_url = format!("http://127.0.0.1:{rest}/openvln/metrics/curves/stack");
+    // Training proceeds: curves arrive through the proxy.
+    let curves_url = "/openvln/metrics/curves/stack";
     // The last iteration with curves (0: the validation before the first update).
     let iterations = |v: &serde_json::Value| -> Option<u64> {
         v.as_array()
@@ -170,7 +222,7 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
             std::thread::sleep(Duration::from_millis(500));
             let failed = p.failed();
             assert!(failed.is_empty(), "{failed:?}{}", p.logs());
-            curl(&curves_url).and_then(|v| iterations(&v)) >= Some(2)
+            proxy.get(curves_url).and_then(|v| iterations(&v)) >= Some(2)
         },
     );
     eprintln!(
@@ -178,7 +230,8 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
         t.elapsed().as_secs_f64()
     );
 
-    // The dashboard's container serves its page on the published loopback port.
+    // The dashboard's container serves its page on the published loopback port, and through
+    // the proxy to the viewer only.
     wait_for("the dashboard's page", Duration::from_secs(60), || {
         Command::new("curl")
             .args(["-sf", "--max-time", "5"])
@@ -188,6 +241,29 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
                 o.status.success() && String::from_utf8_lossy(&o.stdout).contains("<html")
             })
     });
+    let viewer = format!("viewer:{}", proxy.password);
+    let (code, page) = proxy.request("GET", "/", Some(&viewer));
+    assert!(
+        code == 200 && String::from_utf8_lossy(&page).contains("<html"),
+        "the dashboard through the proxy: {code}"
+    );
+    for (method, path, who, expect) in [
+        ("GET", "/", None, 401),
+        ("GET", curves_url, None, 401),
+        ("GET", curves_url, Some("viewer:wrong"), 401),
+        // Read only: a put through the proxy never reaches the bus.
+        ("PUT", "/openvln/policy/weights", Some(viewer.as_str()), 403),
+    ] {
+        let (code, _) = proxy.request(method, path, who);
+        assert_eq!(code, expect, "{method} {path} as {who:?}");
+    }
+    // REST itself is on the router's loopback: its published port leads nowhere.
+    let direct = Command::new("curl")
+        .args(["-sf", "--max-time", "3"])
+        .arg(format!("http://127.0.0.1:{rest}/openvln/metrics/**"))
+        .output()
+        .unwrap();
+    assert!(!direct.status.success(), "REST answered outside the proxy");
 
     // One simulator container goes; the other carries on and the run completes.
     let sims = p.containers("simulator");
@@ -209,7 +285,9 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
         "the trainer's exit status{}",
         p.logs()
     );
-    let curves = curl(&curves_url).expect("the curves over REST after the run");
+    let curves = proxy
+        .get(curves_url)
+        .expect("the curves through the proxy after the run");
     let points = curves[0]["value"].as_array().map_or(0, Vec::len);
     assert_eq!(
         (iterations(&curves), points),
@@ -220,7 +298,7 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
         checkpoints.join("stack/rl/model.safetensors").is_file(),
         "the final checkpoint"
     );
-    let table = curl(&format!("http://127.0.0.1:{rest}/openvln/metrics/**"));
+    let table = proxy.get("/openvln/metrics/**");
     assert!(table.is_some_and(|v| v.as_array().is_some_and(|a| !a.is_empty())));
 
     p.compose_ok(&["down", "-v", "--remove-orphans", "-t", "10"]);

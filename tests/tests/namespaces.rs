@@ -94,17 +94,42 @@ fn in_ns(ns: &str, args: &[&str]) -> Command {
 
 #[test]
 fn the_stack_runs_across_network_namespaces() {
-    let tag = format!("{}e", std::process::id() % 10_000);
+    eval_across_namespaces("e", false);
+}
+
+/// The same over TLS links (mutual TLS, a test CA from `scripts/make-certs`), every service
+/// logged in as its identity and the router's access control on.
+#[test]
+fn the_stack_runs_across_network_namespaces_over_tls_with_access_control() {
+    eval_across_namespaces("t", true);
+}
+
+fn eval_across_namespaces(suffix: &str, secure: bool) {
+    let tag = format!("{}{suffix}", std::process::id() % 10_000);
     let net = match make_net(&tag, &HOSTS) {
         Ok(n) => n,
         Err(e) => {
             eprintln!(
-                "SKIPPED the_stack_runs_across_network_namespaces: cannot make network namespaces here ({e}); CI runs as root and can"
+                "SKIPPED eval_across_namespaces: cannot make network namespaces here ({e}); CI runs as root and can"
             );
             return;
         }
     };
-    let d = scratch("netns");
+    let d = scratch(&format!("netns{suffix}"));
+    // The router has one address per host link; its certificate names them all.
+    let secrets = secure.then(|| {
+        let sans: Vec<String> = (1..=HOSTS.len())
+            .map(|i| format!("IP:10.77.{i}.1"))
+            .collect();
+        Secrets::make(&d.join("secrets")).with_certs(&sans.join(","))
+    });
+    let env = |identity: &str| {
+        secrets
+            .as_ref()
+            .map(|s| s.env(identity))
+            .unwrap_or_default()
+    };
+    let protocol = if secure { "tls" } else { "tcp" };
     let data = small_dataset(&d, 8);
     let data = data.to_str().unwrap().to_string();
     let local = d.join("local");
@@ -125,21 +150,15 @@ fn the_stack_runs_across_network_namespaces() {
     std::fs::create_dir_all(&logs).unwrap();
     let mut procs = Procs::default();
     let router = format!("ovln{tag}r");
-    procs.spawn_cmd(
-        "router",
-        &logs,
-        &mut in_ns(
-            &router,
-            &[
-                "router",
-                "--listen",
-                "tcp/0.0.0.0:7447",
-                "--rest-port",
-                "8000",
-            ],
-        ),
-    );
-    let endpoint = |i: usize| format!("tcp/10.77.{}.1:7447", i + 1);
+    let listen = format!("{protocol}/0.0.0.0:7447");
+    let mut router_args = vec!["router", "--listen", &listen, "--rest-port", "8000"];
+    let secured_router = secrets
+        .as_ref()
+        .map(|s| s.router_args())
+        .unwrap_or_default();
+    router_args.extend(secured_router.iter().map(String::as_str));
+    procs.spawn_cmd("router", &logs, &mut in_ns(&router, &router_args));
+    let endpoint = |i: usize| format!("{protocol}/10.77.{}.1:7447", i + 1);
     let ns = |h: &str| format!("ovln{tag}{h}");
     // Each host reaches the router over its own link.
     wait_for("the router from a host", Duration::from_secs(30), || {
@@ -159,16 +178,17 @@ fn the_stack_runs_across_network_namespaces() {
         procs.spawn_cmd(
             h,
             &logs,
-            &mut in_ns(
+            in_ns(
                 &ns(h),
                 &["serve", "simulator", "--connect", &endpoint(i), "--id", h],
-            ),
+            )
+            .envs(env("simulator")),
         );
     }
     procs.spawn_cmd(
         "policy",
         &logs,
-        &mut in_ns(
+        in_ns(
             &ns("policy"),
             &[
                 "serve",
@@ -180,12 +200,13 @@ fn the_stack_runs_across_network_namespaces() {
                 "--id",
                 "policy-0",
             ],
-        ),
+        )
+        .envs(env("policy")),
     );
     procs.spawn_cmd(
         "metrics",
         &logs,
-        &mut in_ns(
+        in_ns(
             &ns("metrics"),
             &[
                 "serve",
@@ -195,8 +216,21 @@ fn the_stack_runs_across_network_namespaces() {
                 "--id",
                 "metrics-0",
             ],
-        ),
+        )
+        .envs(env("metrics")),
     );
+    // The metrics service counts only the results published after it subscribed: wait for it
+    // (a TLS handshake under load can take it longer than the evaluation's first episodes).
+    wait_for("the metrics service", Duration::from_secs(60), || {
+        Command::new("ip")
+            .args(["netns", "exec", &router, "curl", "-sf"])
+            .arg("http://127.0.0.1:8000/openvln/metrics/metrics-0/status")
+            .output()
+            .is_ok_and(|o| {
+                serde_json::from_slice::<serde_json::Value>(&o.stdout)
+                    .is_ok_and(|v| v.as_array().is_some_and(|a| !a.is_empty()))
+            })
+    });
     let dist = d.join("dist");
     let out = in_ns(
         &ns("coord"),
@@ -216,6 +250,7 @@ fn the_stack_runs_across_network_namespaces() {
             &endpoint(4),
         ],
     )
+    .envs(env("coordinator"))
     .output()
     .unwrap();
     let log = |n: &str| std::fs::read_to_string(logs.join(format!("{n}.log"))).unwrap_or_default();

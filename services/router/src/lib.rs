@@ -14,6 +14,10 @@
 //!   `tcp/0.0.0.0:7447` opens it on every interface); a host name or no listen endpoint binds it
 //!   to every interface. REST has no authentication: keep it on loopback unless the network is
 //!   trusted.
+//! - Off by default, for a deployment across hosts: user/password log-in against
+//!   [`RouterOptions::credentials`], access control from [`RouterOptions::acl`] (the table in
+//!   `deploy/acl.toml`, see [`acl`]; its refusals are logged by [`refusals`]), and TLS on
+//!   `tls/HOST:PORT` endpoints with the files of [`RouterOptions::tls`] (mutual TLS optional).
 //!
 //! ```no_run
 //! let router = openvln_router::start(openvln_router::RouterOptions::default())?;
@@ -34,8 +38,18 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use std::path::PathBuf;
+
+pub use openvln_bus::TlsFiles;
 use zenoh::internal::plugins::PluginsManager;
 use zenoh::internal::runtime::{Runtime, RuntimeBuilder};
+
+pub mod acl;
+mod args;
+pub mod refusals;
+
+pub use acl::AclTable;
+pub use args::RouterArgs;
 
 /// Where the router listens when [`RouterOptions::listen`] is empty: loopback, zenoh's port.
 pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
@@ -56,6 +70,17 @@ pub struct RouterOptions {
     pub listen: Vec<String>,
     /// The REST plugin's HTTP port (1..=65535); `None` runs no HTTP server.
     pub rest_port: Option<u16>,
+    /// The IP the REST server binds to; `None` (the default): the first listen endpoint's (see
+    /// the crate docs). `127.0.0.1` keeps REST for a reverse proxy on the same host.
+    pub rest_ip: Option<IpAddr>,
+    /// Who may say what; `None` (the default) lets every session say anything.
+    pub acl: Option<AclTable>,
+    /// Zenoh's user/password dictionary (`user:password` lines, `scripts/make-credentials`);
+    /// with it, a session that does not log in with one of them cannot connect. Needed by `acl`,
+    /// whose identities are these user names. Default: none.
+    pub credentials: Option<PathBuf>,
+    /// Certificate, key and CA for `tls/` listen endpoints. Default: none.
+    pub tls: TlsFiles,
 }
 
 impl Default for RouterOptions {
@@ -63,6 +88,10 @@ impl Default for RouterOptions {
         Self {
             listen: vec![DEFAULT_LISTEN.to_string()],
             rest_port: Some(DEFAULT_REST_PORT),
+            rest_ip: None,
+            acl: None,
+            credentials: None,
+            tls: TlsFiles::default(),
         }
     }
 }
@@ -71,6 +100,8 @@ impl Default for RouterOptions {
 pub enum RouterError {
     #[error("bad router option: {0}")]
     Options(String),
+    #[error("access control table {path}: {message}")]
+    Acl { path: String, message: String },
     #[error("REST port {addr} is not free: {source}")]
     RestPort {
         addr: SocketAddr,
@@ -138,10 +169,12 @@ pub fn rest_addr(options: &RouterOptions) -> Result<Option<SocketAddr>, RouterEr
             "REST port 0: give a port, or no port to run without REST".into(),
         ));
     }
-    let ip = listen_endpoints(options)
-        .first()
-        .and_then(|e| endpoint_ip(e))
-        .unwrap_or(IpAddr::V6(Ipv6Addr::UNSPECIFIED));
+    let ip = options.rest_ip.unwrap_or_else(|| {
+        listen_endpoints(options)
+            .first()
+            .and_then(|e| endpoint_ip(e))
+            .unwrap_or(IpAddr::V6(Ipv6Addr::UNSPECIFIED))
+    });
     Ok(Some(SocketAddr::new(ip, port)))
 }
 
@@ -184,7 +217,57 @@ pub fn config(options: &RouterOptions) -> Result<zenoh::Config, RouterError> {
             )
             .map_err(|e| bad("REST port", e))?;
     }
+    if let Some(file) = &options.credentials {
+        if !file.is_file() {
+            return Err(RouterError::Options(format!(
+                "credentials: no such file {} (make one with scripts/make-credentials)",
+                file.display()
+            )));
+        }
+        let path = serde_json::to_string(&file.to_string_lossy()).expect("strings serialise");
+        config
+            .insert_json5("transport/auth/usrpwd/dictionary_file", &path)
+            .map_err(|e| bad("credentials", e))?;
+    }
+    if let Some(acl) = &options.acl {
+        if options.credentials.is_none() {
+            return Err(RouterError::Options(
+                "access control names identities by the user they log in as: give credentials too"
+                    .into(),
+            ));
+        }
+        config
+            .insert_json5("access_control", &acl.to_zenoh().to_string())
+            .map_err(|e| bad("access control", e))?;
+    }
+    if options.tls.is_set() || listen.iter().any(|e| e.starts_with("tls/")) {
+        options
+            .tls
+            .validate(&listen, &[])
+            .map_err(RouterError::Options)?;
+        options
+            .tls
+            .apply(&mut config)
+            .map_err(RouterError::Options)?;
+    }
     Ok(config)
+}
+
+/// Logs to stderr (`RUST_LOG`, else `default_filter`; colours only on a terminal), with the
+/// access control's refusals at `warn` ([`refusals`]). For binaries that may run a router.
+pub fn init_logging(default_filter: &str) {
+    use std::io::IsTerminal;
+    use tracing_subscriber::prelude::*;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter));
+    let fmt = tracing_subscriber::fmt::layer()
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_filter(filter);
+    let _ = tracing_subscriber::registry()
+        .with(fmt)
+        .with(refusals::layer())
+        .try_init();
 }
 
 /// A JSON array of strings (endpoints hold no quotes or backslashes worth escaping, but escape
@@ -432,6 +515,7 @@ mod tests {
         let opts = |listen: &[&str], port| RouterOptions {
             listen: listen.iter().map(|s| s.to_string()).collect(),
             rest_port: port,
+            ..Default::default()
         };
         assert_eq!(
             rest_addr(&RouterOptions::default()).unwrap(),
@@ -465,6 +549,15 @@ mod tests {
             rest_addr(&opts(&[], Some(0))),
             Err(RouterError::Options(_))
         ));
+        // Zenoh on every interface, REST on loopback only (for a reverse proxy).
+        let proxied = RouterOptions {
+            rest_ip: Some(Ipv4Addr::LOCALHOST.into()),
+            ..opts(&["tcp/0.0.0.0:7447"], Some(8000))
+        };
+        assert_eq!(
+            rest_addr(&proxied).unwrap(),
+            Some("127.0.0.1:8000".parse().unwrap())
+        );
     }
 
     #[test]
@@ -491,10 +584,53 @@ mod tests {
     }
 
     #[test]
+    fn security_options_become_zenoh_settings_or_clear_errors() {
+        let dir = std::env::temp_dir().join(format!("openvln-router-sec-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let dict = dir.join("router.credentials");
+        std::fs::write(&dict, "dashboard:pw\n").unwrap();
+        let acl = AclTable::parse("[identity.dashboard]\nsubscribe = [\"openvln/**\"]\n").unwrap();
+        let c = config(&RouterOptions {
+            acl: Some(acl.clone()),
+            credentials: Some(dict.clone()),
+            ..Default::default()
+        })
+        .unwrap();
+        assert_eq!(c.get_json("access_control/enabled").unwrap(), "true");
+        assert!(
+            c.get_json("transport/auth/usrpwd/dictionary_file")
+                .unwrap()
+                .contains("router.credentials")
+        );
+        let err = |o: RouterOptions| config(&o).unwrap_err().to_string();
+        let e = err(RouterOptions {
+            acl: Some(acl),
+            ..Default::default()
+        });
+        assert!(e.contains("give credentials"), "{e}");
+        let e = err(RouterOptions {
+            credentials: Some(dir.join("missing")),
+            ..Default::default()
+        });
+        assert!(
+            e.contains("no such file") && e.contains("make-credentials"),
+            "{e}"
+        );
+        let e = err(RouterOptions {
+            listen: vec!["tls/0.0.0.0:7447".into()],
+            rest_port: None,
+            ..Default::default()
+        });
+        assert!(e.contains("tls.certificate"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn a_bad_endpoint_is_an_option_error() {
         let opts = RouterOptions {
             listen: vec!["nonsense".into()],
             rest_port: None,
+            ..Default::default()
         };
         assert!(
             matches!(config(&opts), Err(RouterError::Options(_))),

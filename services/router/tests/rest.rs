@@ -71,6 +71,7 @@ fn without_rest_port_there_is_no_http_server() {
     let router = openvln_router::start(RouterOptions {
         listen: vec![format!("tcp/127.0.0.1:{zenoh_port}")],
         rest_port: None,
+        ..Default::default()
     })
     .unwrap();
     assert_eq!(router.rest_addr(), None);
@@ -86,6 +87,7 @@ fn a_busy_rest_port_is_an_error() {
     let err = openvln_router::start(RouterOptions {
         listen: vec![format!("tcp/127.0.0.1:{}", free_port())],
         rest_port: Some(rest_port),
+        ..Default::default()
     })
     .unwrap_err();
     assert!(matches!(err, RouterError::RestPort { .. }), "{err}");
@@ -99,6 +101,7 @@ fn a_busy_zenoh_port_is_an_error_and_frees_the_rest_port() {
     let err = openvln_router::start(RouterOptions {
         listen: vec![format!("tcp/127.0.0.1:{zenoh_port}")],
         rest_port: Some(rest_port),
+        ..Default::default()
     })
     .unwrap_err();
     assert!(matches!(err, RouterError::Zenoh(_)), "{err}");

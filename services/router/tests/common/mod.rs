@@ -27,6 +27,7 @@ pub fn start_router() -> (Router, u16, u16) {
     let router = openvln_router::start(RouterOptions {
         listen: vec![format!("tcp/127.0.0.1:{zenoh_port}")],
         rest_port: Some(rest_port),
+        ..Default::default()
     })
     .expect("router starts");
     (router, zenoh_port, rest_port)
