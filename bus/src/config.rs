@@ -269,7 +269,8 @@ impl BusConfig {
             .map_err(|m| ("tls", m))
     }
 
-    pub(crate) fn to_zenoh(&self) -> Result<zenoh::Config, String> {
+    /// The Zenoh config a session of this config opens with.
+    pub fn to_zenoh(&self) -> Result<zenoh::Config, String> {
         let mut c = zenoh::Config::default();
         let json = |v: &Vec<String>| serde_json::to_string(v).expect("strings serialise");
         let mode = match self.mode {

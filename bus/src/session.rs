@@ -546,6 +546,31 @@ impl Bus {
         Ok(collect_replies(&replies, selector))
     }
 
+    /// A raw query that does not wait: `on_reply` gets each reply (`Ok` or the answerer's
+    /// error), and `done` is dropped once the query is over (all replies in, or timed out).
+    pub fn query_detached<D: Send + Sync + 'static>(
+        &self,
+        key: &str,
+        bytes: Vec<u8>,
+        mime: &str,
+        timeout: Duration,
+        on_reply: impl Fn(bool) + Send + Sync + 'static,
+        done: D,
+    ) -> Result<(), BusError> {
+        self.session
+            .get(key)
+            .payload(bytes)
+            .encoding(Encoding::from(mime.to_string()))
+            .consolidation(ConsolidationMode::None)
+            .timeout(timeout)
+            .callback(move |reply| {
+                let _held = &done;
+                on_reply(reply.result().is_ok())
+            })
+            .wait()
+            .map_err(|e| zenoh_error(key, e))
+    }
+
     /// A raw query with any payload and encoding (tools and tests); returns every reply.
     pub fn query_bytes(
         &self,

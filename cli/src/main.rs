@@ -5,6 +5,7 @@ mod bus_bench;
 mod compare;
 mod dataset;
 mod eval;
+mod flood;
 mod paths;
 mod remote;
 mod replay;
@@ -55,6 +56,9 @@ enum Command {
     Router(openvln_router::RouterArgs),
     /// Publish a recording (`openvln serve recorder`) back onto the bus, at its own pace or faster.
     Replay(replay::ReplayArgs),
+    /// Junk at the services (bounded in count and time): undecodable queries at the policy,
+    /// bad weights and results, junk-payload metrics queries; then what each service refused.
+    Flood(flood::FloodArgs),
     /// Draw training curves (curves.csv of one or more runs) as PNG plots and an index.md.
     Report(report::ReportArgs),
     /// Two methods' results on the same episodes, paired: differences of SR / OSR / SPL / NE
@@ -110,5 +114,6 @@ fn run(cli: Cli) -> Result<()> {
         Command::Report(a) => report::run(a),
         Command::Compare(a) => compare::run(a),
         Command::Replay(a) => replay::run(a),
+        Command::Flood(a) => flood::run(a),
     }
 }

@@ -335,7 +335,19 @@ impl Collector for RemoteCollector<'_> {
         counters.add("reclaimed", stats.reclaimed);
         counters.add("refused", stats.refused);
         counters.add("duplicates", stats.duplicates);
-        Ok(rollouts.into_iter().flatten().collect())
+        let rollouts: Vec<Rollout> = rollouts.into_iter().flatten().collect();
+        // One line per iteration, read by scripts/endurance: every episode counted once.
+        tracing::info!(
+            iteration = batch.iteration,
+            "iteration {}: {} of {} rollouts accepted once each ({} duplicates dropped, {} leases reclaimed, {} refused)",
+            batch.iteration,
+            rollouts.len(),
+            batch.episodes.len(),
+            stats.duplicates,
+            stats.reclaimed,
+            stats.refused
+        );
+        Ok(rollouts)
     }
 
     fn curves(&self, iteration: usize, row: &[(&str, f64)]) {
