@@ -197,9 +197,11 @@ impl LeaseBook {
         Accept::Accepted { index }
     }
 
-    /// The episode a lease was granted for.
-    pub fn episode_of(&self, lease: u64) -> Option<usize> {
-        self.leases.get(&lease).map(|(index, _)| *index)
+    /// The episode a lease was granted for, and the worker it was granted to.
+    pub fn holder(&self, lease: u64) -> Option<(usize, &str)> {
+        self.leases
+            .get(&lease)
+            .map(|(index, worker)| (*index, worker.as_str()))
     }
 }
 

@@ -168,6 +168,16 @@ impl BusConfig {
         env: impl IntoIterator<Item = (String, String)>,
     ) -> Result<Self, ConfigError> {
         let env: Vec<(String, String)> = env.into_iter().collect();
+        // Refused before the loader, whose error would quote the value.
+        let typo = format!("{ENV_PREFIX}PASSWORD");
+        if env.iter().any(|(k, _)| *k == typo) {
+            return Err(ConfigError::Invalid {
+                origin: typo,
+                message: format!(
+                    "a password is never a config value: set {PASSWORD_ENV} (one underscore) or password_file (the value is not shown)"
+                ),
+            });
+        }
         let (mut config, origin) =
             load_over_defaults(&Self::default(), path, ENV_PREFIX, env.iter().cloned())?;
         let invalid = |field: &str, message: String| ConfigError::Invalid {
@@ -410,6 +420,10 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("/nonexistent/pw"), "{e}");
+        let e = BusConfig::load_with_env(None, env(&[("OPENVLN_BUS__PASSWORD", "s3cret-typo")]))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(PASSWORD_ENV) && !e.contains("s3cret"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -22,11 +22,16 @@ pub use session::{Bus, BusError, InFlight, Pending, Reply, Served};
 pub use shutdown::Shutdown;
 pub use status::{Counters, Presence};
 
+/// A log directive every openvln binary adds whatever `RUST_LOG` says: zenoh 1.10.2 logs its
+/// whole config, the log-in password with it, at `debug` when a session opens.
+pub const NO_CONFIG_DUMP: &str = "zenoh::api::session=info";
+
 /// Logs to stderr (tracing, `RUST_LOG` filter, default `info`), without colours off a terminal.
 pub fn init_logging() {
     use std::io::IsTerminal;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"))
+        .add_directive(NO_CONFIG_DUMP.parse().expect("a valid directive"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

@@ -107,6 +107,10 @@ impl Work for EvalWork {
         s.lease
     }
 
+    fn worker_of(s: &Submission) -> &str {
+        &s.worker
+    }
+
     fn check(&self, index: usize, s: Submission) -> Result<(String, EpisodeResult), String> {
         // A result must be of the leased episode at this level.
         if s.result.episode_id != self.specs[index].id || s.result.level != self.level {

@@ -49,6 +49,8 @@ pub trait Work: Send + Sync + 'static {
     fn assign(&self, index: usize, lease: u64, lease_ms: u64) -> Assignment;
     /// The lease a submission names.
     fn lease_of(s: &Self::Submission) -> u64;
+    /// The worker a submission says it is from.
+    fn worker_of(s: &Self::Submission) -> &str;
     /// Checks a submission for item `index`: the accepted value and the worker's id, or why it
     /// is refused (answered `Unknown`, counted in the coordinator's status).
     fn check(&self, index: usize, s: Self::Submission) -> Result<(String, Self::Accepted), String>;
@@ -134,8 +136,25 @@ pub fn coordinate<W: Work>(
                     counters.add(counter, 1);
                     Ok(SubmitReply::Unknown)
                 };
-                let Some(index) = state.lock().expect("lease book").book.episode_of(lease) else {
-                    return refuse("refused_unknown_lease", "no such lease".into());
+                let holder = {
+                    let s = state.lock().expect("lease book");
+                    s.book
+                        .holder(lease)
+                        .map(|(i, w)| (i, w == W::worker_of(&sub)))
+                };
+                let index = match holder {
+                    None => return refuse("refused_unknown_lease", "no such lease".into()),
+                    // Before the item check: a forger gets no conversion of its rollout.
+                    Some((_, false)) => {
+                        return refuse(
+                            "refused_forged",
+                            format!(
+                                "{} hands in under another worker's lease",
+                                W::worker_of(&sub)
+                            ),
+                        );
+                    }
+                    Some((index, true)) => index,
                 };
                 // Checked outside the lock: converting a rollout takes a while.
                 let (worker, accepted) = match work.check(index, sub) {

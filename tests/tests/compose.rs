@@ -253,6 +253,8 @@ fn the_compose_stack_trains_survives_a_lost_simulator_and_leaves_nothing() {
         ("GET", curves_url, Some("viewer:wrong"), 401),
         // Read only: a put through the proxy never reaches the bus.
         ("PUT", "/openvln/policy/weights", Some(viewer.as_str()), 403),
+        // Readers' keys only: no lease, no hand-in, through the proxy.
+        ("GET", "/openvln/eval/x/lease", Some(viewer.as_str()), 403),
     ] {
         let (code, _) = proxy.request(method, path, who);
         assert_eq!(code, expect, "{method} {path} as {who:?}");

@@ -101,7 +101,8 @@ fn the_stack_runs_across_network_namespaces() {
 /// logged in as its identity and the router's access control on.
 #[test]
 fn the_stack_runs_across_network_namespaces_over_tls_with_access_control() {
-    eval_across_namespaces("t", true);
+    // Not "t": the training test below tags its namespaces with it.
+    eval_across_namespaces("s", true);
 }
 
 fn eval_across_namespaces(suffix: &str, secure: bool) {
@@ -152,6 +153,10 @@ fn eval_across_namespaces(suffix: &str, secure: bool) {
     let router = format!("ovln{tag}r");
     let listen = format!("{protocol}/0.0.0.0:7447");
     let mut router_args = vec!["router", "--listen", &listen, "--rest-port", "8000"];
+    if secure {
+        // Under access control REST must stay on the router's loopback.
+        router_args.extend(["--rest-ip", "127.0.0.1"]);
+    }
     let secured_router = secrets
         .as_ref()
         .map(|s| s.router_args())

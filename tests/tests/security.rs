@@ -344,6 +344,18 @@ fn the_router_refuses_what_an_identity_may_not_say() {
             "no refusal of {key} in the router's log:\n{router_log}"
         );
     }
+    // And nothing else: the table refused none of what the honest services said (a decision
+    // from zenoh's cache names the session by its id only).
+    let dashboard_zid = dashboard.zid();
+    let others: Vec<&str> = router_log
+        .lines()
+        .filter(|l| l.contains("ACL refused"))
+        .filter(|l| !l.contains("Username(dashboard)") && !l.contains(&dashboard_zid))
+        .collect();
+    assert!(
+        others.is_empty(),
+        "refusals of honest services: {others:#?}"
+    );
     let refusals: Vec<&str> = router_log
         .lines()
         .filter(|l| l.contains("ACL refused"))

@@ -230,6 +230,14 @@ pub fn config(options: &RouterOptions) -> Result<zenoh::Config, RouterError> {
             .map_err(|e| bad("credentials", e))?;
     }
     if let Some(acl) = &options.acl {
+        // The REST plugin speaks for the router itself, past the access control.
+        if let Some(addr) = rest_addr(options)?
+            && !addr.ip().is_loopback()
+        {
+            return Err(RouterError::Options(format!(
+                "REST on {addr} would bypass the access control (it has none of its own): bind it to loopback (--rest-ip 127.0.0.1, behind the compose file's proxy) or turn it off (--rest-port 0)"
+            )));
+        }
         if options.credentials.is_none() {
             return Err(RouterError::Options(
                 "access control names identities by the user they log in as: give credentials too"
@@ -259,7 +267,12 @@ pub fn init_logging(default_filter: &str) {
     use std::io::IsTerminal;
     use tracing_subscriber::prelude::*;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter))
+        .add_directive(
+            openvln_bus::NO_CONFIG_DUMP
+                .parse()
+                .expect("a valid directive"),
+        );
     let fmt = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
@@ -604,10 +617,17 @@ mod tests {
         );
         let err = |o: RouterOptions| config(&o).unwrap_err().to_string();
         let e = err(RouterOptions {
-            acl: Some(acl),
+            acl: Some(acl.clone()),
             ..Default::default()
         });
         assert!(e.contains("give credentials"), "{e}");
+        let e = err(RouterOptions {
+            listen: vec!["tcp/0.0.0.0:7447".into()],
+            acl: Some(acl),
+            credentials: Some(dict.clone()),
+            ..Default::default()
+        });
+        assert!(e.contains("bypass the access control"), "{e}");
         let e = err(RouterOptions {
             credentials: Some(dir.join("missing")),
             ..Default::default()

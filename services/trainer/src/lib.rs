@@ -93,6 +93,10 @@ impl Work for RolloutWork {
         s.lease
     }
 
+    fn worker_of(s: &RolloutSubmission) -> &str {
+        &s.worker
+    }
+
     fn check(&self, index: usize, s: RolloutSubmission) -> Result<(String, Rollout), String> {
         let spec = &self.specs[index];
         if s.result.episode_id != spec.id || s.result.level != self.level {
