@@ -199,6 +199,26 @@ pub fn results_by_id(path: &Path) -> Vec<(String, serde_json::Value)> {
     v
 }
 
+/// The in-process reference of a distributed evaluation: `n` small episodes in `dir`, evaluated
+/// with the random policy into `dir/local` (name `m`). Returns the data directory (as an
+/// argument) and the output directory.
+pub fn random_reference(dir: &Path, n: usize) -> (String, PathBuf) {
+    let data = s(&small_dataset(dir, n));
+    let local = dir.join("local");
+    run_ok(&[
+        "eval",
+        "--policy",
+        "random",
+        "--data",
+        &data,
+        "--out",
+        &s(&local),
+        "--name",
+        "m",
+    ]);
+    (data, local)
+}
+
 /// Waits until `f` holds, for at most `limit`.
 pub fn wait_for(what: &str, limit: Duration, mut f: impl FnMut() -> bool) {
     let t = Instant::now();

@@ -187,19 +187,7 @@ fn floods_of_bad_messages_change_nothing() {
 #[test]
 fn a_flood_at_the_policy_and_metrics_during_an_evaluation_changes_nothing() {
     let d = scratch("flood-during");
-    let data = s(&small_dataset(&d, 6));
-    let local = d.join("local");
-    run_ok(&[
-        "eval",
-        "--policy",
-        "random",
-        "--data",
-        &data,
-        "--out",
-        &s(&local),
-        "--name",
-        "m",
-    ]);
+    let (data, local) = random_reference(&d, 6);
     let expected = results_by_id(&local.join("m_test_seen_l1.jsonl"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(local.join("summary.json")).unwrap())

@@ -18,19 +18,7 @@ use openvln_schemas::{
 #[test]
 fn the_router_refuses_what_an_identity_may_not_say() {
     let d = scratch("acl");
-    let data = s(&small_dataset(&d, 4));
-    let local = d.join("local");
-    run_ok(&[
-        "eval",
-        "--policy",
-        "random",
-        "--data",
-        &data,
-        "--out",
-        &s(&local),
-        "--name",
-        "m",
-    ]);
+    let (data, local) = random_reference(&d, 4);
     let expected = results_by_id(&local.join("m_test_seen_l1.jsonl"));
     let in_process: Vec<EpisodeResult> =
         openvln_schemas::jsonl::read(&local.join("m_test_seen_l1.jsonl"), "results").unwrap();

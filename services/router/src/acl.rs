@@ -89,11 +89,6 @@ impl AclTable {
         Ok(table)
     }
 
-    /// The identities, for the credentials dictionary.
-    pub fn identities(&self) -> impl Iterator<Item = &str> {
-        self.identity.keys().map(String::as_str)
-    }
-
     /// Zenoh's `access_control` section: default deny, one subject per identity (by user
     /// name), its ingress rules, and open egress.
     pub fn to_zenoh(&self) -> Value {
@@ -173,18 +168,9 @@ mod tests {
     fn the_checked_in_table_parses_and_becomes_a_zenoh_config_zenoh_accepts() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/acl.toml");
         let table = AclTable::load(&path).unwrap();
-        for who in [
-            "simulator",
-            "policy",
-            "value",
-            "verifier",
-            "trainer",
-            "metrics",
-            "coordinator",
-            "recorder",
-            "dashboard",
-        ] {
-            assert!(table.identity.contains_key(who), "{who} missing");
+        // Every service of the key contract, and the dashboard.
+        for who in openvln_schemas::keys::SERVICES.iter().chain(&["dashboard"]) {
+            assert!(table.identity.contains_key(*who), "{who} missing");
         }
         // Only the trainer publishes weights; the dashboard and recorder only listen and ask.
         for (who, p) in &table.identity {
