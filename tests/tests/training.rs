@@ -325,6 +325,15 @@ fn training_survives_a_lost_worker_a_new_worker_and_a_killed_trainer() {
     wait_for("the first rollout", Duration::from_secs(300), || {
         accepted(&bus) >= 1
     });
+    // Killed while it flies: a worker that just handed in its last lease leaves nothing to reclaim.
+    let holds_a_lease = |bus: &openvln_bus::Bus| {
+        status_of(bus, "simulator", "sim-0")
+            .and_then(|s| s.detail.get("leases_held")?.parse::<u64>().ok())
+            .is_some_and(|n| n >= 1)
+    };
+    wait_for("sim-0 to hold a lease", Duration::from_secs(300), || {
+        holds_a_lease(&bus)
+    });
     stack.procs.kill("sim-0");
     // A worker that joins is given work within a lease period.
     let e = stack.endpoint.clone();

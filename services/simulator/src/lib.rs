@@ -11,7 +11,7 @@
 //! another waits for the services; a lane hands in its last result while it flies the next.
 //! Everything but the keys lives in the libraries.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -454,6 +454,9 @@ pub struct Worker {
     uavs: Vec<LiveUav>,
     /// The policy of the last training job flown with `rollout_policy = "local"`, by job.
     policy: Mutex<Option<(String, Arc<PolicyModel>)>>,
+    /// Leases its lanes hold now, shown as the status detail `leases_held` (a fault test kills a
+    /// worker only while it holds one).
+    held: AtomicUsize,
 }
 
 /// A lane's UAV on the live keys, and the episode it flies (or flew last), answered on
@@ -562,11 +565,19 @@ impl Worker {
             _scenes: scenes,
             uavs,
             policy: Mutex::new(None),
+            held: AtomicUsize::new(0),
         })
     }
 
     pub fn counters(&self) -> Arc<Counters> {
         self.presence.counters.clone()
+    }
+
+    /// Counts a lease as held until the guard drops.
+    fn hold(&self) -> Held<'_> {
+        let n = self.held.fetch_add(1, Ordering::SeqCst) + 1;
+        self.presence.set_detail("leases_held", n.to_string());
+        Held(self)
     }
 
     /// The policy a training job's rollouts fly, fetched from its trainer once per job (the
@@ -638,6 +649,16 @@ impl Worker {
     }
 }
 
+/// A lease a lane holds (flying, or handing back), counted in `Worker::held`.
+struct Held<'w>(&'w Worker);
+
+impl Drop for Held<'_> {
+    fn drop(&mut self) {
+        let n = self.0.held.fetch_sub(1, Ordering::SeqCst) - 1;
+        self.0.presence.set_detail("leases_held", n.to_string());
+    }
+}
+
 /// One of a worker's episodes in flight: its own lease loop and world, the worker's session.
 struct Lane<'w> {
     worker: &'w Worker,
@@ -663,6 +684,7 @@ impl Lane<'_> {
                 WireEncoding::Json,
             ) {
                 Ok(LeaseReply::Granted(a)) => {
+                    let _held = self.worker.hold();
                     if let Err(e) = self.fly(*a) {
                         tracing::error!("{}", openvln_schemas::error_chain(e.as_ref()));
                         self.worker.presence.counters.add("failed", 1);
