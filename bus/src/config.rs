@@ -305,7 +305,8 @@ impl BusConfig {
             self.query_timeout_ms.to_string(),
         )?;
         // A peer that cannot connect at start keeps retrying in the background instead of
-        // failing: services may start before the router.
+        // failing, so peers may start before the router. A client still fails to open without a
+        // router (zenoh needs one to open a client session), and says so (`Bus::open`'s hint).
         set(&mut c, "connect/exit_on_failure", "false".into())?;
         if let (Some(user), Some(Password(pw))) = (&self.user, &self.password) {
             let quoted = |s: &str| serde_json::to_string(s).expect("strings serialise");
