@@ -5,7 +5,18 @@
 use std::path::{Path, PathBuf};
 
 use openvln_settings::{ConfigError, load_over_defaults};
+
 use serde::{Deserialize, Serialize};
+
+/// `value` as JSON text that zenoh's JSON5 reader takes back unchanged. JSON leaves U+2028 and
+/// U+2029 raw inside strings, where JSON5 reads them as line breaks and refuses the string
+/// (found by `scripts/fuzz`: a password and an ACL key holding U+2029).
+pub fn json5_text(value: &impl Serialize) -> String {
+    serde_json::to_string(value)
+        .expect("strings, lists and JSON values serialise")
+        .replace('\u{2028}', "\\u2028")
+        .replace('\u{2029}', "\\u2029")
+}
 
 pub const ENV_PREFIX: &str = "OPENVLN_BUS__";
 /// The environment variable that holds the password of [`BusConfig::user`] (beats
@@ -122,8 +133,7 @@ impl TlsFiles {
 
     /// Writes the files into zenoh's `transport/link/tls` settings.
     pub fn apply(&self, c: &mut zenoh::Config) -> Result<(), String> {
-        let path =
-            |p: &Path| serde_json::to_string(&p.to_string_lossy()).expect("strings serialise");
+        let path = |p: &Path| json5_text(&p.to_string_lossy());
         let mut set = |key: &str, value: String| {
             c.insert_json5(&format!("transport/link/tls/{key}"), &value)
                 .map_err(|e| format!("zenoh config transport/link/tls/{key}: {e}"))
@@ -282,7 +292,7 @@ impl BusConfig {
     /// The Zenoh config a session of this config opens with.
     pub fn to_zenoh(&self) -> Result<zenoh::Config, String> {
         let mut c = zenoh::Config::default();
-        let json = |v: &Vec<String>| serde_json::to_string(v).expect("strings serialise");
+        let json = |v: &Vec<String>| json5_text(v);
         let mode = match self.mode {
             Mode::Peer => "\"peer\"",
             Mode::Client => "\"client\"",
@@ -309,7 +319,7 @@ impl BusConfig {
         // router (zenoh needs one to open a client session), and says so (`Bus::open`'s hint).
         set(&mut c, "connect/exit_on_failure", "false".into())?;
         if let (Some(user), Some(Password(pw))) = (&self.user, &self.password) {
-            let quoted = |s: &str| serde_json::to_string(s).expect("strings serialise");
+            let quoted = |s: &str| json5_text(&s);
             set(&mut c, "transport/auth/usrpwd/user", quoted(user))?;
             // Not through `set`: its error message would carry the password.
             c.insert_json5("transport/auth/usrpwd/password", &quoted(pw))
@@ -361,6 +371,21 @@ mod tests {
         let e =
             BusConfig::load_with_env(None, env(&[("OPENVLN_BUS__MODE", "router")])).unwrap_err();
         assert!(e.to_string().contains("OPENVLN_BUS__MODE"), "{e}");
+    }
+
+    #[test]
+    fn line_separators_in_a_login_reach_zenoh_intact() {
+        // scripts/fuzz (bus_config): a password holding U+2029 made a config zenoh refused.
+        let c = BusConfig::default().with_login("trainer\u{2028}", "p! = a\u{2029}r");
+        let z = c.to_zenoh().unwrap();
+        assert_eq!(
+            z.get_json("transport/auth/usrpwd/user").unwrap(),
+            "\"trainer\u{2028}\""
+        );
+        assert_eq!(
+            z.get_json("transport/auth/usrpwd/password").unwrap(),
+            "\"p! = a\u{2029}r\""
+        );
     }
 
     #[test]

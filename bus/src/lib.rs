@@ -16,7 +16,7 @@ mod shutdown;
 mod status;
 
 pub use args::BusArgs;
-pub use config::{BusConfig, ENV_PREFIX, Mode, PASSWORD_ENV, TlsFiles};
+pub use config::{BusConfig, ENV_PREFIX, Mode, PASSWORD_ENV, TlsFiles, json5_text};
 pub use rejects::Rejects;
 pub use session::{Bus, BusError, InFlight, Pending, Reply, Served};
 pub use shutdown::Shutdown;

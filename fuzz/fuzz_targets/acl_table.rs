@@ -12,7 +12,7 @@ fuzz_target!(|data: &[u8]| {
     };
     match AclTable::parse(text) {
         Ok(table) => {
-            let json = table.to_zenoh().to_string();
+            let json = openvln_bus::json5_text(&table.to_zenoh());
             let mut config = zenoh::Config::default();
             if let Err(e) = config.insert_json5("access_control", &json) {
                 panic!("an accepted table that Zenoh refuses: {e}\n{json}");

@@ -200,8 +200,30 @@ mod tests {
         }
         let mut config = zenoh::Config::default();
         config
-            .insert_json5("access_control", &table.to_zenoh().to_string())
+            .insert_json5(
+                "access_control",
+                &openvln_bus::json5_text(&table.to_zenoh()),
+            )
             .unwrap();
+    }
+
+    #[test]
+    fn line_separators_in_a_key_reach_zenoh_intact() {
+        // scripts/fuzz (acl_table): an accepted key holding U+2029 made JSON that zenoh refused.
+        for sep in ['\u{2028}', '\u{2029}'] {
+            let key = format!("openvln/r{sep}rder/*/status");
+            let text = format!("[identity.recorder]\nanswer = [\"{key}\"]\n");
+            let table = AclTable::parse(&text).unwrap();
+            let mut config = zenoh::Config::default();
+            config
+                .insert_json5(
+                    "access_control",
+                    &openvln_bus::json5_text(&table.to_zenoh()),
+                )
+                .unwrap();
+            let rules = config.get_json("access_control/rules").unwrap();
+            assert!(rules.contains(&key), "{rules}");
+        }
     }
 
     #[test]

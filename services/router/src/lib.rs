@@ -245,7 +245,7 @@ pub fn config(options: &RouterOptions) -> Result<zenoh::Config, RouterError> {
             ));
         }
         config
-            .insert_json5("access_control", &acl.to_zenoh().to_string())
+            .insert_json5("access_control", &openvln_bus::json5_text(&acl.to_zenoh()))
             .map_err(|e| bad("access control", e))?;
     }
     if options.tls.is_set() || listen.iter().any(|e| e.starts_with("tls/")) {
