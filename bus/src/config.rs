@@ -5,7 +5,6 @@
 use std::path::{Path, PathBuf};
 
 use openvln_settings::{ConfigError, load_over_defaults};
-
 use serde::{Deserialize, Serialize};
 
 /// `value` as JSON text that zenoh's JSON5 reader takes back unchanged. JSON leaves U+2028 and
