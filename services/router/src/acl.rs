@@ -198,6 +198,11 @@ mod tests {
                 );
             }
         }
+        zenoh_config(&table);
+    }
+
+    /// The table as the router hands it to zenoh; panics if zenoh refuses it.
+    fn zenoh_config(table: &AclTable) -> zenoh::Config {
         let mut config = zenoh::Config::default();
         config
             .insert_json5(
@@ -205,6 +210,7 @@ mod tests {
                 &openvln_bus::json5_text(&table.to_zenoh()),
             )
             .unwrap();
+        config
     }
 
     #[test]
@@ -214,14 +220,9 @@ mod tests {
             let key = format!("openvln/r{sep}rder/*/status");
             let text = format!("[identity.recorder]\nanswer = [\"{key}\"]\n");
             let table = AclTable::parse(&text).unwrap();
-            let mut config = zenoh::Config::default();
-            config
-                .insert_json5(
-                    "access_control",
-                    &openvln_bus::json5_text(&table.to_zenoh()),
-                )
+            let rules = zenoh_config(&table)
+                .get_json("access_control/rules")
                 .unwrap();
-            let rules = config.get_json("access_control/rules").unwrap();
             assert!(rules.contains(&key), "{rules}");
         }
     }
