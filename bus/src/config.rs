@@ -291,7 +291,6 @@ impl BusConfig {
     /// The Zenoh config a session of this config opens with.
     pub fn to_zenoh(&self) -> Result<zenoh::Config, String> {
         let mut c = zenoh::Config::default();
-        let json = |v: &Vec<String>| json5_text(v);
         let mode = match self.mode {
             Mode::Peer => "\"peer\"",
             Mode::Client => "\"client\"",
@@ -301,8 +300,8 @@ impl BusConfig {
                 .map_err(|e| format!("zenoh config {key} = {value}: {e}"))
         };
         set(&mut c, "mode", mode.into())?;
-        set(&mut c, "connect/endpoints", json(&self.connect))?;
-        set(&mut c, "listen/endpoints", json(&self.listen))?;
+        set(&mut c, "connect/endpoints", json5_text(&self.connect))?;
+        set(&mut c, "listen/endpoints", json5_text(&self.listen))?;
         set(
             &mut c,
             "scouting/multicast/enabled",
@@ -318,10 +317,9 @@ impl BusConfig {
         // router (zenoh needs one to open a client session), and says so (`Bus::open`'s hint).
         set(&mut c, "connect/exit_on_failure", "false".into())?;
         if let (Some(user), Some(Password(pw))) = (&self.user, &self.password) {
-            let quoted = |s: &str| json5_text(&s);
-            set(&mut c, "transport/auth/usrpwd/user", quoted(user))?;
+            set(&mut c, "transport/auth/usrpwd/user", json5_text(user))?;
             // Not through `set`: its error message would carry the password.
-            c.insert_json5("transport/auth/usrpwd/password", &quoted(pw))
+            c.insert_json5("transport/auth/usrpwd/password", &json5_text(pw))
                 .map_err(|_| "zenoh config transport/auth/usrpwd/password refused".to_string())?;
         }
         if self.tls.is_set() {

@@ -199,7 +199,7 @@ pub fn config(options: &RouterOptions) -> Result<zenoh::Config, RouterError> {
         .insert_json5("mode", r#""router""#)
         .map_err(|e| bad("mode", e))?;
     let listen = listen_endpoints(options);
-    let listen_json = serde_json_array(&listen);
+    let listen_json = openvln_bus::json5_text(&listen);
     config
         .insert_json5("listen/endpoints", &listen_json)
         .map_err(|e| bad(&format!("listen endpoints {listen:?}"), e))?;
@@ -224,7 +224,7 @@ pub fn config(options: &RouterOptions) -> Result<zenoh::Config, RouterError> {
                 file.display()
             )));
         }
-        let path = serde_json::to_string(&file.to_string_lossy()).expect("strings serialise");
+        let path = openvln_bus::json5_text(&file.to_string_lossy());
         config
             .insert_json5("transport/auth/usrpwd/dictionary_file", &path)
             .map_err(|e| bad("credentials", e))?;
@@ -281,16 +281,6 @@ pub fn init_logging(default_filter: &str) {
         .with(fmt)
         .with(refusals::layer())
         .try_init();
-}
-
-/// A JSON array of strings (endpoints hold no quotes or backslashes worth escaping, but escape
-/// them anyway so that a bad endpoint is reported by zenoh, not as broken JSON).
-fn serde_json_array(items: &[String]) -> String {
-    let quoted: Vec<String> = items
-        .iter()
-        .map(|s| format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\"")))
-        .collect();
-    format!("[{}]", quoted.join(","))
 }
 
 /// A running router. Dropping it (or [`Router::close`]) stops it: the zenoh runtime closes its
