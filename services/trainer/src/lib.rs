@@ -340,16 +340,22 @@ impl Collector for RemoteCollector<'_> {
         counters.add("refused", stats.refused);
         counters.add("duplicates", stats.duplicates);
         let rollouts: Vec<Rollout> = rollouts.into_iter().flatten().collect();
-        // One line per iteration, read by scripts/endurance: every episode counted once.
+        // One line per iteration, read by scripts/endurance: every episode counted once, and the
+        // trainer's resident memory at the same point of every iteration (all rollouts in, no
+        // update yet), so that its trend is not blurred by where a sample falls in an update, and
+        // its peak so far, which only an update that needs more than every earlier one raises.
         tracing::info!(
             iteration = batch.iteration,
-            "iteration {}: {} of {} rollouts accepted once each ({} duplicates dropped, {} leases reclaimed, {} refused)",
+            "iteration {}: {} of {} rollouts accepted once each ({} duplicates dropped, {} leases reclaimed, {} refused); resident {}",
             batch.iteration,
             rollouts.len(),
             batch.episodes.len(),
             stats.duplicates,
             stats.reclaimed,
-            stats.refused
+            stats.refused,
+            resident().map_or("unknown".into(), |(now, peak)| format!(
+                "{now} KiB (peak so far {peak} KiB)"
+            ))
         );
         Ok(rollouts)
     }
@@ -367,5 +373,35 @@ impl Collector for RemoteCollector<'_> {
         ) {
             tracing::warn!("publishing curves: {e}");
         }
+    }
+}
+
+/// This process's resident set size now and its peak so far (`VmRSS`, `VmHWM`), where the system
+/// tells them (Linux).
+fn resident() -> Option<(u64, u64)> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kib = |field: &str| -> Option<u64> {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(field))?
+            .trim()
+            .strip_suffix("kB")?
+            .trim()
+            .parse()
+            .ok()
+    };
+    Some((kib("VmRSS:")?, kib("VmHWM:")?))
+}
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn resident_memory_is_read_on_linux() {
+        // A test binary holds at least its own code and stack; more than a terabyte would be a
+        // unit mistake.
+        let (now, peak) = super::resident().expect("VmRSS and VmHWM in /proc/self/status");
+        assert!((100..1 << 30).contains(&now), "{now} KiB");
+        assert!(peak >= now, "peak {peak} KiB below {now} KiB");
     }
 }
