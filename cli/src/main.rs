@@ -19,12 +19,12 @@ mod view;
 use anyhow::Result;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
-// glibc's malloc let the trainer's resident memory climb by 0.4-0.8 MiB an iteration while its
-// live heap stayed flat (heaptrack, issue 14): rollouts are decoded on Zenoh's threads, each with
-// an arena of its own, and freed on the learning thread, and the freed pages stayed fragmented.
-// jemalloc hands unused pages back to the system after a few seconds instead; with it the
-// trainer's RSS in an 80-minute soak stayed within +0.02 MiB/min (README, endurance).
-#[cfg(all(not(target_env = "msvc"), not(feature = "system-alloc")))]
+// glibc's malloc lets the trainer's resident memory climb by 0.4-0.8 MiB an iteration while its
+// live heap stays flat (heaptrack, issue 14): rollouts are decoded on Zenoh's threads, each with an
+// arena of its own, and freed on the learning thread, and the freed pages stay fragmented. With
+// jemalloc the RSS stayed flat through an 80-minute soak, but candle's updates ran ~75% longer on
+// it, so it is a feature for long runs rather than the default.
+#[cfg(all(feature = "jemalloc", not(target_env = "msvc")))]
 #[global_allocator]
 static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 
