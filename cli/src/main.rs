@@ -19,15 +19,6 @@ mod view;
 use anyhow::Result;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
-// glibc's malloc lets the trainer's resident memory climb by 0.4-0.8 MiB an iteration while its
-// live heap stays flat (heaptrack, issue 14): rollouts are decoded on Zenoh's threads, each with an
-// arena of its own, and freed on the learning thread, and the freed pages stay fragmented. With
-// jemalloc the RSS stayed flat through an 80-minute soak, but candle's updates ran ~75% longer on
-// it, so it is a feature for long runs rather than the default.
-#[cfg(all(feature = "jemalloc", not(target_env = "msvc")))]
-#[global_allocator]
-static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
-
 #[derive(Parser)]
 #[command(
     name = "openvln",
@@ -81,6 +72,7 @@ enum Command {
 /// Errors print once, as `error: ...` with their causes, and exit 1; never a backtrace (even with
 /// RUST_BACKTRACE set) and no colour codes unless stderr is a terminal.
 fn main() -> std::process::ExitCode {
+    openvln_learning::malloc::settle_malloc();
     openvln_learning::threads::settle_thread_counts();
     // `openvln router` and the embedded stack run a router: its ACL refusals are logged too.
     openvln_router::init_logging("info");

@@ -19,6 +19,7 @@
 //! - [`wire`]: network inputs, rollouts and reward terms to and from their wire forms.
 //! - [`bench`]: `openvln bench learn`; [`synthetic`]: generated data for tests and the bench.
 //! - [`threads`]: the rayon pool a service's forward passes run on.
+//! - [`malloc`]: glibc malloc's mmap threshold, fixed at start so that memory stays flat.
 
 pub mod ahead;
 pub mod bench;
@@ -31,6 +32,7 @@ pub mod guard;
 pub mod imitation;
 pub mod instructions;
 pub mod learned;
+pub mod malloc;
 pub mod pipeline;
 pub mod policy_spec;
 pub mod ppo;

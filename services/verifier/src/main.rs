@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use clap::Parser;
 
 fn main() -> ExitCode {
+    openvln_learning::malloc::settle_malloc();
     openvln_learning::threads::settle_thread_counts();
     openvln_verifier::cli::main(openvln_verifier::cli::Args::parse())
 }
