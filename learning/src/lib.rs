@@ -19,7 +19,7 @@
 //! - [`wire`]: network inputs, rollouts and reward terms to and from their wire forms.
 //! - [`bench`]: `openvln bench learn`; [`synthetic`]: generated data for tests and the bench.
 //! - [`threads`]: the rayon pool a service's forward passes run on.
-//! - [`malloc`]: glibc malloc's mmap threshold, fixed at start so that memory stays flat.
+//! - [`malloc`]: glibc malloc's mmap threshold, fixed at start so that large blocks go back.
 
 pub mod ahead;
 pub mod bench;
