@@ -5,7 +5,9 @@
 //! through the services (issue 14; the README's endurance part has the runs), the trainer's
 //! resident memory at the same point of each iteration grew by 0.8-1.4 MiB an iteration with the
 //! default and by 0.2-0.6 MiB with the threshold fixed, holding a third of the memory, for an
-//! update about 20% slower (every large tensor a fresh mapping whose pages fault in).
+//! update about 20% slower (every large tensor a fresh mapping whose pages fault in). Most of
+//! what was left was a leak (Adam's moments holding every earlier step's graph, fixed in
+//! `openvln_nn::optim`); with it fixed, the adaptive threshold has not been measured again.
 
 /// The fixed mmap threshold, bytes: glibc's own default before it adapts.
 pub const MMAP_THRESHOLD: i32 = 128 * 1024;

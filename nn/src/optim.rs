@@ -235,7 +235,10 @@ impl Adam {
         for (i, g) in gs.into_iter().enumerate() {
             let Some(g) = g else { continue };
             let (name, var) = &self.vars[i];
-            let g = (g * scale)?;
+            // candle leaves a variable's summed gradient attached to the graph that made it (a
+            // product with another variable, a max mask); the moments built from it would then
+            // hold every earlier step's tensors, a chain that grows with each step.
+            let g = (g.detach() * scale)?;
             let m = ((&self.m[i] * c.beta1)? + (&g * (1.0 - c.beta1))?)?;
             let v = ((&self.v[i] * c.beta2)? + (g.sqr()? * (1.0 - c.beta2))?)?;
             check_finite(NonFiniteKind::OptimizerState, &format!("v.{name}"), &v)?;
@@ -319,6 +322,24 @@ mod tests {
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
         let w = vb.get_with_hints(2, "w", Init::Const(3.0)).unwrap();
         (vm, w)
+    }
+
+    #[test]
+    fn moments_do_not_hold_the_graph_of_earlier_steps() {
+        // w * w: the gradient 2w is a product with the variable itself, so candle hands it out
+        // attached to a graph.
+        let (vm, w) = quadratic();
+        let mut adam = Adam::new(&vm, AdamConfig::default()).unwrap();
+        for _ in 0..3 {
+            let loss = w.mul(&w).unwrap().sum_all().unwrap();
+            let grads = loss.backward().unwrap();
+            assert!(
+                grads.get(&w).unwrap().track_op(),
+                "the premise: an attached gradient"
+            );
+            adam.step(&grads).unwrap();
+        }
+        assert!(!adam.m[0].track_op() && !adam.v[0].track_op());
     }
 
     #[test]
