@@ -280,7 +280,9 @@ fn eval_across_namespaces(suffix: &str, secure: bool) {
     let mut table = serde_json::Value::Null;
     wait_for(
         "the metrics table over REST",
-        Duration::from_secs(20),
+        // Generous: on a loaded 2-core machine (after the compose test's image build) the table
+        // once took longer than 20 s to appear.
+        Duration::from_secs(60),
         || {
             let out = Command::new("ip")
                 .args([
