@@ -46,6 +46,10 @@ pub enum BenchCommand {
         /// Simulator process counts to measure.
         #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
         workers: Vec<u32>,
+        /// Training part: rounds per simulator process count, each in-process then through
+        /// Zenoh (the ratios are taken within a round; their median is reported).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
         /// Requests for the policy latency measurement.
         #[arg(long, default_value_t = 500)]
         requests: usize,
@@ -81,6 +85,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
             peers,
             episodes,
             workers,
+            repeats,
             requests,
             json,
         } => {
@@ -101,6 +106,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
                 rows.extend(crate::train_bench::run(
                     rollouts,
                     &workers,
+                    repeats,
                     fresh_world,
                     peers,
                     |what| bar.set_message(what.to_string()),

@@ -1,7 +1,9 @@
 //! `openvln bench bus --part training`: what the services cost RL. Rollout steps/s of the same
 //! iteration in-process and through our router with 1, 2 and 4 simulator processes (the
-//! policy, value and verifier services in the bench process), the time to get new weights onto
-//! the policy and value services, and each service's latency per step.
+//! policy, value and verifier services in the bench process), in rounds of one in-process run
+//! and one through Zenoh so that each ratio compares runs a few seconds apart, the share of the
+//! cores left idle, the time to get new weights onto the policy and value services, and each
+//! service's latency per step.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -43,6 +45,44 @@ impl Drop for RemovedOnDrop {
 
 fn steps(r: &[Rollout]) -> usize {
     r.iter().map(|r| r.steps.len()).sum()
+}
+
+/// Rollouts of `got` the same as in `expected`, bit for bit. A worker's Env flies other
+/// episodes before a given one than the in-process threads' Envs do; with the rapier camera
+/// backend and without `episode.fresh_world` a camera may then break a tie between two surfaces
+/// differently (see the setting).
+fn identical(got: &[Rollout], expected: &[Rollout]) -> usize {
+    got.iter()
+        .zip(expected)
+        .filter(|(a, b)| {
+            a.steps.len() == b.steps.len()
+                && a.steps.iter().zip(&b.steps).all(|(x, y)| {
+                    x.reward == y.reward && x.sample == y.sample && x.log_prob == y.log_prob
+                })
+        })
+        .count()
+}
+
+/// The machine's CPU time so far, idle and in all, in clock ticks (`/proc/stat`; None where
+/// there is none).
+fn cpu_ticks() -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let ticks: Vec<u64> = stat
+        .lines()
+        .next()?
+        .split_whitespace()
+        .skip(1)
+        .filter_map(|v| v.parse().ok())
+        .collect();
+    // user nice system idle iowait irq softirq steal ...
+    let idle = ticks.get(3)? + ticks.get(4).copied().unwrap_or(0);
+    Some((idle, ticks.iter().sum()))
+}
+
+/// The share of the machine's CPU time that was idle since `since`.
+fn idle_since(since: Option<(u64, u64)>) -> Option<f64> {
+    let ((i0, t0), (i1, t1)) = (since?, cpu_ticks()?);
+    (t1 > t0).then(|| (i1 - i0) as f64 / (t1 - t0) as f64)
 }
 
 fn median_ms(mut v: Vec<f64>) -> f64 {
@@ -113,10 +153,12 @@ fn setup(episodes: usize, fresh_world: bool) -> Result<Setup> {
 pub fn run(
     episodes: usize,
     workers: &[u32],
+    repeats: usize,
     fresh_world: bool,
     peers: bool,
     progress: impl Fn(&str),
 ) -> Result<Vec<BenchRow>> {
+    anyhow::ensure!(repeats >= 1, "--repeats must be at least 1");
     progress("expert flights and a short imitation");
     let s = setup(episodes, fresh_world)?;
     let cores = rayon::current_num_threads();
@@ -130,7 +172,7 @@ pub fn run(
         seed: 0,
     };
 
-    progress("in-process rollouts");
+    progress("in-process rollouts (the reference, and a warm-up)");
     let local = LocalCollector {
         data: &s.data,
         reference: &s.reference,
@@ -143,7 +185,7 @@ pub fn run(
     let local_rate = steps(&expected) as f64 / t.elapsed().as_secs_f64();
     let sim_s: f64 = expected.iter().map(|r| r.timing.simulation).sum();
     rows.push(BenchRow {
-        what: "RL rollout steps/s, in-process".into(),
+        what: "RL rollout steps/s, in-process, first run (the reference rollouts)".into(),
         threads: cores,
         value: local_rate,
         unit: "steps/s",
@@ -251,9 +293,7 @@ pub fn run(
     let mut version = 0;
     let mut broadcast = Vec::new();
     for &k in workers {
-        progress(&format!(
-            "rollouts through Zenoh, {k} simulator process(es)"
-        ));
+        progress(&format!("{k} simulator process(es) starting"));
         let procs: Workers = spawn_workers(&exe, &endpoint, Some(&session_file.0), k, trainer)?;
         let remote = RemoteCollector::new(
             trainer,
@@ -265,44 +305,54 @@ pub fn run(
             },
             &s.data,
         )?;
-        version += 1;
-        remote.publish(version, &s.policy)?;
+        // This VM's speed drifts by up to 1.5x within minutes: each round measures in-process
+        // right before through Zenoh, and the ratio is taken within the round.
+        let (mut local_rates, mut rates, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut same, mut flown) = (usize::MAX, Vec::new());
+        // The share of the cores left idle, in-process and through Zenoh.
+        let (mut local_idle, mut idle) = (Vec::new(), Vec::new());
+        for round in 1..=repeats {
+            progress(&format!(
+                "{k} simulator process(es), round {round} of {repeats}: in-process"
+            ));
+            let (t, ticks) = (Instant::now(), cpu_ticks());
+            let again = local.collect(&s.policy, &batch)?;
+            let local_rate = steps(&again) as f64 / t.elapsed().as_secs_f64();
+            local_idle.extend(idle_since(ticks));
+            progress(&format!(
+                "{k} simulator process(es), round {round} of {repeats}: through Zenoh"
+            ));
+            version += 1;
+            remote.publish(version, &s.policy)?;
+            let (t, ticks) = (Instant::now(), cpu_ticks());
+            let got = remote.collect(
+                &s.policy,
+                &RolloutBatch {
+                    iteration: version as usize,
+                    version,
+                    ..batch
+                },
+            )?;
+            let rate = steps(&got) as f64 / t.elapsed().as_secs_f64();
+            idle.extend(idle_since(ticks));
+            same = same.min(identical(&got, &expected));
+            local_rates.push(local_rate);
+            rates.push(rate);
+            ratios.push(rate / local_rate);
+            flown.extend(got);
+        }
         broadcast.extend(remote.broadcast_seconds());
-        let t = Instant::now();
-        let got = remote.collect(
-            &s.policy,
-            &RolloutBatch {
-                iteration: version as usize,
-                version,
-                ..batch
-            },
-        )?;
-        let rate = steps(&got) as f64 / t.elapsed().as_secs_f64();
-        // A worker's Env flies other episodes before a given one than the in-process threads'
-        // Envs do; with the rapier camera backend and without `episode.fresh_world` a camera may
-        // then break a tie between two surfaces differently (see the setting): count the
-        // rollouts that stayed the same.
-        let same = got
-            .iter()
-            .zip(&expected)
-            .filter(|(a, b)| {
-                a.steps.len() == b.steps.len()
-                    && a.steps.iter().zip(&b.steps).all(|(x, y)| {
-                        x.reward == y.reward && x.sample == y.sample && x.log_prob == y.log_prob
-                    })
-            })
-            .count();
         rows.push(BenchRow {
             what: format!(
-                "rollouts bit-identical to in-process, {k} simulator process(es) (of {})",
+                "rollouts bit-identical to in-process, {k} simulator process(es) (of {}, fewest in a round)",
                 expected.len()
             ),
             threads: k as usize,
             value: same as f64,
             unit: "rollouts",
         });
-        let n = steps(&got) as f64;
-        let per = |f: &dyn Fn(&Rollout) -> f64| 1e3 * got.iter().map(f).sum::<f64>() / n;
+        let n = steps(&flown) as f64;
+        let per = |f: &dyn Fn(&Rollout) -> f64| 1e3 * flown.iter().map(f).sum::<f64>() / n;
         for (what, v) in [
             ("simulation", per(&|r| r.timing.simulation)),
             ("network inputs", per(&|r| r.timing.features)),
@@ -319,18 +369,44 @@ pub fn run(
                 unit: "ms",
             });
         }
-        rows.push(BenchRow {
-            what: format!("RL rollout steps/s, Zenoh, {k} simulator process(es)"),
-            threads: k as usize,
-            value: rate,
-            unit: "steps/s",
-        });
-        rows.push(BenchRow {
-            what: format!("Zenoh / in-process, {k} simulator process(es)"),
-            threads: k as usize,
-            value: rate / local_rate,
-            unit: "ratio",
-        });
+        let median = |v: &[f64]| match v {
+            [] => f64::NAN,
+            v => median_ms(v.to_vec()) / 1e3,
+        };
+        let lowest = ratios.iter().copied().fold(f64::INFINITY, f64::min);
+        let highest = ratios.iter().copied().fold(0.0, f64::max);
+        for (what, value, unit) in [
+            (
+                "RL rollout steps/s, in-process, median",
+                median(&local_rates),
+                "steps/s",
+            ),
+            (
+                "RL rollout steps/s, Zenoh, median",
+                median(&rates),
+                "steps/s",
+            ),
+            (
+                "Zenoh / in-process, median of the rounds",
+                median(&ratios),
+                "ratio",
+            ),
+            ("Zenoh / in-process, lowest round", lowest, "ratio"),
+            ("Zenoh / in-process, highest round", highest, "ratio"),
+            (
+                "idle CPU, in-process, median",
+                100.0 * median(&local_idle),
+                "%",
+            ),
+            ("idle CPU, Zenoh, median", 100.0 * median(&idle), "%"),
+        ] {
+            rows.push(BenchRow {
+                what: format!("{what}, {k} simulator process(es), {repeats} rounds"),
+                threads: k as usize,
+                value,
+                unit,
+            });
+        }
         drop(procs);
     }
     rows.push(BenchRow {

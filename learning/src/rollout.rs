@@ -177,6 +177,38 @@ pub fn rollout_episode(
     max_steps: usize,
     seed: u64,
 ) -> Result<Rollout, LearnError> {
+    fly_unscored(env, brain, scale, spec, instruction, level, max_steps, seed)?.score(brain)
+}
+
+/// A rollout flown and not yet scored. Nothing it flew depends on its rewards, so a simulator
+/// worker scores it while it flies its next episode; [`Flight::score`] gives the same rollout
+/// as [`rollout_episode`].
+pub struct Flight {
+    episode: String,
+    instruction: Arc<InstructionFeatures>,
+    /// Where the UAV started.
+    start: [f64; 3],
+    steps: Vec<RolloutStep>,
+    ends: Vec<StepEnd>,
+    /// The features of the state the last step reached.
+    last: Option<ObsFeatures>,
+    pub result: EpisodeResult,
+    timing: RolloutTiming,
+    started: Instant,
+}
+
+/// The flying half of [`rollout_episode`].
+#[allow(clippy::too_many_arguments)]
+pub fn fly_unscored(
+    env: &mut Env,
+    brain: &mut dyn Brain,
+    scale: ActionScale,
+    spec: &EpisodeSpec,
+    instruction: Arc<InstructionFeatures>,
+    level: AssistanceLevel,
+    max_steps: usize,
+    seed: u64,
+) -> Result<Flight, LearnError> {
     let started = Instant::now();
     let mut pilot = Roller {
         brain,
@@ -200,49 +232,77 @@ pub fn rollout_episode(
     };
     let result = fly(env, spec.clone(), level, &mut pilot)?;
     let Roller {
-        brain,
-        mut steps,
+        steps,
         ends,
         start,
         now: last,
-        mut timing,
+        timing,
         ..
     } = pilot;
-    let clock = Instant::now();
-    let mut bootstrap = 0.0;
-    if let Some(last) = &last {
-        let observations: Vec<&ObsFeatures> = steps.iter().map(|s| &s.obs).chain([last]).collect();
-        let scored = brain.rewards(&Flown {
-            episode: &spec.id,
-            start,
-            observations: &observations,
-            instruction: &instruction,
-            steps: &ends,
-        })?;
-        if scored.len() != steps.len() {
-            return Err(LearnError::Data(format!(
-                "{} rewards for the {} steps of {}",
-                scored.len(),
-                steps.len(),
-                spec.id
-            )));
-        }
-        for (step, s) in steps.iter_mut().zip(scored) {
-            (step.terms, step.reward, step.terminal) = (s.terms, s.reward, s.terminal);
-        }
-        if steps.last().is_some_and(|s| !s.terminal) {
-            bootstrap = brain.policy(last, &instruction)?.1;
-        }
-    }
-    timing.inference += clock.elapsed().as_secs_f64();
-    timing.total = started.elapsed().as_secs_f64();
-    Ok(Rollout {
-        steps,
-        bootstrap,
+    Ok(Flight {
+        episode: spec.id.clone(),
         instruction,
+        start,
+        steps,
+        ends,
+        last,
         result,
         timing,
+        started,
     })
+}
+
+impl Flight {
+    /// Asks `brain` for the rewards of every step and, if the rollout was cut short, the
+    /// critic's estimate of the state it reached.
+    pub fn score(self, brain: &mut dyn Brain) -> Result<Rollout, LearnError> {
+        let Flight {
+            episode,
+            instruction,
+            start,
+            mut steps,
+            ends,
+            last,
+            result,
+            mut timing,
+            started,
+        } = self;
+        let clock = Instant::now();
+        let mut bootstrap = 0.0;
+        if let Some(last) = &last {
+            let observations: Vec<&ObsFeatures> =
+                steps.iter().map(|s| &s.obs).chain([last]).collect();
+            let scored = brain.rewards(&Flown {
+                episode: &episode,
+                start,
+                observations: &observations,
+                instruction: &instruction,
+                steps: &ends,
+            })?;
+            if scored.len() != steps.len() {
+                return Err(LearnError::Data(format!(
+                    "{} rewards for the {} steps of {episode}",
+                    scored.len(),
+                    steps.len(),
+                )));
+            }
+            for (step, s) in steps.iter_mut().zip(scored) {
+                (step.terms, step.reward, step.terminal) = (s.terms, s.reward, s.terminal);
+            }
+            if steps.last().is_some_and(|s| !s.terminal) {
+                bootstrap = brain.policy(last, &instruction)?.1;
+            }
+        }
+        timing.inference += clock.elapsed().as_secs_f64();
+        timing.total = started.elapsed().as_secs_f64();
+        Ok(Rollout {
+            steps,
+            bootstrap,
+            instruction,
+            result,
+            timing,
+        })
+    }
 }
 
 /// The pilot behind [`rollout_episode`]: samples each action from the policy and records how

@@ -25,6 +25,11 @@ pub fn on_own_pool<R: Send>(threads: usize, name: &str, f: impl FnOnce() -> R + 
     }
 }
 
+/// The variable candle reads its pool's spin count from, and the count set unless the user set
+/// one: enough to catch the next operation of the same forward pass, not to hold a core.
+pub const SPIN_LIMIT_VAR: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";
+pub const SPIN_LIMIT: u32 = 100;
+
 /// Settles the thread counts once, first thing in `main`, before the program has threads.
 /// Candle sizes each matrix product by `RAYON_NUM_THREADS` and, when that is unset, counts the
 /// physical cores anew from `/proc/cpuinfo` on every product (measured: 18,656 reads of it in a
@@ -33,7 +38,17 @@ pub fn on_own_pool<R: Send>(threads: usize, name: &str, f: impl FnOnce() -> R + 
 /// same bits, read once), and the process's global rayon pool keeps rayon's own default, the
 /// logical CPUs. Programs started by this one inherit the variable (their rayon pools then have
 /// that many threads).
+///
+/// Candle's elementwise operations on 64 Ki elements or more run on a pool of its own whose
+/// threads spin 25,000 times (milliseconds) before they sleep after each one; on a machine whose
+/// cores the simulator and the services share, that spinning takes the core from whoever would
+/// run (measured: 15% fewer RL rollout steps/s in-process). Unless the user set
+/// `CANDLE_BARRIER_POOL_SPIN_LIMIT`, it is set to [`SPIN_LIMIT`]. Scheduling only: the same bits.
 pub fn settle_thread_counts() {
+    if std::env::var_os(SPIN_LIMIT_VAR).is_none() {
+        // SAFETY: as below, before any thread.
+        unsafe { std::env::set_var(SPIN_LIMIT_VAR, SPIN_LIMIT.to_string()) };
+    }
     if std::env::var_os("RAYON_NUM_THREADS").is_some() {
         return;
     }

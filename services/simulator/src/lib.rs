@@ -8,7 +8,8 @@
 //! with the episode's RNG; the rewards of all its steps from the verifier in one request once it
 //! has ended. A worker flies `episodes_at_once` episodes at a time, each on a lane of its own
 //! (its lease loop, its world, its UAV on the live keys), so that one lane simulates while
-//! another waits for the services; a lane hands in its last result while it flies the next.
+//! another waits for the services; a lane has its last rollout scored and hands in its last
+//! result while it flies the next.
 //! Everything but the keys lives in the libraries.
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -21,7 +22,7 @@ use openvln_benchmark::policy::{Policy, PolicyError};
 use openvln_bus::{Bus, BusError, Counters, Presence, Served, Shutdown};
 use openvln_learning::LearnError;
 use openvln_learning::learned::policy_row;
-use openvln_learning::rollout::{Brain, rollout_episode};
+use openvln_learning::rollout::{Brain, Flight, fly_unscored};
 use openvln_learning::samples::action_scale;
 use openvln_learning::verifier::{Flown, Scored};
 use openvln_learning::wire::{
@@ -202,18 +203,20 @@ const STALE_WAIT: Duration = Duration::from_secs(60);
 
 /// A rollout's questions, asked of the verifier service and of the policy service or (`local`)
 /// the job's policy in this process.
-pub struct RemoteBrain<'a> {
-    bus: &'a Bus,
+/// It owns what it asks with, so that the rollout's scoring can go on in another thread while
+/// the lane flies its next episode.
+pub struct RemoteBrain {
+    bus: Bus,
     version: u64,
     local: Option<Arc<PolicyModel>>,
     instruction: InstructionInputs,
-    lost: &'a AtomicBool,
+    lost: Arc<AtomicBool>,
     /// What dashboards see of the rollout.
     live: LiveView,
-    assignment: &'a Assignment,
+    assignment: Assignment,
 }
 
-impl RemoteBrain<'_> {
+impl RemoteBrain {
     /// One query of a rollout (refused once the lease is lost: the episode goes elsewhere).
     fn ask<Req: Serialize, Rep: serde::de::DeserializeOwned>(
         &self,
@@ -229,7 +232,7 @@ impl RemoteBrain<'_> {
     }
 }
 
-impl Brain for RemoteBrain<'_> {
+impl Brain for RemoteBrain {
     fn policy(
         &mut self,
         obs: &ObsFeatures,
@@ -273,7 +276,7 @@ impl Brain for RemoteBrain<'_> {
     }
 
     fn moved(&mut self, reached: [f64; 3]) {
-        self.live.rollout_step(self.bus, self.assignment, reached);
+        self.live.rollout_step(&self.bus, &self.assignment, reached);
     }
 }
 
@@ -456,7 +459,7 @@ pub struct Worker {
     policy: Mutex<Option<(String, Arc<PolicyModel>)>>,
     /// Leases its lanes hold now, shown as the status detail `leases_held` (a fault test kills a
     /// worker only while it holds one).
-    held: AtomicUsize,
+    held: LeaseCount,
 }
 
 /// A lane's UAV on the live keys, and the episode it flies (or flew last), answered on
@@ -548,6 +551,10 @@ impl Worker {
             );
         }
         let presence = Presence::start(&bus, SERVICE, id, env!("CARGO_PKG_VERSION"))?;
+        let held = LeaseCount {
+            n: Arc::new(AtomicUsize::new(0)),
+            detail: presence.detail.clone(),
+        };
         let city = Arc::new(Mutex::new(SimConfig::default().city));
         let scenes = serve_scenes(&bus, city.clone())?;
         let uavs = (0..config.episodes_at_once)
@@ -565,19 +572,12 @@ impl Worker {
             _scenes: scenes,
             uavs,
             policy: Mutex::new(None),
-            held: AtomicUsize::new(0),
+            held,
         })
     }
 
     pub fn counters(&self) -> Arc<Counters> {
         self.presence.counters.clone()
-    }
-
-    /// Counts a lease as held until the guard drops.
-    fn hold(&self) -> Held<'_> {
-        let n = self.held.fetch_add(1, Ordering::SeqCst) + 1;
-        self.presence.set_detail("leases_held", n.to_string());
-        Held(self)
     }
 
     /// The policy a training job's rollouts fly, fetched from its trainer once per job (the
@@ -649,13 +649,39 @@ impl Worker {
     }
 }
 
-/// A lease a lane holds (flying, or handing back), counted in `Worker::held`.
-struct Held<'w>(&'w Worker);
+/// The leases a worker's lanes hold, shown as its status detail `leases_held`.
+#[derive(Clone)]
+struct LeaseCount {
+    n: Arc<AtomicUsize>,
+    detail: Arc<Mutex<std::collections::BTreeMap<String, String>>>,
+}
 
-impl Drop for Held<'_> {
+impl LeaseCount {
+    /// Counts a lease as held until the guard drops.
+    fn hold(&self) -> Held {
+        self.change(true);
+        Held(self.clone())
+    }
+
+    fn change(&self, held: bool) {
+        // Under the detail's lock, so that the last count written is the last one counted.
+        let mut detail = self.detail.lock().expect("detail lock");
+        let n = if held {
+            self.n.fetch_add(1, Ordering::SeqCst) + 1
+        } else {
+            self.n.fetch_sub(1, Ordering::SeqCst) - 1
+        };
+        detail.insert("leases_held".into(), n.to_string());
+    }
+}
+
+/// A lease a lane holds, from its grant until the lane has flown it and its result is handed
+/// in (or handed back).
+struct Held(LeaseCount);
+
+impl Drop for Held {
     fn drop(&mut self) {
-        let n = self.0.held.fetch_sub(1, Ordering::SeqCst) - 1;
-        self.0.presence.set_detail("leases_held", n.to_string());
+        self.0.change(false);
     }
 }
 
@@ -684,8 +710,8 @@ impl Lane<'_> {
                 WireEncoding::Json,
             ) {
                 Ok(LeaseReply::Granted(a)) => {
-                    let _held = self.worker.hold();
-                    if let Err(e) = self.fly(*a) {
+                    let held = self.worker.held.hold();
+                    if let Err(e) = self.fly(*a, held) {
                         tracing::error!("{}", openvln_schemas::error_chain(e.as_ref()));
                         self.worker.presence.counters.add("failed", 1);
                     }
@@ -720,23 +746,15 @@ impl Lane<'_> {
         Ok(&mut self.env.as_mut().expect("just set").1)
     }
 
-    fn fly(&mut self, a: Assignment) -> Result<()> {
+    fn fly(&mut self, a: Assignment, held: Held) -> Result<()> {
         let lost = Arc::new(AtomicBool::new(false));
-        let finished = Arc::new(AtomicBool::new(false));
-        let renewer = {
-            let (bus, lost, finished) = (self.worker.bus.clone(), lost.clone(), finished.clone());
-            let (key, worker, lease) = (a.lease_key(), self.worker.id.clone(), a.lease);
-            let every = Duration::from_millis((a.lease_ms / 3).max(10));
-            std::thread::spawn(move || {
-                renew_until(&bus, &key, &worker, lease, every, &finished, &lost)
-            })
-        };
+        let renewal = Renewal::start(&self.worker.bus, &a, &self.worker.id, lost.clone());
         let (bus, id) = (self.worker.bus.clone(), self.worker.id.clone());
         let (uav, worker) = (self.uav, self.worker);
         let live = LiveView::of(&self.worker.config, uav);
         let pace = Rate::of_hz(self.worker.config.pace_hz);
         let rollout = a.rollout.clone();
-        let outcome = (|| -> Result<Option<(Vec<u8>, WireEncoding, u64)>> {
+        let outcome = (|| -> Result<Outcome> {
             let env = self.env_for(&a.sim_config)?;
             if let Some(job) = rollout {
                 let local = match worker.config.rollout_policy {
@@ -747,12 +765,12 @@ impl Lane<'_> {
                             Ok(model) => Some(model),
                             Err(why) => {
                                 tracing::warn!("rollout of {} handed back: {why}", a.episode.id);
-                                return Ok(None);
+                                return Ok(Outcome::HandedBack);
                             }
                         }
                     }
                 };
-                return fly_rollout(env, &bus, &id, &a, &job, local, &lost, live);
+                return fly_rollout(env, &bus, &a, &job, local, &lost, live);
             }
             let mut policy = RemotePolicy {
                 bus: &bus,
@@ -771,7 +789,7 @@ impl Lane<'_> {
             policy.live.put_episode(&bus, &a, Some(&result));
             if let Some(why) = policy.transport {
                 tracing::warn!("episode {} handed back: {why}", a.episode.id);
-                return Ok(None);
+                return Ok(Outcome::HandedBack);
             }
             let steps = result.steps as u64;
             let submission = Submission {
@@ -779,27 +797,40 @@ impl Lane<'_> {
                 lease: a.lease,
                 result,
             };
-            Ok(Some((
-                openvln_schemas::codec::encode(&submission, WireEncoding::Json),
-                WireEncoding::Json,
+            Ok(Outcome::Ready(Encoded {
+                payload: openvln_schemas::codec::encode(&submission, WireEncoding::Json),
+                encoding: WireEncoding::Json,
                 steps,
-            )))
+            }))
         })();
-        finished.store(true, Ordering::SeqCst);
-        renewer.thread().unpark();
-        let _ = renewer.join();
-        let Some((payload, encoding, steps)) = outcome? else {
-            self.worker.presence.counters.add("handed_back", 1);
-            return Ok(());
+        let counters = self.worker.presence.counters.clone();
+        let outcome = match outcome {
+            Ok(Outcome::HandedBack) => {
+                renewal.stop();
+                counters.add("handed_back", 1);
+                return Ok(());
+            }
+            Err(e) => {
+                renewal.stop();
+                return Err(e);
+            }
+            Ok(o) => o,
         };
-        // Handed in while the lane flies its next episode (one hand-in at a time per lane).
+        // Scored (a rollout) and handed in while the lane flies its next episode, under the
+        // lease until the result is ready (one hand-in at a time per lane).
         self.finish_handing_in();
-        let (bus, counters) = (
-            self.worker.bus.clone(),
-            self.worker.presence.counters.clone(),
-        );
         self.handing_in = Some(std::thread::spawn(move || {
-            hand_in(&bus, &counters, &a, payload, encoding, steps)
+            let ready = match outcome {
+                Outcome::Ready(e) => Some(e),
+                Outcome::Flown(flight, brain) => score_rollout(flight, brain, &id, a.lease),
+                Outcome::HandedBack => None,
+            };
+            renewal.stop();
+            match ready {
+                Some(e) => hand_in(&bus, &counters, &a, e),
+                None => counters.add("handed_back", 1),
+            }
+            drop(held);
         }));
         Ok(())
     }
@@ -815,14 +846,12 @@ impl Lane<'_> {
 
 /// Hands in the result of `a`. The coordinator may be briefly unreachable: try a few times, then
 /// let the lease expire (the episode is flown again elsewhere; nothing is counted twice).
-fn hand_in(
-    bus: &Bus,
-    counters: &Counters,
-    a: &Assignment,
-    payload: Vec<u8>,
-    encoding: WireEncoding,
-    steps: u64,
-) {
+fn hand_in(bus: &Bus, counters: &Counters, a: &Assignment, result: Encoded) {
+    let Encoded {
+        payload,
+        encoding,
+        steps,
+    } = result;
     let submit = a.submit_key();
     for attempt in 0..5 {
         match bus.query_encoded::<SubmitReply>(
@@ -852,36 +881,48 @@ fn hand_in(
     counters.add("handed_back", 1);
 }
 
-/// Flies a training rollout (sampled from `local` if given, else from the policy service); the
-/// encoded `RolloutSubmission` (None: handed back, the services could not be reached or the
-/// lease was lost).
-#[allow(clippy::too_many_arguments)]
+/// What a lane's episode left to hand in.
+enum Outcome {
+    Ready(Encoded),
+    /// A training rollout still to be scored.
+    Flown(Flight, RemoteBrain),
+    /// The services could not be reached or the lease was lost.
+    HandedBack,
+}
+
+/// An encoded `Submission` or `RolloutSubmission` and its decision steps.
+struct Encoded {
+    payload: Vec<u8>,
+    encoding: WireEncoding,
+    steps: u64,
+}
+
+/// Flies a training rollout, sampled from `local` if given, else from the policy service.
 fn fly_rollout(
     env: &mut Env,
     bus: &Bus,
-    worker: &str,
     a: &Assignment,
     job: &RolloutJob,
     local: Option<Arc<PolicyModel>>,
-    lost: &AtomicBool,
+    lost: &Arc<AtomicBool>,
     live: LiveView,
-) -> Result<Option<(Vec<u8>, WireEncoding, u64)>> {
+) -> Result<Outcome> {
     let instruction = Arc::new(
         instruction_from_wire(&job.instruction)
             .map_err(|e| anyhow::anyhow!("the assignment's instruction: {e}"))?,
     );
     let mut brain = RemoteBrain {
-        bus,
+        bus: bus.clone(),
         version: job.version,
         local,
         instruction: job.instruction.clone(),
-        lost,
+        lost: lost.clone(),
         live,
-        assignment: a,
+        assignment: a.clone(),
     };
     brain.live.put_episode(bus, a, None);
     let scale = action_scale(&env.config().episode);
-    match rollout_episode(
+    match fly_unscored(
         env,
         &mut brain,
         scale,
@@ -891,20 +932,66 @@ fn fly_rollout(
         job.max_steps as usize,
         a.seed,
     ) {
-        Ok(rollout) => {
-            brain.live.put_episode(bus, a, Some(&rollout.result));
-            let steps = rollout.steps.len() as u64;
-            let sub = rollout_to_wire(worker, a.lease, job.version, &rollout);
-            Ok(Some((
-                openvln_schemas::codec::encode(&sub, WireEncoding::Cbor),
-                WireEncoding::Cbor,
-                steps,
-            )))
+        Ok(flight) => {
+            brain.live.put_episode(bus, a, Some(&flight.result));
+            Ok(Outcome::Flown(flight, brain))
         }
         Err(e) => {
             tracing::warn!("rollout of {} handed back: {e}", a.episode.id);
-            Ok(None)
+            Ok(Outcome::HandedBack)
         }
+    }
+}
+
+/// Asks for a flown rollout's rewards; its `RolloutSubmission` (None: handed back).
+fn score_rollout(
+    flight: Flight,
+    mut brain: RemoteBrain,
+    worker: &str,
+    lease: u64,
+) -> Option<Encoded> {
+    let episode = brain.assignment.episode.id.clone();
+    match flight.score(&mut brain) {
+        Ok(rollout) => {
+            let sub = rollout_to_wire(worker, lease, brain.version, &rollout);
+            Some(Encoded {
+                payload: openvln_schemas::codec::encode(&sub, WireEncoding::Cbor),
+                encoding: WireEncoding::Cbor,
+                steps: rollout.steps.len() as u64,
+            })
+        }
+        Err(e) => {
+            tracing::warn!("rollout of {episode} handed back: {e}");
+            None
+        }
+    }
+}
+
+/// Renewals of a lease, until `stop`.
+struct Renewal {
+    finished: Arc<AtomicBool>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl Renewal {
+    /// Renews `a`'s lease every third of its period; `lost` is set if the coordinator says it
+    /// was lost.
+    fn start(bus: &Bus, a: &Assignment, worker: &str, lost: Arc<AtomicBool>) -> Self {
+        let finished = Arc::new(AtomicBool::new(false));
+        let (bus, done) = (bus.clone(), finished.clone());
+        let (key, worker, lease) = (a.lease_key(), worker.to_string(), a.lease);
+        let every = Duration::from_millis((a.lease_ms / 3).max(10));
+        let thread = std::thread::spawn(move || {
+            renew_until(&bus, &key, &worker, lease, every, &done, &lost)
+        });
+        Self { finished, thread }
+    }
+
+    fn stop(self) {
+        self.finished.store(true, Ordering::SeqCst);
+        // Unparked so that it does not wait out a sleep.
+        self.thread.thread().unpark();
+        let _ = self.thread.join();
     }
 }
 
