@@ -822,7 +822,7 @@ impl Lane<'_> {
         self.handing_in = Some(std::thread::spawn(move || {
             let ready = match outcome {
                 Outcome::Ready(e) => Some(e),
-                Outcome::Flown(flight, brain) => score_rollout(flight, brain, &id, a.lease),
+                Outcome::Flown(flown) => score_rollout(flown.0, flown.1, &id, a.lease),
                 Outcome::HandedBack => None,
             };
             renewal.stop();
@@ -885,7 +885,7 @@ fn hand_in(bus: &Bus, counters: &Counters, a: &Assignment, result: Encoded) {
 enum Outcome {
     Ready(Encoded),
     /// A training rollout still to be scored.
-    Flown(Flight, RemoteBrain),
+    Flown(Box<(Flight, RemoteBrain)>),
     /// The services could not be reached or the lease was lost.
     HandedBack,
 }
@@ -934,7 +934,7 @@ fn fly_rollout(
     ) {
         Ok(flight) => {
             brain.live.put_episode(bus, a, Some(&flight.result));
-            Ok(Outcome::Flown(flight, brain))
+            Ok(Outcome::Flown(Box::new((flight, brain))))
         }
         Err(e) => {
             tracing::warn!("rollout of {} handed back: {e}", a.episode.id);
