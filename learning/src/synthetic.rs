@@ -11,6 +11,7 @@ use rand::{Rng, SeedableRng};
 
 use openvln_world::city::generate_scene;
 use openvln_world::config::SimConfig;
+use openvln_world::env::{Env, SimError};
 use openvln_world::route::scripted_episode;
 use openvln_world::world::World;
 
@@ -110,18 +111,44 @@ pub fn synthetic_trajectories(n: usize, steps: usize, seed: u64) -> Vec<Trajecto
         .collect()
 }
 
-/// `n` scripted episodes on scene 0 (starts 80 m from their target, climb-cruise-descend paths).
+/// `n` scripted episodes on scene 0 (starts 80 m from their target, climb-cruise-descend paths),
+/// each one an `Env` can start: the start's probe of the ground misses a wall within the
+/// airframe's radius, which `Env::reset` refuses.
 pub fn scripted_specs(config: &SimConfig, n: usize) -> Result<Vec<EpisodeSpec>, LearnError> {
-    let scene = generate_scene(0, &config.city).map_err(openvln_world::env::SimError::from)?;
+    let scene = generate_scene(0, &config.city).map_err(SimError::from)?;
     let world = World::new(scene.clone());
+    let mut env = Env::new(config.clone())?;
     let mut out = Vec::new();
     for inst in scene.objects() {
         if let Some(e) = scripted_episode(&world, inst, 80.0, out.len() as u64) {
-            out.push(e);
+            match env.reset(e.clone(), AssistanceLevel::L1) {
+                Ok(_) => out.push(e),
+                Err(SimError::InvalidEpisode { .. }) => {}
+                Err(other) => return Err(other.into()),
+            }
         }
         if out.len() == n {
             break;
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_scripted_episode_can_start() {
+        // 128 of them once included a start against a wall (`bench bus --rollouts 128` failed).
+        let sim = SimConfig::default();
+        let specs = scripted_specs(&sim, 128).unwrap();
+        assert_eq!(specs.len(), 128);
+        let mut env = Env::new(sim).unwrap();
+        for e in specs {
+            let id = e.id.clone();
+            env.reset(e, AssistanceLevel::L1)
+                .unwrap_or_else(|err| panic!("{id}: {err}"));
+        }
+    }
 }
