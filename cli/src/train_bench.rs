@@ -85,9 +85,15 @@ fn idle_since(since: Option<(u64, u64)>) -> Option<f64> {
     (t1 > t0).then(|| (i1 - i0) as f64 / (t1 - t0) as f64)
 }
 
-fn median_ms(mut v: Vec<f64>) -> f64 {
+/// The median (the upper of the two middle values; NaN for none).
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2] * 1e3
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+fn median_ms(v: Vec<f64>) -> f64 {
+    median(&v) * 1e3
 }
 
 /// A policy briefly imitating scripted expert flights on scene 0 (an untrained one stops after
@@ -369,10 +375,6 @@ pub fn run(
                 unit: "ms",
             });
         }
-        let median = |v: &[f64]| match v {
-            [] => f64::NAN,
-            v => median_ms(v.to_vec()) / 1e3,
-        };
         let lowest = ratios.iter().copied().fold(f64::INFINITY, f64::min);
         let highest = ratios.iter().copied().fold(0.0, f64::max);
         for (what, value, unit) in [

@@ -164,25 +164,9 @@ impl Brain for LocalBrain<'_> {
     }
 }
 
-/// Flies one episode with the stochastic policy, for at most `max_steps` decisions, then asks
-/// for the rewards of its steps.
-#[allow(clippy::too_many_arguments)]
-pub fn rollout_episode(
-    env: &mut Env,
-    brain: &mut dyn Brain,
-    scale: ActionScale,
-    spec: &EpisodeSpec,
-    instruction: Arc<InstructionFeatures>,
-    level: AssistanceLevel,
-    max_steps: usize,
-    seed: u64,
-) -> Result<Rollout, LearnError> {
-    fly_unscored(env, brain, scale, spec, instruction, level, max_steps, seed)?.score(brain)
-}
-
-/// A rollout flown and not yet scored. Nothing it flew depends on its rewards, so a simulator
-/// worker scores it while it flies its next episode; [`Flight::score`] gives the same rollout
-/// as [`rollout_episode`].
+/// A rollout flown and not yet scored ([`Flight::score`] asks for its rewards). Nothing it flew
+/// depends on them, so a simulator worker scores it while it flies its next episode; in-process
+/// the two follow each other. Either way the rollout is the same.
 pub struct Flight {
     episode: String,
     instruction: Arc<InstructionFeatures>,
@@ -197,7 +181,8 @@ pub struct Flight {
     started: Instant,
 }
 
-/// The flying half of [`rollout_episode`].
+/// Flies one episode with the stochastic policy, for at most `max_steps` decisions; the rollout
+/// pilot, in-process and in the simulator service.
 #[allow(clippy::too_many_arguments)]
 pub fn fly_unscored(
     env: &mut Env,
@@ -305,7 +290,7 @@ impl Flight {
     }
 }
 
-/// The pilot behind [`rollout_episode`]: samples each action from the policy and records how
+/// The pilot behind [`fly_unscored`]: samples each action from the policy and records how
 /// each step ended.
 struct Roller<'a> {
     brain: &'a mut dyn Brain,
@@ -421,16 +406,18 @@ pub fn collect_rollouts(
         || (),
         |env, _, i| {
             let spec = &episodes[i];
-            rollout_episode(
+            let mut brain = LocalBrain { models };
+            fly_unscored(
                 env,
-                &mut LocalBrain { models },
+                &mut brain,
                 models.scale,
                 spec,
                 bank.get(&spec.instruction)?,
                 level,
                 max_steps,
                 episode_seed(&spec.id, seed ^ i as u64),
-            )
+            )?
+            .score(&mut brain)
         },
     )
 }

@@ -754,7 +754,8 @@ impl Lane<'_> {
         let live = LiveView::of(&self.worker.config, uav);
         let pace = Rate::of_hz(self.worker.config.pace_hz);
         let rollout = a.rollout.clone();
-        let outcome = (|| -> Result<Outcome> {
+        // None: handed back (the services could not be reached or the lease was lost).
+        let outcome = (|| -> Result<Option<Outcome>> {
             let env = self.env_for(&a.sim_config)?;
             if let Some(job) = rollout {
                 let local = match worker.config.rollout_policy {
@@ -765,7 +766,7 @@ impl Lane<'_> {
                             Ok(model) => Some(model),
                             Err(why) => {
                                 tracing::warn!("rollout of {} handed back: {why}", a.episode.id);
-                                return Ok(Outcome::HandedBack);
+                                return Ok(None);
                             }
                         }
                     }
@@ -789,7 +790,7 @@ impl Lane<'_> {
             policy.live.put_episode(&bus, &a, Some(&result));
             if let Some(why) = policy.transport {
                 tracing::warn!("episode {} handed back: {why}", a.episode.id);
-                return Ok(Outcome::HandedBack);
+                return Ok(None);
             }
             let steps = result.steps as u64;
             let submission = Submission {
@@ -797,15 +798,15 @@ impl Lane<'_> {
                 lease: a.lease,
                 result,
             };
-            Ok(Outcome::Ready(Encoded {
+            Ok(Some(Outcome::Ready(Encoded {
                 payload: openvln_schemas::codec::encode(&submission, WireEncoding::Json),
                 encoding: WireEncoding::Json,
                 steps,
-            }))
+            })))
         })();
         let counters = self.worker.presence.counters.clone();
         let outcome = match outcome {
-            Ok(Outcome::HandedBack) => {
+            Ok(None) => {
                 renewal.stop();
                 counters.add("handed_back", 1);
                 return Ok(());
@@ -814,7 +815,7 @@ impl Lane<'_> {
                 renewal.stop();
                 return Err(e);
             }
-            Ok(o) => o,
+            Ok(Some(o)) => o,
         };
         // Scored (a rollout) and handed in while the lane flies its next episode, under the
         // lease until the result is ready (one hand-in at a time per lane).
@@ -823,7 +824,6 @@ impl Lane<'_> {
             let ready = match outcome {
                 Outcome::Ready(e) => Some(e),
                 Outcome::Flown(flown) => score_rollout(flown.0, flown.1, &id, a.lease),
-                Outcome::HandedBack => None,
             };
             renewal.stop();
             match ready {
@@ -886,8 +886,6 @@ enum Outcome {
     Ready(Encoded),
     /// A training rollout still to be scored.
     Flown(Box<(Flight, RemoteBrain)>),
-    /// The services could not be reached or the lease was lost.
-    HandedBack,
 }
 
 /// An encoded `Submission` or `RolloutSubmission` and its decision steps.
@@ -897,7 +895,8 @@ struct Encoded {
     steps: u64,
 }
 
-/// Flies a training rollout, sampled from `local` if given, else from the policy service.
+/// Flies a training rollout, sampled from `local` if given, else from the policy service (None:
+/// handed back).
 fn fly_rollout(
     env: &mut Env,
     bus: &Bus,
@@ -906,7 +905,7 @@ fn fly_rollout(
     local: Option<Arc<PolicyModel>>,
     lost: &Arc<AtomicBool>,
     live: LiveView,
-) -> Result<Outcome> {
+) -> Result<Option<Outcome>> {
     let instruction = Arc::new(
         instruction_from_wire(&job.instruction)
             .map_err(|e| anyhow::anyhow!("the assignment's instruction: {e}"))?,
@@ -934,11 +933,11 @@ fn fly_rollout(
     ) {
         Ok(flight) => {
             brain.live.put_episode(bus, a, Some(&flight.result));
-            Ok(Outcome::Flown(Box::new((flight, brain))))
+            Ok(Some(Outcome::Flown(Box::new((flight, brain)))))
         }
         Err(e) => {
             tracing::warn!("rollout of {} handed back: {e}", a.episode.id);
-            Ok(Outcome::HandedBack)
+            Ok(None)
         }
     }
 }
