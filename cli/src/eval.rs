@@ -12,6 +12,7 @@ use openvln_benchmark::report::{TableRow, markdown, split_name};
 use openvln_benchmark::results::{Existing, ResultLog, read_results};
 use openvln_benchmark::splits::{file_stem, parse_split};
 use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
+use openvln_learning::learned::StopRule;
 use openvln_learning::policy_spec::{PolicyInputs, PolicySpec, make_factory};
 use openvln_schemas::{
     AssistanceLevel, EpisodeResult, EpisodeSpec, Protocol, Split, check_name, jsonl,
@@ -36,6 +37,10 @@ pub struct EvalArgs {
     /// Candidates per step for value-guided selection (1 to 256).
     #[arg(long, default_value_t = 8, value_parser = candidates)]
     pub candidates: usize,
+    /// How a policy checkpoint decides STOP: `mode` (p > 0.5) or `sample` (with probability p,
+    /// drawn with the episode's seed: the rule RL rollouts fly by). In-process evaluations only.
+    #[arg(long, default_value = "mode", value_parser = |s: &str| s.parse::<StopRule>())]
+    pub stop_rule: StopRule,
     /// MiniLM model directory for checkpoint policies (default: $OPENVLN_MINILM_DIR or the wheel).
     #[arg(long)]
     pub model_dir: Option<PathBuf>,
@@ -192,6 +197,11 @@ pub fn run_eval_on(args: EvalArgs, via: Option<&openvln_bus::Bus>) -> Result<()>
     if let Some(p) = args.protocol {
         config.episode.protocol = p;
     }
+    if via.is_some() && args.stop_rule != StopRule::Mode {
+        bail!(
+            "--stop-rule applies to in-process evaluations; the policy service decides by the mode"
+        );
+    }
     let splits = parse_splits(&args.split)?;
     let levels = parse_levels(&args.level)?;
     let name = method_name(&args)?;
@@ -280,6 +290,7 @@ pub fn run_eval_on(args: EvalArgs, via: Option<&openvln_bus::Bus>) -> Result<()>
             &PolicyInputs {
                 value: args.value.as_deref(),
                 candidates: args.candidates,
+                stop_rule: args.stop_rule,
                 model_dir: args.model_dir.as_deref(),
                 embeddings: &args.data.join(EMBEDDINGS_DIR),
                 episodes: &all,

@@ -7,6 +7,7 @@ mod dataset;
 mod eval;
 mod flood;
 mod paths;
+mod probe;
 mod remote;
 mod replay;
 mod report;
@@ -64,6 +65,9 @@ enum Command {
     /// Two methods' results on the same episodes, paired: differences of SR / OSR / SPL / NE
     /// with bootstrap 95% intervals over episodes and seeds, and McNemar's test of SR.
     Compare(compare::CompareArgs),
+    /// Linear probes of the frozen MiniLM instruction features: how well they give the sector,
+    /// bearing and distance each instruction states (fitted on train, scored on the test splits).
+    Probe(probe::ProbeArgs),
     /// Train the learned policies: sft, value, rl, cma, or all (sft + value + rl).
     #[command(subcommand)]
     Train(train::TrainCommand),
@@ -114,6 +118,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Train(c) => train::run(c),
         Command::Report(a) => report::run(a),
         Command::Compare(a) => compare::run(a),
+        Command::Probe(a) => probe::run(a),
         Command::Replay(a) => replay::run(a),
         Command::Flood(a) => flood::run(a),
     }

@@ -1,6 +1,7 @@
 //! Saved policies as harness policies: `openvln eval --policy checkpoint:PATH`.
 //!
-//! A policy checkpoint acts with its distribution's mode (mean waypoint; STOP when p > 0.5). With
+//! A policy checkpoint acts with its distribution's mode (mean waypoint; STOP when p > 0.5, or
+//! with [`StopRule::Sample`] a STOP drawn with probability p, as training rollouts draw it). With
 //! value guidance, it instead samples `candidates` waypoints, drops those the depth images show
 //! as blocked (the planner's feasibility check, done on what the UAV sees), scores the rest with
 //! the value model at the candidate's pose and flies the best; STOP still follows the STOP head.
@@ -20,7 +21,7 @@ use openvln_nn::policy::{POLICY_KIND, PolicyModel};
 use openvln_schemas::{
     Action, CameraFrame, CameraView, EpisodeStart, Observation, Pose, ScoredWaypoint,
 };
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
@@ -43,6 +44,31 @@ impl Default for GuidanceConfig {
         Self {
             candidates: 8,
             clearance_m: 3.0,
+        }
+    }
+}
+
+/// How an evaluated policy decides to STOP. Training rollouts draw STOP from Bernoulli(p) at
+/// every step; evaluation takes the mode by default. `Sample` evaluates under the rollouts' rule
+/// (seeded per episode, so a run is reproducible), which tells apart what RL optimised from what
+/// the mode rule makes of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StopRule {
+    /// STOP when p(STOP) > 0.5 (the default).
+    #[default]
+    Mode,
+    /// STOP with probability p(STOP), drawn with the episode's seed.
+    Sample,
+}
+
+impl std::str::FromStr for StopRule {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "mode" => Ok(Self::Mode),
+            "sample" => Ok(Self::Sample),
+            _ => Err(format!("unknown STOP rule '{s}' (expected mode or sample)")),
         }
     }
 }
@@ -82,6 +108,7 @@ pub struct LearnedFactory {
     name: String,
     model: Arc<PolicyModel>,
     guide: Option<Arc<Guide>>,
+    stop_rule: StopRule,
     bank: Arc<InstructionBank>,
     scale: ActionScale,
 }
@@ -113,6 +140,7 @@ impl LearnedFactory {
             name: format!("checkpoint:{}", dir.display()),
             model: Arc::new(model),
             guide: None,
+            stop_rule: StopRule::Mode,
             bank,
             scale,
         })
@@ -128,9 +156,19 @@ impl LearnedFactory {
             name: name.into(),
             model: Arc::new(model),
             guide: None,
+            stop_rule: StopRule::Mode,
             bank,
             scale,
         }
+    }
+
+    /// Decides STOP by `rule` (the name says so unless it is the default).
+    pub fn with_stop_rule(mut self, rule: StopRule) -> Self {
+        if rule == StopRule::Sample {
+            self.name = format!("{}+sampled-stop", self.name);
+        }
+        self.stop_rule = rule;
+        self
     }
 
     /// Turns on value-guided selection with the value model in `value_dir` (its encoder is loaded
@@ -161,6 +199,7 @@ impl PolicyFactory for LearnedFactory {
         Box::new(LearnedPolicy {
             model: Arc::clone(&self.model),
             guide: self.guide.clone(),
+            stop_rule: self.stop_rule,
             bank: Arc::clone(&self.bank),
             scale: self.scale,
             instruction: None,
@@ -181,6 +220,7 @@ impl PolicyFactory for LearnedFactory {
                 name: self.name.clone(),
                 model: Arc::new(model),
                 guide: self.guide.clone(),
+                stop_rule: self.stop_rule,
                 bank: Arc::clone(&self.bank),
                 scale: self.scale,
             }))
@@ -201,6 +241,7 @@ pub fn checkpoint_kind(dir: &Path) -> Result<String, LearnError> {
 pub struct LearnedPolicy {
     model: Arc<PolicyModel>,
     guide: Option<Arc<Guide>>,
+    stop_rule: StopRule,
     bank: Arc<InstructionBank>,
     scale: ActionScale,
     instruction: Option<Arc<InstructionFeatures>>,
@@ -227,7 +268,10 @@ impl LearnedPolicy {
         let features = observation_features(obs, &context)?;
         self.weighed.clear();
         let (row, _) = policy_row(&self.model, &features, &ins)?;
-        let mode = row.mode();
+        let mut mode = row.mode();
+        if self.stop_rule == StopRule::Sample {
+            mode.stop = self.rng.random_bool(row.stop_probability().clamp(0.0, 1.0));
+        }
         let chosen = match (&self.guide, mode.stop) {
             (Some(g), false) => self
                 .guided(g.clone(), &row, obs, &features, &ins, &context)?
@@ -399,5 +443,63 @@ mod tests {
         left_wall[1].depth = vec![4.0; 64];
         assert!(!feasible(&Action::fly(0.0, 6.0, 0.0, 0.0), &left_wall, 3.0));
         assert!(feasible(&forward, &left_wall, 3.0));
+    }
+}
+
+#[cfg(test)]
+mod stop_rule_tests {
+    use super::*;
+    use openvln_schemas::{AssistanceLevel, EpisodeStart};
+    use openvln_world::config::SimConfig;
+    use openvln_world::env::Env;
+
+    #[test]
+    fn a_sampled_stop_is_drawn_with_its_probability_and_the_episode_seed() {
+        let sim = SimConfig::default();
+        let spec = crate::synthetic::scripted_specs(&sim, 1).unwrap().remove(0);
+        let bank = Arc::new(InstructionBank::hashed(&[spec.instruction.as_str()]));
+        let scale = crate::samples::action_scale(&sim.episode);
+        let model = PolicyModel::new(Default::default(), 3, &candle_core::Device::Cpu).unwrap();
+        let obs = Env::new(sim)
+            .unwrap()
+            .reset(spec.clone(), AssistanceLevel::L1)
+            .unwrap();
+        let context = EpisodeContext {
+            start: obs.state.pose,
+            previous: [0.0; ACTION_DIM],
+        };
+        let features = observation_features(&obs, &context).unwrap();
+        let ins = bank.get(&spec.instruction).unwrap();
+        let p = policy_row(&model, &features, &ins)
+            .unwrap()
+            .0
+            .stop_probability();
+        assert!(
+            (0.05..0.95).contains(&p),
+            "an untrained head is undecided: {p}"
+        );
+        let mode = LearnedFactory::from_model("m", model.duplicate().unwrap(), bank.clone(), scale);
+        let sample =
+            LearnedFactory::from_model("m", model, bank, scale).with_stop_rule(StopRule::Sample);
+        assert_eq!(sample.name(), "m+sampled-stop");
+        let stops = |factory: &LearnedFactory, seeds: std::ops::Range<u64>| -> Vec<bool> {
+            let mut policy = factory.make();
+            seeds
+                .map(|seed| {
+                    policy.reset(&EpisodeStart::of(&spec, AssistanceLevel::L1, seed));
+                    policy.act(&obs).unwrap().stop
+                })
+                .collect()
+        };
+        assert!(stops(&mode, 0..20).iter().all(|&s| s == (p > 0.5)));
+        let drawn = stops(&sample, 0..400);
+        let share = drawn.iter().filter(|&&s| s).count() as f64 / drawn.len() as f64;
+        let sd = (p * (1.0 - p) / drawn.len() as f64).sqrt();
+        assert!((share - p).abs() < 4.0 * sd, "{share} against p = {p}");
+        assert_eq!(
+            drawn,
+            stops(&sample, 0..400),
+            "the same seeds, the same draws"
+        );
     }
 }

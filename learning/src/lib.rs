@@ -35,6 +35,7 @@ pub mod learned;
 pub mod malloc;
 pub mod pipeline;
 pub mod policy_spec;
+pub mod probe;
 pub mod ppo;
 pub mod resume;
 pub mod rollout;

@@ -11,7 +11,7 @@ use openvln_world::config::EpisodeConfig;
 use crate::LearnError;
 use crate::cma::CmaFactory;
 use crate::instructions::InstructionBank;
-use crate::learned::{GuidanceConfig, LearnedFactory, checkpoint_kind};
+use crate::learned::{GuidanceConfig, LearnedFactory, StopRule, checkpoint_kind};
 use crate::samples::action_scale;
 
 /// What `--policy` names.
@@ -50,6 +50,8 @@ pub struct PolicyInputs<'a> {
     /// Value-model checkpoint for value-guided waypoint selection (policy checkpoints only).
     pub value: Option<&'a Path>,
     pub candidates: usize,
+    /// How a policy checkpoint decides STOP.
+    pub stop_rule: StopRule,
     /// MiniLM directory (default: `$OPENVLN_MINILM_DIR` or the wheel).
     pub model_dir: Option<&'a Path>,
     /// The on-disk embedding cache.
@@ -94,7 +96,7 @@ pub fn make_factory(
         |e: LearnError| LearnError::Data(format!("reading checkpoint {}: {e}", dir.display()));
     Ok(match checkpoint_kind(dir).map_err(reading)?.as_str() {
         "policy" => {
-            let f = LearnedFactory::load(dir, bank, scale)?;
+            let f = LearnedFactory::load(dir, bank, scale)?.with_stop_rule(inputs.stop_rule);
             match inputs.value {
                 Some(v) => Box::new(f.with_guidance(
                     v,
@@ -107,6 +109,12 @@ pub fn make_factory(
             }
         }
         "cma" => {
+            if inputs.stop_rule != StopRule::Mode {
+                return Err(LearnError::Data(format!(
+                    "--stop-rule applies to policy checkpoints only; {} is a CMA checkpoint",
+                    dir.display()
+                )));
+            }
             if inputs.value.is_some() {
                 return Err(LearnError::Data(format!(
                     "--value guides policy checkpoints only; {} is a CMA checkpoint",

@@ -37,7 +37,9 @@ use openvln_schemas::{Pose, Vec3};
 use openvln_world::scene::{InstanceKind, Scene};
 use serde::{Deserialize, Serialize};
 
-pub use bearing::{SECTORS, relative_bearing_deg, round_degrees, round_distance, sector_of};
+pub use bearing::{
+    SECTORS, horizontal_distance, relative_bearing_deg, round_degrees, round_distance, sector_of,
+};
 pub use templates::TEMPLATE_COUNT;
 pub use types::{Claim, Instruction, Mention, Role, Side, SizeWord};
 pub use verify::verify;

@@ -7,6 +7,7 @@ use anyhow::{Context, Result, bail};
 use openvln_benchmark::policy::{Builtin, PolicyFactory};
 use openvln_benchmark::store::{DatasetDir, EMBEDDINGS_DIR};
 use openvln_bus::{Bus, BusArgs, Shutdown};
+use openvln_learning::learned::StopRule;
 use openvln_learning::policy_spec::{PolicyInputs, PolicySpec, make_factory};
 use openvln_nn::checkpoint::write_files;
 use openvln_schemas::EpisodeSpec;
@@ -165,6 +166,7 @@ impl Args {
                 &PolicyInputs {
                     value: value.as_deref(),
                     candidates,
+                    stop_rule: StopRule::Mode,
                     model_dir: model_dir.as_deref(),
                     embeddings: &embeddings,
                     episodes: &episodes,

@@ -7,8 +7,8 @@
 //! default: a step needs no round trip) or from the policy service (`"service"`), sampled here
 //! with the episode's RNG; the rewards of all its steps from the verifier in one request once it
 //! has ended. A worker flies `episodes_at_once` episodes at a time, each on a lane of its own
-//! (its lease loop, its world, its UAV on the live keys), so that one lane simulates while
-//! another waits for the services; a lane has its last rollout scored and hands in its last
+//! (its lease loop, its world, its UAV on the live keys, one thread of the worker's rayon pool),
+//! so that one lane simulates while another waits for the services; a lane has its last rollout scored and hands in its last
 //! result while it flies the next.
 //! Everything but the keys lives in the libraries.
 
@@ -621,31 +621,42 @@ impl Worker {
     /// episode in flight is finished (or, if the policy cannot be reached, handed back) first.
     pub fn run(&self, shutdown: &Shutdown) -> Result<()> {
         let worker = self;
-        std::thread::scope(|s| {
-            let lanes: Vec<_> = worker
-                .uavs
-                .iter()
-                .map(|uav| {
-                    std::thread::Builder::new()
-                        .name(uav.name.clone())
-                        .spawn_scoped(s, move || {
-                            Lane {
-                                worker,
-                                uav,
-                                env: None,
-                                handing_in: None,
-                            }
-                            .run(shutdown)
-                        })
-                })
-                .collect::<Result<_, _>>()?;
-            for lane in lanes {
-                lane.join()
-                    .map_err(|_| anyhow::anyhow!("a simulator lane panicked"))??;
-            }
-            tracing::info!("simulator {} stops", worker.id);
-            Ok(())
-        })
+        // The lanes run on the threads of a rayon pool, as the in-process collector's episodes
+        // run on the global pool's: a step's camera bands and matrix products then run on the
+        // lane's own thread (and on any the other lanes leave free). From a thread outside any
+        // pool they were queued on the global pool and the lane slept until they were done,
+        // several times a step (measured: one process's cores 11-14% idle, 3-4% now).
+        let threads = worker
+            .uavs
+            .len()
+            .max(std::thread::available_parallelism().map_or(1, |n| n.get()));
+        let id = worker.id.clone();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(move |i| format!("{id}-lane-{i}"))
+            .build()
+            .context("the simulator lanes' thread pool")?;
+        // One lane per pool thread (a broadcast runs on each thread once, so no lane can end
+        // up run inside another's wait); the threads beyond the lanes only take work from them.
+        let ended =
+            pool.broadcast(|ctx| {
+                let uav = worker.uavs.get(ctx.index())?;
+                let lane = Lane {
+                    worker,
+                    uav,
+                    env: None,
+                    handing_in: None,
+                };
+                let run = std::panic::AssertUnwindSafe(|| lane.run(shutdown));
+                Some(std::panic::catch_unwind(run).unwrap_or_else(|_| {
+                    Err(anyhow::anyhow!("simulator lane {} panicked", uav.name))
+                }))
+            });
+        for result in ended.into_iter().flatten() {
+            result?;
+        }
+        tracing::info!("simulator {} stops", worker.id);
+        Ok(())
     }
 }
 
