@@ -53,7 +53,7 @@ pub fn run(a: ProbeArgs) -> Result<()> {
     let bank =
         InstructionBank::encode(&texts, a.model_dir.as_deref(), &a.data.join(EMBEDDINGS_DIR))
             .context("encoding the instructions")?;
-    let rows = probe(&train, &tests, &|t| bank.get(t))?;
+    let rows = probe(&train, &tests, &bank)?;
     println!(
         "Linear probes of the frozen MiniLM features, fitted on {} training instructions:\n",
         train.len()

@@ -20,6 +20,7 @@ use openvln_schemas::EpisodeSpec;
 use serde::Serialize;
 
 use crate::LearnError;
+use crate::instructions::InstructionBank;
 
 /// Penalties tried, as multiples of the number of training rows.
 pub const LAMBDAS: [f64; 7] = [1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0];
@@ -281,7 +282,7 @@ impl Fitted {
         })
     }
 
-    /// (mean error, mean error of the constant, rows scored) on `rows`.
+    /// (mean error, mean error of the constant, rows scored) on the rows of `x` it applies to.
     fn score(&self, x: &[Vec<f64>], stated: &[Stated]) -> (f64, f64, usize) {
         let rows: Vec<usize> = (0..x.len())
             .filter(|&i| self.task.applies(&stated[i]))
@@ -359,16 +360,16 @@ pub struct ProbeRow {
 }
 
 /// Fits the three probes on `train` for every feature view and scores them on each of `tests`
-/// (named splits). `features` looks an instruction's text up.
+/// (named splits), with the instructions' features from `bank`.
 pub fn probe(
     train: &[EpisodeSpec],
     tests: &[(String, Vec<EpisodeSpec>)],
-    features: &dyn Fn(&str) -> Result<std::sync::Arc<InstructionFeatures>, LearnError>,
+    bank: &InstructionBank,
 ) -> Result<Vec<ProbeRow>, LearnError> {
     let read = |episodes: &[EpisodeSpec], view: FeatureView| -> Result<_, LearnError> {
         let x = episodes
             .iter()
-            .map(|e| Ok(view.of(features(&e.instruction)?.as_ref())))
+            .map(|e| Ok(view.of(bank.get(&e.instruction)?.as_ref())))
             .collect::<Result<Vec<_>, LearnError>>()?;
         Ok((x, episodes.iter().map(Stated::of).collect::<Vec<_>>()))
     };
@@ -500,7 +501,7 @@ mod tests {
             .map(|e| e.instruction.as_str())
             .collect();
         let bank = crate::instructions::InstructionBank::hashed(&texts);
-        let rows = probe(&train, &[("test".into(), test)], &|t| bank.get(t)).unwrap();
+        let rows = probe(&train, &[("test".into(), test)], &bank).unwrap();
         assert_eq!(rows.len(), 2);
         let mean = rows
             .iter()
