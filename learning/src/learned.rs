@@ -52,8 +52,7 @@ impl Default for GuidanceConfig {
 /// every step; evaluation takes the mode by default. `Sample` evaluates under the rollouts' rule
 /// (seeded per episode, so a run is reproducible), which tells apart what RL optimised from what
 /// the mode rule makes of it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum StopRule {
     /// STOP when p(STOP) > 0.5 (the default).
     #[default]

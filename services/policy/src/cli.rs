@@ -166,6 +166,7 @@ impl Args {
                 &PolicyInputs {
                     value: value.as_deref(),
                     candidates,
+                    // The service decides by the mode (`openvln eval --stop-rule` is in-process).
                     stop_rule: StopRule::Mode,
                     model_dir: model_dir.as_deref(),
                     embeddings: &embeddings,
