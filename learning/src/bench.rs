@@ -16,7 +16,7 @@ use openvln_world::config::SimConfig;
 use crate::LearnError;
 use crate::curves::CurveWriter;
 use crate::instructions::InstructionBank;
-use crate::ppo::{RlConfig, update};
+use crate::ppo::{RlConfig, UpdateStep, update};
 use crate::rollout::{RolloutModels, collect_rollouts};
 use crate::samples::{action_scale, collect};
 use crate::sft::{SFT_COLUMNS, SftConfig, fit};
@@ -155,7 +155,12 @@ pub fn run(mut progress: impl FnMut(&str)) -> Result<Vec<BenchRow>, LearnError> 
         let s = Instant::now();
         pool(t).install(|| {
             update(
-                &trainee, &reference, &mut adam, &rollouts, &config, false, 0,
+                &trainee,
+                &reference,
+                &mut adam,
+                &rollouts,
+                &config,
+                UpdateStep::new(0),
             )
         })?;
         let upd = s.elapsed().as_secs_f64();

@@ -28,7 +28,7 @@ use crate::curves::CurveWriter;
 use crate::diagnostics::{RolloutView, rollout_diagnostics};
 use crate::instructions::InstructionBank;
 use crate::learned::{LearnedFactory, policy_row};
-use crate::ppo::{RlConfig, rl_columns, update};
+use crate::ppo::{RlConfig, UpdateStep, rl_columns, update};
 use crate::rollout::{RolloutModels, collect_rollouts};
 use crate::samples::{Learner, Trajectory, action_scale, collect};
 use crate::sft::{SFT_COLUMNS, SftConfig, fit, split_validation};
@@ -554,39 +554,42 @@ pub fn train_rl(
         None
     };
     let curves_path = out.join("curves.csv");
-    let (policy, mut adam, mut rng, first, mut env_steps, mut val, mut curves) = match resumed {
-        Some(r) => {
-            tracing::info!(
-                "resuming from {} (iteration {} done)",
-                r.dir.display(),
-                r.state.iteration
-            );
-            let rng = r.state.rng().map_err(LearnError::Data)?;
-            let curves = CurveWriter::restore(&curves_path, &rl_columns(), &r.state.curves)?;
-            (
-                r.policy,
-                r.adam,
-                rng,
-                r.state.iteration + 1,
-                r.state.env_steps,
-                r.state.validation_sr,
-                curves,
-            )
-        }
-        None => {
-            let adam = Adam::new(&start.varmap, config.adam)?;
-            let curves = CurveWriter::create(&curves_path, &rl_columns())?;
-            (
-                start,
-                adam,
-                rand_chacha::ChaCha8Rng::seed_from_u64(config.seed),
-                1,
-                0,
-                Vec::new(),
-                curves,
-            )
-        }
-    };
+    let (policy, mut adam, mut rng, first, mut env_steps, mut val, mut curves, mut returns) =
+        match resumed {
+            Some(r) => {
+                tracing::info!(
+                    "resuming from {} (iteration {} done)",
+                    r.dir.display(),
+                    r.state.iteration
+                );
+                let rng = r.state.rng().map_err(LearnError::Data)?;
+                let curves = CurveWriter::restore(&curves_path, &rl_columns(), &r.state.curves)?;
+                (
+                    r.policy,
+                    r.adam,
+                    rng,
+                    r.state.iteration + 1,
+                    r.state.env_steps,
+                    r.state.validation_sr,
+                    curves,
+                    r.state.returns,
+                )
+            }
+            None => {
+                let adam = Adam::new(&start.varmap, config.adam)?;
+                let curves = CurveWriter::create(&curves_path, &rl_columns())?;
+                (
+                    start,
+                    adam,
+                    rand_chacha::ChaCha8Rng::seed_from_u64(config.seed),
+                    1,
+                    0,
+                    Vec::new(),
+                    curves,
+                    crate::ppo::ReturnMoments::default(),
+                )
+            }
+        };
     let resumed_from = (first > 1).then_some(first - 1);
     let scale = action_scale(&data.sim.episode);
     let (mut rollout_s, mut update_s) = (0.0, 0.0);
@@ -670,17 +673,19 @@ pub fn train_rl(
                 timing.total += r.timing.total;
             }
             let tu = Instant::now();
-            let critic_only = it <= config.critic_warmup_iterations;
-            let stats = update(
-                &policy,
-                &reference,
-                &mut adam,
-                &rollouts,
-                config,
-                critic_only,
-                config.seed + it as u64,
-            )
-            .map_err(|e| e.within("iteration", it))?;
+            let reward_scale = if config.scale_returns {
+                returns.observe(&rollouts, config.gamma);
+                returns.scale()
+            } else {
+                1.0
+            };
+            let step = UpdateStep {
+                critic_only: it <= config.critic_warmup_iterations,
+                seed: config.seed + it as u64,
+                reward_scale,
+            };
+            let stats = update(&policy, &reference, &mut adam, &rollouts, config, step)
+                .map_err(|e| e.within("iteration", it))?;
             if let (Some(a), true) = (&ahead, it < config.iterations) {
                 a.updated(it as u64 + 1, &policy)?;
             }
@@ -733,6 +738,7 @@ pub fn train_rl(
                 ("actor_grad_norm", stats.actor_grad_norm),
                 ("critic_grad_norm", stats.critic_grad_norm),
                 ("advantage_std", stats.advantage_std),
+                ("return_scale", reward_scale),
             ]);
             if validating && (it % config.eval_every == 0 || it == config.iterations) {
                 let (sr, spl) = validate(data, &policy, config.level)?;
@@ -765,6 +771,7 @@ pub fn train_rl(
                     env_steps,
                     validation_sr: val.clone(),
                     curves: curves.text().to_string(),
+                    returns,
                     config: serde_json::to_value(config).expect("configs serialise"),
                 };
                 crate::resume::save(out, &policy, &adam, ckpt_info(it), &state)?;

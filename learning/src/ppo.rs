@@ -55,6 +55,10 @@ pub struct RlConfig {
     /// The critic head reads the backbone's features detached (default false): its regression
     /// on the returns then trains only the head and cannot move the backbone the actor shares.
     pub detach_critic: bool,
+    /// Return scaling (default false): every reward is divided by the running standard
+    /// deviation of the discounted returns flown so far ([`ReturnMoments`]) before advantages
+    /// and critic targets are formed, so the critic regresses targets of order 1.
+    pub scale_returns: bool,
     /// Entropy bonus weight (default 0). Finite and >= 0.
     pub entropy_coef: f64,
     /// Optimisation passes over each iteration's rollouts (default 4). Range [1, 1000].
@@ -119,6 +123,7 @@ impl Default for RlConfig {
             normalize_advantages: true,
             value_coef: 0.5,
             detach_critic: false,
+            scale_returns: false,
             entropy_coef: 0.0,
             update_epochs: 4,
             minibatch: 64,
@@ -280,20 +285,95 @@ struct Flat<'a> {
     ret: f64,
 }
 
+/// What one [`update`] does besides its config.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UpdateStep {
+    /// Apply only the critic's loss (the warm-up).
+    pub critic_only: bool,
+    /// Seeds the minibatch order.
+    pub seed: u64,
+    /// Every reward is divided by this before advantages and returns are formed (1: as paid;
+    /// see [`ReturnMoments`]).
+    pub reward_scale: f64,
+}
+
+impl UpdateStep {
+    pub fn new(seed: u64) -> Self {
+        Self {
+            critic_only: false,
+            seed,
+            reward_scale: 1.0,
+        }
+    }
+}
+
+/// Running moments of the discounted reward-to-go of every step flown, for return scaling
+/// (`rl.scale_returns`): rewards divided by their standard deviation give the critic targets of
+/// order 1 whatever the reward weights, as CleanRL's reward normalisation does. Kept in the
+/// trainer's checkpoint, so a resumed run scales as one never interrupted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct ReturnMoments {
+    pub count: f64,
+    pub mean: f64,
+    /// Sum of squared deviations from the mean.
+    pub m2: f64,
+}
+
+impl ReturnMoments {
+    /// Adds the reward-to-go of every step of `rollouts` (discounted by `gamma`, up to the end
+    /// of what was flown), merging the batch's moments into the running ones.
+    pub fn observe(&mut self, rollouts: &[Rollout], gamma: f64) {
+        let mut returns = Vec::new();
+        for r in rollouts {
+            let mut g = 0.0;
+            let start = returns.len();
+            for s in r.steps.iter().rev() {
+                g = s.reward + gamma * g;
+                returns.push(g);
+            }
+            returns[start..].reverse();
+        }
+        if returns.is_empty() {
+            return;
+        }
+        let n = returns.len() as f64;
+        let mean = returns.iter().sum::<f64>() / n;
+        let m2 = returns.iter().map(|g| (g - mean).powi(2)).sum::<f64>();
+        let total = self.count + n;
+        let delta = mean - self.mean;
+        self.m2 += m2 + delta * delta * self.count * n / total;
+        self.mean += delta * n / total;
+        self.count = total;
+    }
+
+    /// What rewards are divided by: the standard deviation of the returns seen (1 before two
+    /// have been seen; never below 1e-3, so a run that has only seen zeros is not blown up).
+    pub fn scale(&self) -> f64 {
+        if self.count < 2.0 {
+            return 1.0;
+        }
+        (self.m2 / self.count).sqrt().max(1e-3)
+    }
+}
+
 /// One PPO update of `policy` on `rollouts`, with the KL term toward the frozen `reference`
-/// (the whole algorithm, top to bottom). With `critic_only`, only the critic's loss is applied.
-/// Stops with [`LearnError::NonFinite`] (stage `rl`: rollout and step for a reward, update epoch
-/// and minibatch for a loss, gradient or parameter) at the first non-finite value; the caller
-/// adds the iteration with [`LearnError::within`].
+/// (the whole algorithm, top to bottom). With `step.critic_only`, only the critic's loss is
+/// applied. Stops with [`LearnError::NonFinite`] (stage `rl`: rollout and step for a reward,
+/// update epoch and minibatch for a loss, gradient or parameter) at the first non-finite value;
+/// the caller adds the iteration with [`LearnError::within`].
 pub fn update(
     policy: &PolicyModel,
     reference: &PolicyModel,
     adam: &mut Adam,
     rollouts: &[Rollout],
     config: &RlConfig,
-    critic_only: bool,
-    seed: u64,
+    step: UpdateStep,
 ) -> Result<UpdateStats, LearnError> {
+    let UpdateStep {
+        critic_only,
+        seed,
+        reward_scale,
+    } = step;
     if config.update_epochs == 0 {
         return Err(LearnError::Data(
             "rl.update_epochs must be at least 1".into(),
@@ -308,7 +388,7 @@ pub fn update(
                 TrainStep::new("rl", &[("rollout", k + 1), ("step", t + 1)])
             })?;
         }
-        let rewards: Vec<f64> = r.steps.iter().map(|s| s.reward).collect();
+        let rewards: Vec<f64> = r.steps.iter().map(|s| s.reward / reward_scale).collect();
         let values: Vec<f64> = r.steps.iter().map(|s| s.critic as f64).collect();
         let terminal = r.steps.last().is_some_and(|s| s.terminal);
         let (adv, ret) = match config.objective {
@@ -480,7 +560,7 @@ const RL_OUTCOME_COLUMNS: [&str; 9] = [
     "train_sr",
 ];
 /// What the update measured, the validation, the asynchronous figures: the last of [`rl_columns`].
-const RL_UPDATE_COLUMNS: [&str; 14] = [
+const RL_UPDATE_COLUMNS: [&str; 15] = [
     "policy_loss",
     "kl",
     "approx_kl",
@@ -492,6 +572,8 @@ const RL_UPDATE_COLUMNS: [&str; 14] = [
     "critic_grad_norm",
     // Of the GAE advantages before normalisation.
     "advantage_std",
+    // What the rewards were divided by (1 without rl.scale_returns).
+    "return_scale",
     "val_sr",
     "val_spl",
     // Asynchronous runs only: how many versions older than the updated policy the batch was,
@@ -573,13 +655,76 @@ mod tests {
             &mut adam,
             &rollouts(&policy),
             &config,
-            false,
-            0,
+            UpdateStep::new(0),
         )
         .unwrap();
         assert!(
             s.approx_kl.abs() < 1e-5 && s.clip_fraction == 0.0 && s.kl_ref.abs() < 1e-5,
             "{s:?}"
+        );
+    }
+
+    #[test]
+    fn return_moments_match_a_hand_computed_case_in_any_batching() {
+        let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
+        let mut data = rollouts(&policy);
+        data.truncate(1);
+        data[0].steps.truncate(3);
+        for (s, r) in data[0].steps.iter_mut().zip([1.0, 0.0, 2.0]) {
+            s.reward = r;
+        }
+        // gamma 0.5: returns-to-go 2, 0 + 0.5 * 2 = 1, 1 + 0.5 * 1 = 1.5; mean 1.5, m2 0.5.
+        let mut m = ReturnMoments::default();
+        assert_eq!(m.scale(), 1.0, "nothing seen yet");
+        m.observe(&data, 0.5);
+        assert_eq!((m.count, m.mean, m.m2), (3.0, 1.5, 0.5));
+        assert!((m.scale() - (0.5f64 / 3.0).sqrt()).abs() < 1e-12);
+        // Two batches at once, or one after the other: the same moments.
+        let all = rollouts(&policy);
+        let mut once = ReturnMoments::default();
+        once.observe(&all, 0.9);
+        let mut twice = ReturnMoments::default();
+        twice.observe(&all[..1], 0.9);
+        twice.observe(&all[1..], 0.9);
+        assert!(
+            (once.mean - twice.mean).abs() < 1e-12 && (once.m2 - twice.m2).abs() < 1e-9,
+            "{once:?} {twice:?}"
+        );
+    }
+
+    #[test]
+    fn scaled_rewards_update_as_the_unscaled_ones() {
+        // Rewards 4r divided by 4 are r exactly: the same advantages, returns and statistics.
+        let policy = PolicyModel::new(Default::default(), 4, &Device::Cpu).unwrap();
+        let data = rollouts(&policy);
+        let mut scaled = rollouts(&policy);
+        scaled
+            .iter_mut()
+            .flat_map(|r| r.steps.iter_mut())
+            .for_each(|s| s.reward *= 4.0);
+        let config = RlConfig {
+            update_epochs: 1,
+            ..Default::default()
+        };
+        let run = |data: &[Rollout], reward_scale: f64| {
+            let p = policy.duplicate().unwrap();
+            let mut adam = Adam::new(&p.varmap, config.adam).unwrap();
+            let step = UpdateStep {
+                reward_scale,
+                ..UpdateStep::new(0)
+            };
+            update(&p, &policy, &mut adam, data, &config, step).unwrap()
+        };
+        let (a, b, c) = (run(&data, 1.0), run(&scaled, 4.0), run(&scaled, 1.0));
+        assert_eq!(
+            (a.value_loss, a.policy_loss, a.advantage_std),
+            (b.value_loss, b.policy_loss, b.advantage_std)
+        );
+        assert!(
+            c.value_loss > a.value_loss,
+            "unscaled 4r regresses larger targets: {} vs {}",
+            c.value_loss,
+            a.value_loss
         );
     }
 
@@ -604,8 +749,7 @@ mod tests {
             &mut adam,
             &data,
             &config,
-            false,
-            0,
+            UpdateStep::new(0),
         )
         .unwrap();
         // Sum over steps of sign(reward) * (new log-prob - old log-prob) must be positive.
@@ -641,8 +785,10 @@ mod tests {
             &mut adam,
             &data,
             &config,
-            true,
-            0,
+            UpdateStep {
+                critic_only: true,
+                ..UpdateStep::new(0)
+            },
         )
         .unwrap();
         let (after, critic_after) = probe(&policy);
@@ -696,8 +842,7 @@ mod tests {
             &mut adam,
             &data,
             &config,
-            false,
-            0,
+            UpdateStep::new(0),
         )
         .unwrap();
         let rewards: Vec<f64> = data
@@ -723,7 +868,15 @@ mod tests {
                 detach_critic,
                 ..RlConfig::default()
             };
-            update(&policy, &reference, &mut adam, &data, &config, false, 0).unwrap()
+            update(
+                &policy,
+                &reference,
+                &mut adam,
+                &data,
+                &config,
+                UpdateStep::new(0),
+            )
+            .unwrap()
         };
         let (attached, detached) = (run(false), run(true));
         assert!(
@@ -748,8 +901,7 @@ mod tests {
             &mut adam,
             &data,
             &RlConfig::default(),
-            false,
-            0,
+            UpdateStep::new(0),
         )
         .unwrap_err()
         .to_string();
@@ -769,8 +921,7 @@ mod tests {
             &mut adam,
             &data,
             &RlConfig::default(),
-            false,
-            0,
+            UpdateStep::new(0),
         )
         .unwrap_err()
         .within("iteration", 7)

@@ -43,6 +43,10 @@ pub struct TrainerState {
     pub validation_sr: Vec<(usize, f64)>,
     /// `curves.csv` as written so far (header included).
     pub curves: String,
+    /// The return scaling's running moments (zero without `rl.scale_returns`; absent in the
+    /// checkpoints written before it existed).
+    #[serde(default)]
+    pub returns: crate::ppo::ReturnMoments,
     /// The run's `[rl]` config; resuming under another one is refused.
     pub config: serde_json::Value,
 }

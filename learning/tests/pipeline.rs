@@ -216,6 +216,8 @@ fn an_interrupted_rl_run_resumes_bit_identically_and_refuses_bad_checkpoints() {
         minibatch: 8,
         checkpoint_every: 2,
         exploration_log_std: Some(-1.0),
+        // The running return moments must come back from the checkpoint too.
+        scale_returns: true,
         ..Default::default()
     };
     let (sft_dir, value_dir) = (dir.join("sft"), dir.join("value"));

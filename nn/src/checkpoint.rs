@@ -270,7 +270,10 @@ mod tests {
         let small = VarMap::new();
         let _ = PolicyNet::new(
             &PolicyConfig {
-                backbone: crate::backbone::BackboneConfig { dim: 32 },
+                backbone: crate::backbone::BackboneConfig {
+                    dim: 32,
+                    text_layer: false,
+                },
                 ..Default::default()
             },
             VarBuilder::from_varmap(&small, DType::F32, &Device::Cpu),

@@ -2,7 +2,8 @@
 //!
 //! - [`features`]: observations to network inputs (image patches, state vector, instruction).
 //! - [`backbone`]: the sensing encoder (patch embedding over the five RGB-D views) and the
-//!   grounding module (cross-attention from instruction tokens to patches).
+//!   grounding module (cross-attention from instruction tokens to patches); [`text`]: the
+//!   optional trainable text layer over the instruction tokens.
 //! - [`distribution`]: the action distribution (Gaussian waypoint plus STOP), exact log-probs,
 //!   entropy and KL.
 //! - [`policy`], [`value`], [`cma`]: the trainable models.
@@ -22,6 +23,7 @@ pub mod features;
 pub mod layers;
 pub mod optim;
 pub mod policy;
+pub mod text;
 pub mod value;
 
 pub use error::{NnError, NonFiniteKind};

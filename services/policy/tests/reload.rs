@@ -293,7 +293,10 @@ fn weight_updates_of_another_architecture_or_bounds_are_refused() {
     // Another architecture.
     let small = PolicyModel::new(
         openvln_nn::policy::PolicyConfig {
-            backbone: openvln_nn::backbone::BackboneConfig { dim: 32 },
+            backbone: openvln_nn::backbone::BackboneConfig {
+                dim: 32,
+                text_layer: false,
+            },
             ..Default::default()
         },
         1,
