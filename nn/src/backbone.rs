@@ -175,7 +175,7 @@ pub fn softplus(x: &Tensor) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::{batch, params_without_gradient};
+    use crate::testing::{batch, named_vars, params_without_gradient};
     use candle_core::{DType, Device};
     use candle_nn::VarMap;
 
@@ -217,14 +217,7 @@ mod tests {
             .unwrap()
             .add(&out.grounding.sum_all().unwrap())
             .unwrap();
-        let vars: Vec<_> = vm
-            .data()
-            .lock()
-            .unwrap()
-            .iter()
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect();
-        assert!(params_without_gradient(&vars, &loss).is_empty());
+        assert!(params_without_gradient(&named_vars(&vm), &loss).is_empty());
         assert_eq!(out.grounding.dims(), &[4, PATCHES]);
     }
 

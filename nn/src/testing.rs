@@ -71,6 +71,17 @@ pub fn batch(b: usize, seed: u64) -> Batch {
     Batch::new(&items, &Device::Cpu).unwrap()
 }
 
+/// Every variable of `varmap` with its name, for [`params_without_gradient`].
+pub fn named_vars(varmap: &candle_nn::VarMap) -> Vec<(String, Var)> {
+    varmap
+        .data()
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect()
+}
+
 /// Names of variables whose gradient in `grads` is missing or all zero.
 pub fn params_without_gradient(vars: &[(String, Var)], loss: &Tensor) -> Vec<String> {
     let grads = loss.backward().unwrap();

@@ -57,24 +57,21 @@ impl TextLayer {
             .project_norm
             .forward(&self.project.forward(tokens)?)?
             .gelu_erf()?;
-        // [B, 1, L]: every query ignores the padding keys.
-        let padding = ((mask - 1.0)? * -PADDING_LOGIT)?.unsqueeze(1)?;
+        // [B, L]: 0 for real tokens, PADDING_LOGIT for padding; every query and the pooling
+        // ignore the padding.
+        let padding = ((mask - 1.0)? * -PADDING_LOGIT)?;
         let (q, k, v) = (
             self.query.forward(&x)?,
             self.key.forward(&x)?,
             self.value.forward(&x)?,
         );
         let d = x.dim(D::Minus1)? as f64;
-        let logits =
-            (q.matmul(&k.transpose(1, 2)?.contiguous()?)? / d.sqrt())?.broadcast_add(&padding)?;
+        let logits = (q.matmul(&k.transpose(1, 2)?.contiguous()?)? / d.sqrt())?
+            .broadcast_add(&padding.unsqueeze(1)?)?;
         let attended = candle_nn::ops::softmax(&logits, D::Minus1)?.matmul(&v)?;
         let h = self.attend_norm.forward(&(x + attended)?)?;
         let h = self.mlp_norm.forward(&(&h + self.mlp.forward(&h)?)?)?;
-        let scores = self
-            .score
-            .forward(&h)?
-            .squeeze(D::Minus1)?
-            .add(&((mask - 1.0)? * -PADDING_LOGIT)?)?;
+        let scores = self.score.forward(&h)?.squeeze(D::Minus1)?.add(&padding)?;
         let weights = candle_nn::ops::softmax(&scores, D::Minus1)?;
         weights.unsqueeze(1)?.matmul(&h)?.squeeze(1)
     }
@@ -85,6 +82,17 @@ mod tests {
     use super::*;
     use candle_core::{DType, Device};
     use candle_nn::VarMap;
+
+    fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    }
 
     fn layer() -> (VarMap, TextLayer) {
         let vm = VarMap::new();
@@ -108,14 +116,7 @@ mod tests {
             .unwrap();
         let mask = Tensor::new(&[[1f32, 1.0, 1.0, 0.0, 0.0]], &Device::Cpu).unwrap();
         let long = t.forward(&padded, &mask).unwrap();
-        let diff = (&short - &long)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let diff = max_abs_diff(&short, &long);
         assert!(diff < 1e-5, "padding moved the output by {diff}");
         // The same tokens in another order with one replaced: a different vector.
         let other = Tensor::cat(
@@ -132,14 +133,7 @@ mod tests {
                 &Tensor::ones((1, 3), DType::F32, &Device::Cpu).unwrap(),
             )
             .unwrap();
-        let diff = (&short - &changed)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let diff = max_abs_diff(&short, &changed);
         assert!(
             diff > 1e-3,
             "a different token left the output unchanged ({diff})"
@@ -156,14 +150,8 @@ mod tests {
         assert_eq!(out.dims(), &[2, 8]);
         let w = Tensor::randn(0f32, 1.0, (2, 8), &Device::Cpu).unwrap();
         let loss = (out * w).unwrap().sum_all().unwrap();
-        let vars: Vec<_> = vm
-            .data()
-            .lock()
-            .unwrap()
-            .iter()
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect();
-        let missing = crate::testing::params_without_gradient(&vars, &loss);
+        let missing =
+            crate::testing::params_without_gradient(&crate::testing::named_vars(&vm), &loss);
         assert!(missing.is_empty(), "{missing:?}");
     }
 }

@@ -2,7 +2,7 @@
 # default, or full): builds openvln (scripts/setup), makes the dataset (seed 0) with its 25%
 # partition and MiniLM embeddings if missing, and sets `bin`, `data` (data/<scale>), `cfg`
 # (configs/small.toml, or configs/medium.toml at full scale) and `timed NAME CMD...` (runs CMD
-# and appends its seconds to $out/timings.txt).
+# and appends its seconds to $timings, default $out/timings.txt).
 cd "$(dirname "${BASH_SOURCE[0]}")/../.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/openvln/target}"
 scripts/setup
@@ -24,4 +24,4 @@ if ! grep -q '"train_25pct.jsonl"' "$data/summary.json" 2>/dev/null; then
 fi
 "$bin" dataset embed --data "$data"
 
-timed() { local name=$1; shift; local t0=$SECONDS; "$@"; echo "$name: $((SECONDS - t0)) s" | tee -a "$out/timings.txt"; }
+timed() { local name=$1; shift; local t0=$SECONDS; "$@"; echo "$name: $((SECONDS - t0)) s" | tee -a "${timings:-$out/timings.txt}"; }
