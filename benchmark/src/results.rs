@@ -1,9 +1,10 @@
 //! Result files as every reader takes them, and the log `openvln eval` writes as episodes finish.
 //!
 //! A result is checked for the invariants the simulator's metrics always satisfy: a trajectory of
-//! `steps + 1` finite positions whose length is `path_length_m`, SPL in [0, 1] and non-zero only on
-//! success, success only with oracle success and only after a STOP, non-negative finite distances,
-//! a positive reference length, and an `error` exactly when the policy failed. A file is refused
+//! `steps + 1` finite positions whose length is `path_length_m` (or none, in an outcome-only
+//! record: a kept result file stripped to its metrics), SPL in [0, 1] and non-zero only on
+//! success, success only with oracle success and only after a STOP, non-negative finite
+//! distances, a positive reference length, and an `error` exactly when the policy failed. A file is refused
 //! at the first result that breaks one, or that repeats an episode of its group (same episode,
 //! level and split), so a file given twice cannot double a table's `n`.
 
@@ -43,8 +44,14 @@ pub enum ResultFileError {
 pub fn check_result(r: &EpisodeResult) -> Result<(), String> {
     check_name("episode id", &r.episode_id)?;
     let m = &r.metrics;
-    if r.trajectory.is_empty() {
-        return Err("trajectory is empty; it holds at least the start position".into());
+    // An outcome-only record (a kept result file stripped to its metrics) has no trajectory and
+    // no hints; what the trajectory would confirm is then taken as written.
+    let outcome_only = r.trajectory.is_empty();
+    if outcome_only && !r.hints.is_empty() {
+        return Err(format!(
+            "{} hints but no trajectory (an outcome-only record has neither)",
+            r.hints.len()
+        ));
     }
     if let Some(k) = r
         .trajectory
@@ -56,7 +63,7 @@ pub fn check_result(r: &EpisodeResult) -> Result<(), String> {
             r.trajectory[k]
         ));
     }
-    if r.trajectory.len() != r.steps as usize + 1 {
+    if !outcome_only && r.trajectory.len() != r.steps as usize + 1 {
         return Err(format!(
             "{} steps but {} trajectory points (one per step plus the start)",
             r.steps,
@@ -87,6 +94,7 @@ pub fn check_result(r: &EpisodeResult) -> Result<(), String> {
     let flown = PathLength::compute(&r.trajectory);
     let tolerance = 1e-6 * flown.max(1.0);
     match &r.traveluav {
+        _ if outcome_only => {}
         None if (flown - m.path_length_m).abs() > tolerance => {
             return Err(format!(
                 "path_length_m is {} but the trajectory is {flown} m long",
@@ -375,7 +383,13 @@ pub(crate) mod tests {
                 "without oracle success",
                 Box::new(|r| r.metrics.oracle_success = false),
             ),
-            ("trajectory is empty", Box::new(|r| r.trajectory.clear())),
+            (
+                "hints but no trajectory",
+                Box::new(|r| {
+                    r.trajectory.clear();
+                    r.hints = vec![None; 3];
+                }),
+            ),
             ("trajectory points", Box::new(|r| r.steps = 7)),
             (
                 "path_length_m is 99",
@@ -422,6 +436,29 @@ pub(crate) mod tests {
             let err = check_result(&r).unwrap_err();
             assert!(err.contains(want), "want {want:?}, got {err}");
         }
+    }
+
+    #[test]
+    fn an_outcome_only_record_reads_as_the_full_one_less_its_trajectory() {
+        let full = result("e0");
+        let path = dir("outcome").join("r.jsonl");
+        let mut line = serde_json::to_value(&full).unwrap();
+        line.as_object_mut().unwrap().remove("trajectory");
+        std::fs::write(&path, format!("{line}\n")).unwrap();
+        let read = read_results(&path).unwrap();
+        assert_eq!(
+            read,
+            vec![EpisodeResult {
+                trajectory: vec![],
+                ..full
+            }]
+        );
+        // Written back, it stays outcome-only.
+        assert!(
+            !serde_json::to_string(&read[0])
+                .unwrap()
+                .contains("trajectory")
+        );
     }
 
     #[test]

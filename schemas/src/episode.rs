@@ -169,7 +169,9 @@ pub struct EpisodeResult {
     pub steps: u32,
     pub end_reason: EndReason,
     pub metrics: EpisodeMetrics,
-    /// UAV position after reset and after every decision step.
+    /// UAV position after reset and after every decision step. Every simulator writes it; an
+    /// outcome-only record (a kept result file, stripped to its metrics) leaves it out.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub trajectory: Vec<Vec3>,
     /// Hints given, one per decision step (None where the level gave none).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

@@ -277,29 +277,33 @@ fn eval_across_namespaces(suffix: &str, secure: bool) {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(local.join("summary.json")).unwrap())
             .unwrap();
-    let mut table = serde_json::Value::Null;
-    wait_for(
-        "the metrics table over REST",
-        // Generous: on a loaded 2-core machine (after the compose test's image build) the table
-        // once took longer than 20 s to appear.
-        Duration::from_secs(60),
-        || {
-            let out = Command::new("ip")
-                .args([
-                    "netns",
-                    "exec",
-                    &router,
-                    "curl",
-                    "-sf",
-                    "http://127.0.0.1:8000/openvln/metrics/netns/table",
-                ])
-                .output()
-                .unwrap();
-            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
-            table = v.get(0).map(|r| r["value"].clone()).unwrap_or_default();
-            table == summary
-        },
-    );
+    let rest = |key: &str| {
+        let out = Command::new("ip")
+            .args(["netns", "exec", &router, "curl", "-sf"])
+            .arg(format!("http://127.0.0.1:8000/{key}"))
+            .output()
+            .unwrap();
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap_or_default()
+    };
+    // Generous: on a loaded 2-core machine (after the compose test's image build) the table once
+    // took longer than 20 s to appear.
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        let table = rest("openvln/metrics/netns/table");
+        if table.get(0).map(|r| &r["value"]) == Some(&summary) {
+            break;
+        }
+        // What the service holds, so a failure says whether results were lost or differ.
+        assert!(
+            std::time::Instant::now() < deadline,
+            "timed out after 60s waiting for the metrics table over REST\nwant {summary}\ngot {table}\ncounters {}\nstatus {}\nmetrics log:\n{}\nrouter log:\n{}",
+            rest("openvln/metrics/netns/counters"),
+            rest("openvln/metrics/metrics-0/status"),
+            log("metrics"),
+            log("router"),
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
     drop(procs);
     drop(net);
     let _ = std::fs::remove_dir_all(&d);
