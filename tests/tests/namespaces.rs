@@ -88,7 +88,8 @@ fn in_ns(ns: &str, args: &[&str]) -> Command {
     c.args(["netns", "exec", ns])
         .arg(openvln_bin())
         .args(args)
-        .env("RUST_LOG", "warn");
+        // Zenoh's transport at debug: a link that expires or reconnects is logged.
+        .env("RUST_LOG", "warn,zenoh_transport=debug");
     c
 }
 
@@ -299,14 +300,20 @@ fn eval_across_namespaces(suffix: &str, secure: bool) {
             "timed out after 60s waiting for the metrics table over REST\nwant {summary}\ngot {table}\ncounters {}\nstatus {}\nmetrics log:\n{}\nrouter log:\n{}",
             rest("openvln/metrics/netns/counters"),
             rest("openvln/metrics/metrics-0/status"),
-            log("metrics"),
-            log("router"),
+            tail(&log("metrics")),
+            tail(&log("router")),
         );
         std::thread::sleep(Duration::from_millis(100));
     }
     drop(procs);
     drop(net);
     let _ = std::fs::remove_dir_all(&d);
+}
+
+/// The last lines of a log.
+fn tail(log: &str) -> String {
+    let lines: Vec<&str> = log.lines().collect();
+    lines[lines.len().saturating_sub(80)..].join("\n")
 }
 
 const TRAIN_HOSTS: [&str; 7] = [
