@@ -40,6 +40,11 @@ pub enum ResultFileError {
     },
 }
 
+/// How much longer the decision-step polyline may be than TravelUAV's dense flight log: the
+/// f64 start against the f32 body position the log starts from (a millimetre, ten times f32's
+/// spacing at 1 km).
+const START_ROUNDING_M: f64 = 1e-3;
+
 /// Checks one result (see the module docs); the error is the broken invariant.
 pub fn check_result(r: &EpisodeResult) -> Result<(), String> {
     check_name("episode id", &r.episode_id)?;
@@ -102,10 +107,13 @@ pub fn check_result(r: &EpisodeResult) -> Result<(), String> {
             ));
         }
         // TravelUAV's SPL takes the dense flight log, which passes through every decision-step
-        // position, so it is never shorter than their polyline.
+        // position, so it is never shorter than their polyline; but for the start. The
+        // trajectory starts at the episode's start (f64) and the log at the body placed there,
+        // in f32: up to about 1e-4 m apart at city coordinates (a hovering UAV's dense log is
+        // 0 m long and its polyline 4e-6 m).
         Some(t)
             if m.path_length_m != t.dense_path_length_m
-                || t.dense_path_length_m < flown - tolerance =>
+                || t.dense_path_length_m < flown - tolerance - START_ROUNDING_M =>
         {
             return Err(format!(
                 "path_length_m is {} but TravelUAV's dense flight log is {} m long and the decision-step positions {flown} m",
@@ -357,6 +365,16 @@ pub(crate) mod tests {
         r.metrics.spl = 0.0;
         r.traveluav = Some(travel(Some(1), 25.0));
         check_result(&r).unwrap();
+        // A UAV that hovered: its dense log is 0 m, its polyline the start's rounding to f32
+        // (measured: 4.2e-6 m, a fixed policy at full scale).
+        r.trajectory = vec![
+            [110.44000267730333, 138.36961782005454, 0.51],
+            [110.44000244140625, 138.36961364746094, 0.5099999904632568],
+            [110.44000244140625, 138.36961364746094, 0.5099999904632568],
+        ];
+        r.metrics.path_length_m = 0.0;
+        r.traveluav = Some(travel(None, 0.0));
+        check_result(&r).unwrap();
     }
 
     fn dir(name: &str) -> std::path::PathBuf {
@@ -398,6 +416,13 @@ pub(crate) mod tests {
             (
                 "TravelUAV's dense flight log is 19 m",
                 Box::new(|r| r.traveluav = Some(travel(None, 19.0))),
+            ),
+            (
+                "the decision-step positions 20 m",
+                Box::new(|r| {
+                    r.metrics.path_length_m = 19.99;
+                    r.traveluav = Some(travel(None, 19.99))
+                }),
             ),
             (
                 "dense flight log is 25 m",
