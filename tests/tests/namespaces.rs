@@ -225,17 +225,21 @@ fn eval_across_namespaces(suffix: &str, secure: bool) {
         )
         .envs(env("metrics")),
     );
+    // A GET on the router's REST API, from its namespace.
+    let rest = |key: &str| {
+        let out = Command::new("ip")
+            .args(["netns", "exec", &router, "curl", "-sf"])
+            .arg(format!("http://127.0.0.1:8000/{key}"))
+            .output()
+            .unwrap();
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap_or_default()
+    };
     // The metrics service counts only the results published after it subscribed: wait for it
     // (a TLS handshake under load can take it longer than the evaluation's first episodes).
     wait_for("the metrics service", Duration::from_secs(60), || {
-        Command::new("ip")
-            .args(["netns", "exec", &router, "curl", "-sf"])
-            .arg("http://127.0.0.1:8000/openvln/metrics/metrics-0/status")
-            .output()
-            .is_ok_and(|o| {
-                serde_json::from_slice::<serde_json::Value>(&o.stdout)
-                    .is_ok_and(|v| v.as_array().is_some_and(|a| !a.is_empty()))
-            })
+        rest("openvln/metrics/metrics-0/status")
+            .as_array()
+            .is_some_and(|a| !a.is_empty())
     });
     let dist = d.join("dist");
     let out = in_ns(
@@ -278,14 +282,6 @@ fn eval_across_namespaces(suffix: &str, secure: bool) {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(local.join("summary.json")).unwrap())
             .unwrap();
-    let rest = |key: &str| {
-        let out = Command::new("ip")
-            .args(["netns", "exec", &router, "curl", "-sf"])
-            .arg(format!("http://127.0.0.1:8000/{key}"))
-            .output()
-            .unwrap();
-        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap_or_default()
-    };
     // Generous: on a loaded 2-core machine (after the compose test's image build) the table once
     // took longer than 20 s to appear.
     let deadline = std::time::Instant::now() + Duration::from_secs(60);
