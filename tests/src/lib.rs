@@ -220,13 +220,26 @@ pub fn random_reference(dir: &Path, n: usize) -> (String, PathBuf) {
 }
 
 /// Waits until `f` holds, for at most `limit`.
-pub fn wait_for(what: &str, limit: Duration, mut f: impl FnMut() -> bool) {
+pub fn wait_for(what: &str, limit: Duration, f: impl FnMut() -> bool) {
+    wait_for_or(what, limit, f, String::new);
+}
+
+/// [`wait_for`], adding `explain()` (what the test can say of the state it waited on) to the
+/// timeout's message.
+pub fn wait_for_or(
+    what: &str,
+    limit: Duration,
+    mut f: impl FnMut() -> bool,
+    explain: impl FnOnce() -> String,
+) {
     let t = Instant::now();
     while !f() {
-        assert!(
-            t.elapsed() < limit,
-            "timed out after {limit:?} waiting for {what}"
-        );
+        if t.elapsed() >= limit {
+            panic!(
+                "timed out after {limit:?} waiting for {what}\n{}",
+                explain()
+            );
+        }
         std::thread::sleep(Duration::from_millis(50));
     }
 }

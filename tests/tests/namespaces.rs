@@ -5,7 +5,7 @@
 //! cannot be made (not root, no `ip`).
 
 use std::process::Command;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use openvln_e2e::*;
 
@@ -164,6 +164,7 @@ fn eval_across_namespaces(suffix: &str, secure: bool) {
         .unwrap_or_default();
     router_args.extend(secured_router.iter().map(String::as_str));
     procs.spawn_cmd("router", &logs, &mut in_ns(&router, &router_args));
+    let started = Instant::now();
     let endpoint = |i: usize| format!("{protocol}/10.77.{}.1:7447", i + 1);
     let ns = |h: &str| format!("ovln{tag}{h}");
     // Each host reaches the router over its own link.
@@ -236,11 +237,14 @@ fn eval_across_namespaces(suffix: &str, secure: bool) {
     };
     // The metrics service counts only the results published after it subscribed: wait for it
     // (a TLS handshake under load can take it longer than the evaluation's first episodes).
+    // Its own reply, not an error reply (a query that timed out answers one).
+    let status = "openvln/metrics/metrics-0/status";
     wait_for("the metrics service", Duration::from_secs(60), || {
-        rest("openvln/metrics/metrics-0/status")
+        rest(status)
             .as_array()
-            .is_some_and(|a| !a.is_empty())
+            .is_some_and(|a| a.iter().any(|r| r["key"] == status))
     });
+    let status_seen = started.elapsed();
     let dist = d.join("dist");
     let out = in_ns(
         &ns("coord"),
@@ -277,6 +281,8 @@ fn eval_across_namespaces(suffix: &str, secure: bool) {
         "across namespaces vs in-process"
     );
 
+    let eval_done = started.elapsed();
+
     // The metrics service (in its own namespace) agrees with the in-process summary, read over
     // the router's REST API.
     let summary: serde_json::Value =
@@ -284,32 +290,81 @@ fn eval_across_namespaces(suffix: &str, secure: bool) {
             .unwrap();
     // Generous: on a loaded 2-core machine (after the compose test's image build) the table once
     // took longer than 20 s to appear.
-    let deadline = std::time::Instant::now() + Duration::from_secs(60);
-    loop {
-        let table = rest("openvln/metrics/netns/table");
-        if table.get(0).map(|r| &r["value"]) == Some(&summary) {
-            break;
-        }
-        // What the service holds, so a failure says whether results were lost or differ.
-        assert!(
-            std::time::Instant::now() < deadline,
-            "timed out after 60s waiting for the metrics table over REST\nwant {summary}\ngot {table}\ncounters {}\nstatus {}\nmetrics log:\n{}\nrouter log:\n{}",
-            rest("openvln/metrics/netns/counters"),
-            rest("openvln/metrics/metrics-0/status"),
-            tail(&log("metrics")),
-            tail(&log("router")),
+    let table = || rest("openvln/metrics/netns/table");
+    wait_for_or(
+        "the metrics table over REST",
+        Duration::from_secs(60),
+        || table().get(0).map(|r| &r["value"]) == Some(&summary),
+        // What the service holds (were results lost, or do they differ?), whether the router
+        // still routes to it, and whether it still reads its link.
+        || {
+            let timed = |key: &str| {
+                let t = Instant::now();
+                let v = rest(key);
+                format!("{key} ({:.2} s): {v}", t.elapsed().as_secs_f64())
+            };
+            let metrics = procs.0.iter_mut().find(|(n, _)| n == "metrics").unwrap();
+            let exited = metrics.1.try_wait();
+            // Its link's queues: a service that stopped reading has a full Recv-Q.
+            let sockets = Command::new("ip")
+                .args(["netns", "exec", &ns("metrics"), "ss", "-tn"])
+                .output()
+                .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+                .unwrap_or_default();
+            let keys = [
+                "openvln/metrics/netns/table",
+                "openvln/metrics/netns/counters",
+                "openvln/metrics/metrics-0/status",
+                "@/*/router/queryable/**",
+            ];
+            format!(
+                "want {summary}\n{}\nthe status wait passed at {status_seen:?}, the evaluation ended at {eval_done:?}, now {:?}\nmetrics process exited: {exited:?}\n{sockets}\nmetrics log:\n{}\nrouter log:\n{}",
+                keys.map(timed).join("\n"),
+                started.elapsed(),
+                notable(&log("metrics")),
+                notable(&log("router")),
+            )
+        },
+    );
+    // No link dropped on the way (what was in flight on it was lost): each service opened one
+    // transport to the router. Under load zenoh-link-tls 1.10.2 dropped TLS links
+    // (vendor/zenoh-link-tls/PATCH.md).
+    for h in ["sim0", "sim1", "policy", "metrics"] {
+        let opened = log(h).matches("New transport opened between").count();
+        assert_eq!(
+            opened,
+            1,
+            "{h} opened {opened} transports to the router\n{}",
+            notable(&log(h))
         );
-        std::thread::sleep(Duration::from_millis(100));
     }
     drop(procs);
     drop(net);
     let _ = std::fs::remove_dir_all(&d);
 }
 
-/// The last lines of a log.
-fn tail(log: &str) -> String {
-    let lines: Vec<&str> = log.lines().collect();
-    lines[lines.len().saturating_sub(80)..].join("\n")
+/// A log's lines that say something went wrong or a link changed (the last 40 of them), and how
+/// many lines it has in all.
+fn notable(log: &str) -> String {
+    const SAY: [&str; 8] = [
+        "WARN",
+        "ERROR",
+        "panicked",
+        "ACL",
+        "Closing",
+        "failed",
+        "expired",
+        "New transport",
+    ];
+    let lines: Vec<&str> = log
+        .lines()
+        .filter(|l| SAY.iter().any(|s| l.contains(s)))
+        .collect();
+    format!(
+        "({} lines in all)\n{}",
+        log.lines().count(),
+        lines[lines.len().saturating_sub(40)..].join("\n")
+    )
 }
 
 const TRAIN_HOSTS: [&str; 7] = [
