@@ -356,3 +356,124 @@ fn the_router_refuses_what_an_identity_may_not_say() {
     drop(procs);
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// A mutual-TLS link carries queries and samples both ways at once and does not drop: every query
+/// is answered. zenoh-link-tls 1.10.2 let a link's reader and writer into one rustls connection at
+/// once, and under such traffic the link dropped ("TX task failed: handshake not complete") with
+/// its queries in flight (vendor/zenoh-link-tls/PATCH.md).
+#[test]
+fn a_tls_link_carries_traffic_both_ways_at_once() {
+    let d = scratch("tls-link");
+    let secrets = Secrets::make(&d.join("secrets")).with_certs("IP:127.0.0.1");
+    let certs = secrets.certs.clone().unwrap();
+    let cert = |f: &str| s(&certs.join(f));
+    let logs = d.join("logs");
+    std::fs::create_dir_all(&logs).unwrap();
+    let mut procs = Procs::default();
+    let port = free_port();
+    let endpoint = format!("tls/127.0.0.1:{port}");
+    let (router_cert, router_key, ca) = (cert("router.pem"), cert("router.key"), cert("ca.pem"));
+    procs.spawn(
+        "router",
+        &logs,
+        &[
+            "router",
+            "--listen",
+            &endpoint,
+            "--rest-port",
+            "0",
+            "--tls-certificate",
+            &router_cert,
+            "--tls-private-key",
+            &router_key,
+            "--tls-root-ca",
+            &ca,
+            "--tls-mutual",
+        ],
+    );
+    wait_for("the router", Duration::from_secs(30), || {
+        std::net::TcpStream::connect(("127.0.0.1", port)).is_ok()
+    });
+    let open = || {
+        let mut config = openvln_bus::BusConfig::default().client_of(&endpoint);
+        config.tls = openvln_bus::TlsFiles {
+            root_ca: Some(certs.join("ca.pem")),
+            certificate: Some(certs.join("host.pem")),
+            private_key: Some(certs.join("host.key")),
+            mutual: true,
+        };
+        // A query lost with a dropped link fails in 5 s rather than 10.
+        config.query_timeout_ms = 5_000;
+        openvln_bus::Bus::open(&config).unwrap()
+    };
+    let (a, b) = (open(), open());
+    let echo = "openvln/test/echo";
+    let _served = a
+        .serve(echo, WireEncoding::Json, WireEncoding::Json, |n: u64| {
+            Ok::<u64, String>(n)
+        })
+        .unwrap();
+    let received = Arc::new(AtomicU64::new(0));
+    let subscribed = |bus: &openvln_bus::Bus, key: &str| {
+        let received = received.clone();
+        bus.subscribe_raw(key, move |_, _, _| {
+            received.fetch_add(1, Ordering::Relaxed);
+        })
+        .unwrap()
+    };
+    let _to_b = subscribed(&b, "openvln/test/to-b");
+    let _to_a = subscribed(&a, "openvln/test/to-a");
+    wait_for("the echo queryable", Duration::from_secs(30), || {
+        b.query::<u64, u64>(echo, &0, WireEncoding::Json, WireEncoding::Json)
+            .is_ok()
+    });
+
+    // Each end writes a stream of 8 KiB samples while it reads the other's, and B's four
+    // threads query A through it all.
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let (threads, per_thread) = (4u64, 250u64);
+    let answered: u64 = std::thread::scope(|scope| {
+        for (bus, key) in [(&a, "openvln/test/to-b"), (&b, "openvln/test/to-a")] {
+            let stop = &stop;
+            scope.spawn(move || {
+                let payload = vec![7u8; 8 * 1024];
+                while !stop.load(Ordering::Relaxed) {
+                    bus.put_bytes(key, payload.clone(), "application/octet-stream")
+                        .unwrap();
+                    // Paced, so that the queries do not queue behind a saturated link.
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+            });
+        }
+        let queries: Vec<_> = (0..threads)
+            .map(|t| {
+                let b = &b;
+                scope.spawn(move || {
+                    (0..per_thread)
+                        .filter(|i| {
+                            let n = t * per_thread + i;
+                            b.query::<u64, u64>(echo, &n, WireEncoding::Json, WireEncoding::Json)
+                                .is_ok_and(|r| r == n)
+                        })
+                        .count() as u64
+                })
+            })
+            .collect();
+        let answered = queries.into_iter().map(|q| q.join().unwrap()).sum();
+        stop.store(true, Ordering::Relaxed);
+        answered
+    });
+    let log = std::fs::read_to_string(logs.join("router.log")).unwrap_or_default();
+    assert_eq!(
+        answered,
+        threads * per_thread,
+        "queries unanswered over TLS ({} samples got through)\nrouter log:\n{log}",
+        received.load(Ordering::Relaxed)
+    );
+    assert!(
+        received.load(Ordering::Relaxed) > 0,
+        "no sample got through"
+    );
+    drop(procs);
+    let _ = std::fs::remove_dir_all(&d);
+}
