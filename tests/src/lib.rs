@@ -582,18 +582,24 @@ impl Secrets {
             "--credentials".to_string(),
             s(&self.dictionary()),
         ];
-        if let Some(c) = &self.certs {
-            a.extend([
-                "--tls-certificate".to_string(),
-                s(&c.join("router.pem")),
-                "--tls-private-key".to_string(),
-                s(&c.join("router.key")),
-                "--tls-root-ca".to_string(),
-                s(&c.join("ca.pem")),
-                "--tls-mutual".to_string(),
-            ]);
-        }
+        a.extend(self.tls_router_args());
         a
+    }
+
+    /// The router's mutual-TLS flags (none without certificates).
+    pub fn tls_router_args(&self) -> Vec<String> {
+        let Some(c) = &self.certs else {
+            return vec![];
+        };
+        vec![
+            "--tls-certificate".to_string(),
+            s(&c.join("router.pem")),
+            "--tls-private-key".to_string(),
+            s(&c.join("router.key")),
+            "--tls-root-ca".to_string(),
+            s(&c.join("ca.pem")),
+            "--tls-mutual".to_string(),
+        ]
     }
 
     /// The environment a service logging in as `identity` runs with (the password by file).

@@ -290,11 +290,15 @@ fn eval_across_namespaces(suffix: &str, secure: bool) {
             .unwrap();
     // Generous: on a loaded 2-core machine (after the compose test's image build) the table once
     // took longer than 20 s to appear.
-    let table = || rest("openvln/metrics/netns/table");
     wait_for_or(
         "the metrics table over REST",
         Duration::from_secs(60),
-        || table().get(0).map(|r| &r["value"]) == Some(&summary),
+        || {
+            rest("openvln/metrics/netns/table")
+                .get(0)
+                .map(|r| &r["value"])
+                == Some(&summary)
+        },
         // What the service holds (were results lost, or do they differ?), whether the router
         // still routes to it, and whether it still reads its link.
         || {
@@ -314,7 +318,7 @@ fn eval_across_namespaces(suffix: &str, secure: bool) {
             let keys = [
                 "openvln/metrics/netns/table",
                 "openvln/metrics/netns/counters",
-                "openvln/metrics/metrics-0/status",
+                status,
                 "@/*/router/queryable/**",
             ];
             format!(

@@ -366,31 +366,15 @@ fn a_tls_link_carries_traffic_both_ways_at_once() {
     let d = scratch("tls-link");
     let secrets = Secrets::make(&d.join("secrets")).with_certs("IP:127.0.0.1");
     let certs = secrets.certs.clone().unwrap();
-    let cert = |f: &str| s(&certs.join(f));
     let logs = d.join("logs");
     std::fs::create_dir_all(&logs).unwrap();
     let mut procs = Procs::default();
     let port = free_port();
     let endpoint = format!("tls/127.0.0.1:{port}");
-    let (router_cert, router_key, ca) = (cert("router.pem"), cert("router.key"), cert("ca.pem"));
-    procs.spawn(
-        "router",
-        &logs,
-        &[
-            "router",
-            "--listen",
-            &endpoint,
-            "--rest-port",
-            "0",
-            "--tls-certificate",
-            &router_cert,
-            "--tls-private-key",
-            &router_key,
-            "--tls-root-ca",
-            &ca,
-            "--tls-mutual",
-        ],
-    );
+    let mut router = vec!["router", "--listen", &endpoint, "--rest-port", "0"];
+    let tls = secrets.tls_router_args();
+    router.extend(tls.iter().map(String::as_str));
+    procs.spawn("router", &logs, &router);
     wait_for("the router", Duration::from_secs(30), || {
         std::net::TcpStream::connect(("127.0.0.1", port)).is_ok()
     });
