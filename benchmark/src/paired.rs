@@ -1,6 +1,7 @@
 //! Two methods' per-episode results paired on the same episodes (`openvln compare`): for each
 //! split, assistance level and Full / Easy / Hard subset, the difference A - B of SR, OSR, SPL and
-//! NE with its bootstrap 95% interval over episodes and seeds, and McNemar's test of SR.
+//! NE with its bootstrap 95% interval over episodes and seeds (drawn apart, or in pairs where A was
+//! trained from B), and McNemar's test of SR.
 //!
 //! Each method is any number of result files; those of a method that hold a given split and level
 //! are its training seeds there. An episode is paired when every such file of both methods holds
@@ -13,7 +14,7 @@ use openvln_schemas::{AssistanceLevel, Difficulty, EpisodeResult, Split};
 use serde::Serialize;
 
 use crate::report::split_name;
-use crate::stats::{Difference, McNemar, StatsError, paired_difference};
+use crate::stats::{Difference, McNemar, SeedPairing, StatsError, paired_difference};
 
 /// One split, level and subset of the comparison.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -38,11 +39,13 @@ type Group = (Option<Split>, AssistanceLevel);
 type Results = BTreeMap<(Group, String), EpisodeResult>;
 
 /// `a` and `b`: each method's result files, of any splits and levels; the files of a method that
-/// hold a given split and level are its seeds there. Groups without a paired episode are left out;
-/// none at all is an error.
+/// hold a given split and level are its seeds there, in the order given (`pairing` says whether
+/// A's seed i was trained from B's seed i). Groups without a paired episode are left out; none at
+/// all is an error.
 pub fn paired_table(
     a: &[Vec<EpisodeResult>],
     b: &[Vec<EpisodeResult>],
+    pairing: SeedPairing,
     resamples: usize,
     rng_seed: u64,
 ) -> Result<Vec<PairedRow>, StatsError> {
@@ -108,6 +111,7 @@ pub fn paired_table(
                 paired_difference(
                     &metric(&seeds_a, f),
                     &metric(&seeds_b, f),
+                    pairing,
                     resamples,
                     rng_seed,
                 )
@@ -242,7 +246,7 @@ mod tests {
         let mut a_with_l2 = a.clone();
         a_with_l2.push(result(0, AssistanceLevel::L2, true, true));
         let b: Vec<_> = (0..7).map(|i| result(i, l1, i == 0, i < 4)).collect();
-        let rows = paired_table(&[a_with_l2], &[b], 2000, 1).unwrap();
+        let rows = paired_table(&[a_with_l2], &[b], SeedPairing::Independent, 2000, 1).unwrap();
         assert_eq!(rows.len(), 3, "only L1 has paired episodes: {rows:?}");
         let full = &rows[0];
         assert_eq!(
@@ -282,7 +286,7 @@ mod tests {
         // A: two seeds at L1 (2 and 4 successes of 4), one at L2; B: one file each.
         let a = [file(l1, 2), file(l1, 4), file(l2, 1)];
         let b = [file(l1, 1), file(l2, 1)];
-        let rows = paired_table(&a, &b, 1000, 0).unwrap();
+        let rows = paired_table(&a, &b, SeedPairing::Independent, 1000, 0).unwrap();
         let full: Vec<_> = rows.iter().filter(|r| r.subset == "Full").collect();
         assert_eq!(full.len(), 2);
         assert_eq!(
@@ -295,14 +299,24 @@ mod tests {
             (full[0].mcnemar_sr.a_only, full[0].mcnemar_sr.b_only),
             (1, 0)
         );
+        // Matched seeds need a partner for each: L1 has two of A's and one of B's.
+        let err = paired_table(&a, &b, SeedPairing::Matched, 10, 0).unwrap_err();
+        assert!(err.to_string().contains("2 and 1"), "{err}");
     }
 
     #[test]
     fn nothing_paired_is_an_error() {
         let a = vec![result(0, AssistanceLevel::L1, true, true)];
         let b = vec![result(1, AssistanceLevel::L1, true, true)];
-        let err = paired_table(std::slice::from_ref(&a), &[b], 10, 0).unwrap_err();
+        let err = paired_table(
+            std::slice::from_ref(&a),
+            &[b],
+            SeedPairing::Independent,
+            10,
+            0,
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("no episode is in every"), "{err}");
-        assert!(paired_table(&[a], &[], 10, 0).is_err());
+        assert!(paired_table(&[a], &[], SeedPairing::Independent, 10, 0).is_err());
     }
 }

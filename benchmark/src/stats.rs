@@ -37,18 +37,39 @@ impl Difference {
     }
 }
 
+/// How the bootstrap draws the two methods' seeds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SeedPairing {
+    /// The methods were trained independently: A's and B's seeds are drawn separately.
+    #[default]
+    Independent,
+    /// A's seed `s` was trained from B's seed `s` (an RL fine-tuning of that SFT run), so the
+    /// two share that seed's luck: one draw of seed indices serves both. Needs as many seeds in A
+    /// as in B.
+    Matched,
+}
+
 /// `a[s][e]`: the metric of seed `s` of method A on episode `e` (every seed scored on the same
 /// episodes, in the same order, as B's). Each replicate draws, with replacement, A's seeds, B's
-/// seeds and the episodes, and takes the mean over the drawn episodes of (mean of A's drawn seeds
-/// - mean of B's drawn seeds) on that episode. Deterministic for a given `rng_seed`.
+/// seeds (the same indices for both under [`SeedPairing::Matched`]) and the episodes, and takes
+/// the mean over the drawn episodes of (mean of A's drawn seeds - mean of B's drawn seeds) on that
+/// episode. Deterministic for a given `rng_seed`.
 pub fn paired_difference(
     a: &[Vec<f64>],
     b: &[Vec<f64>],
+    pairing: SeedPairing,
     resamples: usize,
     rng_seed: u64,
 ) -> Result<Difference, StatsError> {
     let n = check_runs("A", a, None)?;
     check_runs("B", b, Some(n))?;
+    if pairing == SeedPairing::Matched && a.len() != b.len() {
+        return Err(StatsError::Shape(format!(
+            "matched seeds need as many runs in A as in B, not {} and {}",
+            a.len(),
+            b.len()
+        )));
+    }
     if resamples == 0 {
         return Err(StatsError::Shape(
             "the bootstrap needs at least one resample".into(),
@@ -63,7 +84,10 @@ pub fn paired_difference(
     let (mut seeds_a, mut seeds_b) = (vec![0; a.len()], vec![0; b.len()]);
     for _ in 0..resamples {
         seeds_a.fill_with(|| rng.random_range(0..a.len()));
-        seeds_b.fill_with(|| rng.random_range(0..b.len()));
+        match pairing {
+            SeedPairing::Independent => seeds_b.fill_with(|| rng.random_range(0..b.len())),
+            SeedPairing::Matched => seeds_b.copy_from_slice(&seeds_a),
+        }
         let mut total = 0.0;
         for _ in 0..n {
             let e = rng.random_range(0..n);
@@ -169,6 +193,8 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    const IND: SeedPairing = SeedPairing::Independent;
+
     fn close(a: f64, b: f64) -> bool {
         (a - b).abs() < 1e-12
     }
@@ -214,7 +240,7 @@ mod tests {
     fn a_constant_difference_has_a_zero_width_interval() {
         let a = vec![vec![3.0, 5.0, 7.0]];
         let b = vec![vec![1.0, 3.0, 5.0]];
-        let d = paired_difference(&a, &b, 500, 0).unwrap();
+        let d = paired_difference(&a, &b, IND, 500, 0).unwrap();
         assert_eq!((d.a, d.b, d.diff, d.low, d.high), (5.0, 3.0, 2.0, 2.0, 2.0));
         assert!(d.significant());
     }
@@ -223,7 +249,7 @@ mod tests {
     fn two_episodes_give_the_hand_enumerated_bootstrap() {
         // Differences 0 and 1: resampled means are 0, 1/2, 1 with probabilities 1/4, 1/2, 1/4,
         // so the 2.5% and 97.5% quantiles are 0 and 1.
-        let d = paired_difference(&[vec![1.0, 1.0]], &[vec![1.0, 0.0]], RESAMPLES, 7).unwrap();
+        let d = paired_difference(&[vec![1.0, 1.0]], &[vec![1.0, 0.0]], IND, RESAMPLES, 7).unwrap();
         assert_eq!((d.diff, d.low, d.high), (0.5, 0.0, 1.0));
         assert!(!d.significant());
     }
@@ -236,8 +262,26 @@ mod tests {
         // zero-width interval at 1/2.
         let a = vec![vec![1.0; 4], vec![0.0; 4]];
         let b = vec![vec![0.0; 4]];
-        let d = paired_difference(&a, &b, RESAMPLES, 3).unwrap();
+        let d = paired_difference(&a, &b, IND, RESAMPLES, 3).unwrap();
         assert_eq!((d.diff, d.low, d.high), (0.5, 0.0, 1.0));
+    }
+
+    #[test]
+    fn matched_seeds_are_drawn_together() {
+        // A is B plus 1 on every episode of every seed, and B's seeds are 10 apart: drawn
+        // together, every replicate's difference is exactly 1; drawn apart, A's mean of the drawn
+        // seeds is 1, 6 or 11 and B's 0, 5 or 10, so the interval reaches past 0 both ways.
+        let b = vec![vec![0.0; 4], vec![10.0; 4]];
+        let a: Vec<Vec<f64>> = b
+            .iter()
+            .map(|r| r.iter().map(|v| v + 1.0).collect())
+            .collect();
+        let m = paired_difference(&a, &b, SeedPairing::Matched, 2000, 3).unwrap();
+        assert_eq!((m.diff, m.low, m.high), (1.0, 1.0, 1.0));
+        let i = paired_difference(&a, &b, IND, 2000, 3).unwrap();
+        assert_eq!((i.diff, i.low, i.high), (1.0, -9.0, 11.0));
+        let err = paired_difference(&a, &b[..1], SeedPairing::Matched, 10, 0).unwrap_err();
+        assert!(err.to_string().contains("2 and 1"), "{err}");
     }
 
     #[test]
@@ -246,26 +290,32 @@ mod tests {
         // 0.25 +- 1.96 * sqrt(0.25 * 0.75 / 400) = 0.25 +- 0.0424.
         let a: Vec<f64> = (0..400).map(|i| f64::from(i % 4 == 0)).collect();
         let b = vec![0.0; 400];
-        let d = paired_difference(std::slice::from_ref(&a), std::slice::from_ref(&b), 4000, 11)
-            .unwrap();
-        assert_eq!(d, paired_difference(&[a], &[b], 4000, 11).unwrap());
+        let d = paired_difference(
+            std::slice::from_ref(&a),
+            std::slice::from_ref(&b),
+            IND,
+            4000,
+            11,
+        )
+        .unwrap();
+        assert_eq!(d, paired_difference(&[a], &[b], IND, 4000, 11).unwrap());
         assert!((d.low - (0.25 - 0.0424)).abs() < 0.01, "{d:?}");
         assert!((d.high - (0.25 + 0.0424)).abs() < 0.01, "{d:?}");
     }
 
     #[test]
     fn bad_shapes_are_named() {
-        let err = paired_difference(&[vec![1.0, 2.0]], &[vec![1.0]], 10, 0).unwrap_err();
+        let err = paired_difference(&[vec![1.0, 2.0]], &[vec![1.0]], IND, 10, 0).unwrap_err();
         assert!(
             err.to_string().contains("method B, run 0: 1 episodes"),
             "{err}"
         );
-        let err = paired_difference(&[], &[vec![1.0]], 10, 0).unwrap_err();
+        let err = paired_difference(&[], &[vec![1.0]], IND, 10, 0).unwrap_err();
         assert!(err.to_string().contains("method A has no runs"), "{err}");
-        let err = paired_difference(&[vec![f64::NAN]], &[vec![1.0]], 10, 0).unwrap_err();
+        let err = paired_difference(&[vec![f64::NAN]], &[vec![1.0]], IND, 10, 0).unwrap_err();
         assert!(err.to_string().contains("not finite"), "{err}");
-        assert!(paired_difference(&[vec![]], &[vec![]], 10, 0).is_err());
-        assert!(paired_difference(&[vec![1.0]], &[vec![1.0]], 0, 0).is_err());
+        assert!(paired_difference(&[vec![]], &[vec![]], IND, 10, 0).is_err());
+        assert!(paired_difference(&[vec![1.0]], &[vec![1.0]], IND, 0, 0).is_err());
     }
 
     proptest! {
@@ -285,14 +335,14 @@ mod tests {
             pairs in prop::collection::vec((0.0f64..1.0, 0.0f64..1.0), 1..40),
         ) {
             let (a, b): (Vec<f64>, Vec<f64>) = pairs.into_iter().unzip();
-            let d = paired_difference(std::slice::from_ref(&a), std::slice::from_ref(&b), 300, 5).unwrap();
+            let d = paired_difference(std::slice::from_ref(&a), std::slice::from_ref(&b), IND, 300, 5).unwrap();
             prop_assert!(d.low <= d.high);
             let (lo, hi) = (
                 a.iter().zip(&b).map(|(x, y)| x - y).fold(f64::INFINITY, f64::min),
                 a.iter().zip(&b).map(|(x, y)| x - y).fold(f64::NEG_INFINITY, f64::max),
             );
             prop_assert!(d.low >= lo - 1e-12 && d.high <= hi + 1e-12);
-            let s = paired_difference(&[b], &[a], 300, 5).unwrap();
+            let s = paired_difference(&[b], &[a], IND, 300, 5).unwrap();
             prop_assert!((s.diff + d.diff).abs() < 1e-12);
         }
     }

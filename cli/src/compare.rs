@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use openvln_benchmark::paired::{markdown, paired_table};
 use openvln_benchmark::results::read_results;
-use openvln_benchmark::stats::RESAMPLES;
+use openvln_benchmark::stats::{RESAMPLES, SeedPairing};
 
 #[derive(Debug, clap::Args)]
 pub struct CompareArgs {
@@ -17,6 +17,11 @@ pub struct CompareArgs {
     /// Method B's result files, as A's.
     #[arg(value_delimiter = ',', num_args = 1, required = true)]
     b: Vec<PathBuf>,
+    /// A's i-th file of a split and level was trained from B's i-th (an RL fine-tuning of that
+    /// SFT seed): the bootstrap draws the seeds in pairs, as they share that seed's luck, and A
+    /// and B need as many files there. Default: the seeds are drawn independently.
+    #[arg(long)]
+    matched_seeds: bool,
     /// Names of A and B in the table. Default: the first files' names.
     #[arg(long, num_args = 2, value_names = ["A", "B"])]
     names: Option<Vec<String>>,
@@ -39,7 +44,12 @@ pub fn run(a: CompareArgs) -> Result<()> {
             .collect()
     };
     let (runs_a, runs_b) = (read(&a.a)?, read(&a.b)?);
-    let rows = paired_table(&runs_a, &runs_b, a.resamples as usize, a.seed)?;
+    let pairing = if a.matched_seeds {
+        SeedPairing::Matched
+    } else {
+        SeedPairing::Independent
+    };
+    let rows = paired_table(&runs_a, &runs_b, pairing, a.resamples as usize, a.seed)?;
     let stem = |f: &PathBuf| {
         f.file_stem()
             .map_or_else(|| f.display().to_string(), |s| s.to_string_lossy().into())

@@ -434,4 +434,9 @@ fn compare_pairs_two_methods_and_names_a_bad_file() {
         &[],
     ));
     assert!(e.contains("--resamples"), "{e}");
+    // Matched seeds want a partner for each of A's files.
+    let two = format!("{},{}", s(&a), s(&a));
+    let e = error_of(&openvln(&["compare", &two, s(&b), "--matched-seeds"], &[]));
+    assert!(e.contains("as many runs in A as in B, not 2 and 1"), "{e}");
+    ok(&openvln(&["compare", &two, &two, "--matched-seeds"], &[]));
 }

@@ -59,8 +59,10 @@ def main():
     for p in paired:
         delta[(str(p["split"]).lower(), str(p["level"]).upper(), p["subset"])] = p
     print("SR / OSR / SPL in %, NE in m, on Full / Easy (< 250 m) / Hard; n is episodes x seeds. "
-          "Δ rows: OpenVLN 25% - SFT 25% in SR points, paired over the same episodes and seeds, "
-          "with the bootstrap 95% interval (* where it excludes 0) and McNemar's exact p.\n")
+          "Δ rows: OpenVLN 25% - SFT 25% in SR points, paired over the same episodes and seeds "
+          "(OpenVLN's seed s is RL from SFT's seed s: the bootstrap draws them together), with the "
+          "bootstrap 95% interval over episodes and seeds (* where it excludes 0) and McNemar's "
+          "exact p (which, over several seeds, ignores the spread between them).\n")
     for title, split in SPLITS:
         print(f"### {title}\n")
         print("| method | level | seeds | n | Full | Easy | Hard |")
