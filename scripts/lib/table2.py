@@ -13,6 +13,8 @@ import json
 import os
 import sys
 
+from table1 import cell
+
 R_LEVELS = ["1", "3", "5", "inf"]
 RL_SEEDS = [0, 1, 2]
 SPLITS = [("Test-Seen", "test_seen"), ("Test-Unseen-Map", "test_unseen_map"),
@@ -24,10 +26,10 @@ def name(r, rl_seed):
     return base if rl_seed == 0 else f"{base}-rl{rl_seed}"
 
 
-def metrics(path):
+def results(path):
     if not os.path.exists(path):
         return None
-    return [json.loads(line)["metrics"] for line in open(path) if line.strip()]
+    return [json.loads(line) for line in open(path) if line.strip()]
 
 
 def main():
@@ -48,26 +50,21 @@ def main():
         print("| r_level | SR per RL seed | runs | SR / OSR / SPL / NE (mean) | ΔSR vs 5 |")
         print("|---|---|---:|---|---|")
         for r in R_LEVELS:
-            runs = [metrics(os.path.join(eval_dir, f"{name(r, s)}_{split}_l1.jsonl"))
+            runs = [results(os.path.join(eval_dir, f"{name(r, s)}_{split}_l1.jsonl"))
                     for s in RL_SEEDS]
             per_seed = " / ".join(
-                "-" if m is None else f"{100 * sum(x['success'] for x in m) / len(m):.1f}"
+                "-" if m is None else f"{100 * sum(x['metrics']['success'] for x in m) / len(m):.1f}"
                 for m in runs)
             done = [x for m in runs if m for x in m]
             if not done:
                 continue
-            n = len(done)
-            mean = (f"{100 * sum(x['success'] for x in done) / n:.1f} / "
-                    f"{100 * sum(x['oracle_success'] for x in done) / n:.1f} / "
-                    f"{100 * sum(x['spl'] for x in done) / n:.1f} / "
-                    f"{sum(x['navigation_error_m'] for x in done) / n:.0f}")
             d = pooled.get((r, split))
             if d is None:
                 delta = "(main)" if r == "5" else "-"
             else:
                 star = " *" if d["low"] > 0 or d["high"] < 0 else ""
                 delta = f"{d['diff']:+.1f} [{d['low']:+.1f}, {d['high']:+.1f}]{star}"
-            print(f"| {r} | {per_seed} | {sum(m is not None for m in runs)} | {mean} | {delta} |")
+            print(f"| {r} | {per_seed} | {sum(m is not None for m in runs)} | {cell(done)} | {delta} |")
         print()
 
 
