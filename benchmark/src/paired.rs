@@ -163,7 +163,8 @@ fn holding(files: &[Results], group: Group) -> Vec<&Results> {
 }
 
 /// Markdown: a table per split, a row per level and subset.
-pub fn markdown(a: &str, b: &str, rows: &[PairedRow]) -> String {
+/// `pairing`: how `rows` were bootstrapped, as given to [`paired_table`].
+pub fn markdown(a: &str, b: &str, pairing: SeedPairing, rows: &[PairedRow]) -> String {
     let cell = |d: &Difference, digits: usize| {
         format!(
             "{:+.digits$} [{:+.digits$}, {:+.digits$}]{}",
@@ -173,9 +174,13 @@ pub fn markdown(a: &str, b: &str, rows: &[PairedRow]) -> String {
             if d.significant() { " *" } else { "" }
         )
     };
+    let seeds = match pairing {
+        SeedPairing::Independent => "seeds, A's and B's drawn independently",
+        SeedPairing::Matched => "seeds, A's i-th drawn with B's i-th (it was trained from it)",
+    };
     let mut out = format!(
         "A = {a}, B = {b}. Differences A - B with bootstrap 95% intervals over episodes and \
-         seeds (* where the interval excludes 0); SR, OSR and SPL in points, NE in metres \
+         {seeds} (* where the interval excludes 0); SR, OSR and SPL in points, NE in metres \
          (lower is better); McNemar's exact p of SR; A's SR % / B's SR %.\n\n"
     );
     let mut splits: Vec<Option<Split>> = Vec::new();
@@ -264,8 +269,14 @@ mod tests {
         assert_eq!((hard.subset, hard.sr.episodes), ("Hard", 3));
         assert!((easy.sr.diff - 75.0).abs() < 1e-9);
         assert!((hard.sr.diff - 200.0 / 3.0).abs() < 1e-9);
-        let md = markdown("ours", "sft", &rows);
+        let md = markdown("ours", "sft", SeedPairing::Independent, &rows);
         assert!(md.contains("### Test-Seen"), "{md}");
+        assert!(md.contains("A's and B's drawn independently"), "{md}");
+        let matched = markdown("ours", "sft", SeedPairing::Matched, &rows);
+        assert!(
+            matched.contains("A's i-th drawn with B's i-th"),
+            "{matched}"
+        );
         assert!(
             md.contains("| L1 | Full | 7 (1 unpaired) | 85.7 / 14.3 |"),
             "{md}"

@@ -38,10 +38,9 @@ impl Difference {
 }
 
 /// How the bootstrap draws the two methods' seeds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SeedPairing {
     /// The methods were trained independently: A's and B's seeds are drawn separately.
-    #[default]
     Independent,
     /// A's seed `s` was trained from B's seed `s` (an RL fine-tuning of that SFT run), so the
     /// two share that seed's luck: one draw of seed indices serves both. Needs as many seeds in A

@@ -58,7 +58,7 @@ pub fn run(a: CompareArgs) -> Result<()> {
         Some(n) => (n[0].clone(), n[1].clone()),
         None => (stem(&a.a[0]), stem(&a.b[0])),
     };
-    print!("{}", markdown(&name_a, &name_b, &rows));
+    print!("{}", markdown(&name_a, &name_b, pairing, &rows));
     if let Some(path) = &a.json {
         std::fs::write(path, serde_json::to_string_pretty(&rows)?)
             .with_context(|| format!("writing {}", path.display()))?;
