@@ -28,10 +28,28 @@ def results(eval_dir, name, split, level):
     files += sorted(glob.glob(os.path.join(eval_dir, f"{name}-s[0-9]_{split}_{level.lower()}.jsonl")))
     rows, seeds = [], 0
     for f in files:
-        if os.path.exists(f):
+        found = read(f)
+        if found is not None:
             seeds += 1
-            rows += [json.loads(line) for line in open(f) if line.strip()]
+            rows += found
     return rows, seeds
+
+
+def read(path):
+    """The results in one `openvln eval` file; None when it does not exist."""
+    if not os.path.exists(path):
+        return None
+    return [json.loads(line) for line in open(path) if line.strip()]
+
+
+def success_rate(rows):
+    return 100 * sum(r["metrics"]["success"] for r in rows) / len(rows)
+
+
+def interval(d):
+    """A paired difference from `openvln compare --json` with its interval, * where it excludes 0."""
+    star = " *" if d["low"] > 0 or d["high"] < 0 else ""
+    return f"{d['diff']:+.1f} [{d['low']:+.1f}, {d['high']:+.1f}]{star}"
 
 
 def cell(rows):
@@ -39,7 +57,7 @@ def cell(rows):
         return "-"
     m = [r["metrics"] for r in rows]
     n = len(m)
-    sr = 100 * sum(x["success"] for x in m) / n
+    sr = success_rate(rows)
     osr = 100 * sum(x["oracle_success"] for x in m) / n
     spl = 100 * sum(x["spl"] for x in m) / n
     ne = sum(x["navigation_error_m"] for x in m) / n
@@ -79,10 +97,7 @@ def main():
                 def fmt(d):
                     if d is None:
                         return "-"
-                    sr = d["sr"]
-                    star = " *" if sr["low"] > 0 or sr["high"] < 0 else ""
-                    return (f"{sr['diff']:+.1f} [{sr['low']:+.1f}, {sr['high']:+.1f}]{star}, "
-                            f"p {d['mcnemar_sr']['p_value']:.2g}")
+                    return f"{interval(d['sr'])}, p {d['mcnemar_sr']['p_value']:.2g}"
                 n = ds[0]["sr"]["episodes"] if ds[0] else "-"
                 print(f"| **Δ OpenVLN − SFT** | {level} | | {n} | " + " | ".join(fmt(d) for d in ds) + " |")
         print()

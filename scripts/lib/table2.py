@@ -13,7 +13,7 @@ import json
 import os
 import sys
 
-from table1 import cell
+from table1 import cell, interval, read, success_rate
 
 R_LEVELS = ["1", "3", "5", "inf"]
 RL_SEEDS = [0, 1, 2]
@@ -24,12 +24,6 @@ SPLITS = [("Test-Seen", "test_seen"), ("Test-Unseen-Map", "test_unseen_map"),
 def name(r, rl_seed):
     base = "openvln25" if r == "5" else f"openvln25-r{r}"
     return base if rl_seed == 0 else f"{base}-rl{rl_seed}"
-
-
-def results(path):
-    if not os.path.exists(path):
-        return None
-    return [json.loads(line) for line in open(path) if line.strip()]
 
 
 def main():
@@ -50,11 +44,9 @@ def main():
         print("| r_level | SR per RL seed | runs | SR / OSR / SPL / NE (mean) | ΔSR vs 5 |")
         print("|---|---|---:|---|---|")
         for r in R_LEVELS:
-            runs = [results(os.path.join(eval_dir, f"{name(r, s)}_{split}_l1.jsonl"))
+            runs = [read(os.path.join(eval_dir, f"{name(r, s)}_{split}_l1.jsonl"))
                     for s in RL_SEEDS]
-            per_seed = " / ".join(
-                "-" if m is None else f"{100 * sum(x['metrics']['success'] for x in m) / len(m):.1f}"
-                for m in runs)
+            per_seed = " / ".join("-" if m is None else f"{success_rate(m):.1f}" for m in runs)
             done = [x for m in runs if m for x in m]
             if not done:
                 continue
@@ -62,8 +54,7 @@ def main():
             if d is None:
                 delta = "(main)" if r == "5" else "-"
             else:
-                star = " *" if d["low"] > 0 or d["high"] < 0 else ""
-                delta = f"{d['diff']:+.1f} [{d['low']:+.1f}, {d['high']:+.1f}]{star}"
+                delta = interval(d)
             print(f"| {r} | {per_seed} | {sum(m is not None for m in runs)} | {cell(done)} | {delta} |")
         print()
 
